@@ -1,0 +1,20 @@
+//! Shared foundations of quadloop.
+//!
+//! This crate holds the types and mathematics that more than one process needs:
+//! the vehicle's physical parameters, the flat chain state (three chains of four
+//! integrators), reference trajectories with analytic derivatives to 4th order,
+//! Routh-Hurwitz checks for the gain polynomials, and the field-level error type
+//! every validation reports with. It holds no process logic and no I/O.
+
+pub mod chain;
+pub mod field;
+pub mod integrate;
+pub mod params;
+pub mod polynomial;
+pub mod trajectory;
+
+pub use chain::{ActuatorCommand, FlatReference, FlatState, RigidBodyState};
+pub use field::FieldError;
+pub use params::VehicleParams;
+pub use polynomial::{GainPolynomial, HurwitzFailure};
+pub use trajectory::{Trajectory, TrajectorySpec};

@@ -1,0 +1,92 @@
+//! Physical parameters of the vehicle.
+
+use serde::{Deserialize, Serialize};
+
+use crate::field::FieldErrors;
+
+/// Rigid-body parameters of a quadrotor, SI units.
+///
+/// The controller holds one set (its nominal model) and the simulated plant another
+/// (the true vehicle): the two are independent so that mismatch can be studied.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleParams {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Distance from the centre of gravity to each rotor, m.
+    pub arm_m: f64,
+    /// Moment of inertia about the body x (roll) axis, kg m^2.
+    pub ix_kgm2: f64,
+    /// Moment of inertia about the body y (pitch) axis, kg m^2.
+    pub iy_kgm2: f64,
+    /// Moment of inertia about the body z (yaw) axis, kg m^2.
+    pub iz_kgm2: f64,
+    /// Gravitational acceleration, m/s^2.
+    pub gravity_mps2: f64,
+}
+
+impl VehicleParams {
+    /// The AR-Drone of the paper's section V.
+    pub const AR_DRONE: Self = Self {
+        mass_kg: 0.4,
+        arm_m: 0.3,
+        ix_kgm2: 0.003,
+        iy_kgm2: 0.003,
+        iz_kgm2: 0.006,
+        gravity_mps2: 9.81,
+    };
+
+    /// Thrust that holds the vehicle level in hover, N.
+    pub fn hover_thrust_n(&self) -> f64 {
+        self.mass_kg * self.gravity_mps2
+    }
+
+    /// The same vehicle with mass, arm length and inertias scaled independently.
+    pub fn scaled(&self, mass: f64, arm: f64, inertia: [f64; 3]) -> Self {
+        Self {
+            mass_kg: self.mass_kg * mass,
+            arm_m: self.arm_m * arm,
+            ix_kgm2: self.ix_kgm2 * inertia[0],
+            iy_kgm2: self.iy_kgm2 * inertia[1],
+            iz_kgm2: self.iz_kgm2 * inertia[2],
+            gravity_mps2: self.gravity_mps2,
+        }
+    }
+
+    /// Every parameter must be finite and positive.
+    pub fn validate(&self, prefix: &str, errors: &mut FieldErrors) {
+        errors.positive(&format!("{prefix}.mass_kg"), self.mass_kg);
+        errors.positive(&format!("{prefix}.arm_m"), self.arm_m);
+        errors.positive(&format!("{prefix}.ix_kgm2"), self.ix_kgm2);
+        errors.positive(&format!("{prefix}.iy_kgm2"), self.iy_kgm2);
+        errors.positive(&format!("{prefix}.iz_kgm2"), self.iz_kgm2);
+        errors.positive(&format!("{prefix}.gravity_mps2"), self.gravity_mps2);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_names_every_bad_field() {
+        let mut p = VehicleParams::AR_DRONE;
+        p.mass_kg = -1.0;
+        p.iz_kgm2 = f64::NAN;
+        let mut errors = FieldErrors::default();
+        p.validate("vehicle", &mut errors);
+        let text = errors.to_string();
+        assert_eq!(errors.0.len(), 2, "{text}");
+        assert!(text.contains("`vehicle.mass_kg` = -1.0"), "{text}");
+        assert!(text.contains("`vehicle.iz_kgm2` = NaN"), "{text}");
+    }
+
+    #[test]
+    fn scaling_is_independent_per_parameter() {
+        let p = VehicleParams::AR_DRONE.scaled(1.3, 0.7, [1.0, 2.0, 1.0]);
+        assert!((p.mass_kg - 0.52).abs() < 1e-12);
+        assert!((p.arm_m - 0.21).abs() < 1e-12);
+        assert_eq!(p.ix_kgm2, 0.003);
+        assert_eq!(p.iy_kgm2, 0.006);
+    }
+}

@@ -1,0 +1,231 @@
+//! The scenario configuration: one TOML schema (unknown keys rejected) and the
+//! built-in presets. `supervisor config show PRESET` prints a preset in exactly the form
+//! `--config FILE` reads back.
+
+use controller::{ControllerConfig, FlightLimits, InitialThrust, PeakingGuard};
+use estimator::ObserverConfig;
+use plant::{NoiseConfig, PlantConfig};
+use quadloop_core::{GainPolynomial, TrajectorySpec, VehicleParams};
+use serde::{Deserialize, Serialize};
+
+/// A whole scenario: vehicle, plant, observer, controller, reference and loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// A label for the run's records (the preset's name for presets).
+    pub name: String,
+    /// The controller's nominal model of the vehicle.
+    pub vehicle: VehicleParams,
+    pub plant: PlantConfig,
+    pub observer: ObserverConfig,
+    pub controller: ControllerConfig,
+    pub trajectory: TrajectorySpec,
+    #[serde(rename = "loop")]
+    pub run: LoopConfig,
+    pub evaluation: EvaluationConfig,
+}
+
+/// The `[loop]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopConfig {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Run length, s; the trajectory's own duration when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+}
+
+/// The `[evaluation]` section: how a run is judged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationConfig {
+    /// Estimation errors are reported from this time on, s (the observer's transient
+    /// and the start of the move are excluded).
+    pub settle_s: f64,
+    /// A run whose position error exceeds this has diverged, m.
+    pub divergence_m: f64,
+}
+
+/// Names of the built-in presets, with one line each on what they are for.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("paper", "the paper's scenario, corrected: G = (12, 54, 108, 81), eps = 0.005, +30% m and l, noise-free"),
+    ("paper-as-printed", "the paper's printed observer gains G = (12, 27, 36, 81): refused by validation"),
+    ("paper-minus-30", "the paper's scenario with -30% m and l"),
+    ("nominal", "no parameter mismatch, no noise"),
+    ("noisy", "the paper's scenario with 1 mm position noise and eps chosen from that noise level"),
+];
+
+/// The preset named `name`, or `None`.
+pub fn preset(name: &str) -> Option<ScenarioConfig> {
+    let mut c = paper();
+    match name {
+        "paper" => {}
+        "paper-as-printed" => {
+            c.observer.gains_g = GainPolynomial([12.0, 27.0, 36.0, 81.0]);
+        }
+        "paper-minus-30" => {
+            c.plant.mass_scale = 0.7;
+            c.plant.arm_scale = 0.7;
+        }
+        "nominal" => {
+            c.plant.mass_scale = 1.0;
+            c.plant.arm_scale = 1.0;
+        }
+        "noisy" => {
+            let std_m = 1e-3;
+            c.plant.noise.std_m = std_m;
+            c.observer.eps = ObserverConfig::eps_for_noise(std_m);
+        }
+        _ => return None,
+    }
+    c.name = name.to_owned();
+    Some(c)
+}
+
+/// The list of preset names, for error messages.
+pub fn preset_names() -> String {
+    PRESETS
+        .iter()
+        .map(|(n, _)| *n)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn paper() -> ScenarioConfig {
+    let trajectory = TrajectorySpec::paper();
+    // Peaking-guard bounds: five times the reference's own maxima, never below a small
+    // quadrotor's envelope (the floor decides for the gentle paper move).
+    let max_abs = trajectory
+        .build("trajectory")
+        .map(|t| t.max_abs_derivatives(t.duration_s(), 1e-3))
+        .unwrap_or([0.0; 5]);
+    ScenarioConfig {
+        name: "paper".to_owned(),
+        vehicle: VehicleParams::AR_DRONE,
+        plant: PlantConfig {
+            mass_scale: 1.3,
+            arm_scale: 1.3,
+            noise: NoiseConfig {
+                std_m: 0.0,
+                seed: 1,
+            },
+            ..PlantConfig::default()
+        },
+        observer: ObserverConfig::paper_corrected(),
+        controller: ControllerConfig {
+            gains_k: [625.0, 500.0, 150.0, 20.0],
+            initial_thrust: InitialThrust::PlantHover,
+            limits: FlightLimits::default(),
+            saturation: PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR),
+        },
+        trajectory,
+        run: LoopConfig {
+            rate_hz: 1000.0,
+            duration_s: None,
+        },
+        evaluation: EvaluationConfig {
+            settle_s: 1.0,
+            divergence_m: 5.0,
+        },
+    }
+}
+
+/// Errors reading a configuration file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileError {
+    #[error("cannot read configuration file {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("configuration file {path} is not valid: {message}")]
+    Parse { path: String, message: String },
+    #[error("unknown preset `{name}`; the presets are: {known}")]
+    UnknownPreset { name: String, known: String },
+}
+
+/// Parses a scenario from TOML text; `origin` names it in errors.
+pub fn from_toml(text: &str, origin: &str) -> Result<ScenarioConfig, ConfigFileError> {
+    toml::from_str(text).map_err(|e| ConfigFileError::Parse {
+        path: origin.to_owned(),
+        message: e.to_string(),
+    })
+}
+
+/// Reads a scenario file.
+pub fn load(path: &std::path::Path) -> Result<ScenarioConfig, ConfigFileError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+        path: path.display().to_string(),
+        source,
+    })?;
+    from_toml(&text, &path.display().to_string())
+}
+
+/// Looks a preset up by name.
+pub fn load_preset(name: &str) -> Result<ScenarioConfig, ConfigFileError> {
+    preset(name).ok_or_else(|| ConfigFileError::UnknownPreset {
+        name: name.to_owned(),
+        known: preset_names(),
+    })
+}
+
+/// The scenario as TOML.
+pub fn to_toml(config: &ScenarioConfig) -> String {
+    // Serializing plain structs of numbers, strings and arrays cannot fail.
+    toml::to_string(config).unwrap_or_else(|e| format!("# cannot serialize: {e}\n"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_round_trips_through_toml_unchanged() {
+        for (name, _) in PRESETS {
+            let config = preset(name).expect("preset exists");
+            let text = to_toml(&config);
+            let back = from_toml(&text, name).expect("reads back");
+            assert_eq!(back, config, "{name}");
+            assert_eq!(to_toml(&back), text, "{name}: second serialization differs");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_their_name() {
+        let mut text = to_toml(&preset("paper").expect("preset"));
+        text = text.replace("[observer]\n", "[observer]\nepsilon = 0.1\n");
+        let err = from_toml(&text, "test.toml")
+            .expect_err("unknown key")
+            .to_string();
+        assert!(err.contains("epsilon"), "{err}");
+        let text = to_toml(&preset("paper").expect("preset")).replace(
+            "kind = \"rest-to-rest\"",
+            "kind = \"rest-to-rest\"\nspeed = 3",
+        );
+        let err = from_toml(&text, "test.toml")
+            .expect_err("unknown key")
+            .to_string();
+        assert!(err.contains("speed"), "{err}");
+    }
+
+    #[test]
+    fn noisy_preset_takes_eps_from_its_noise() {
+        let c = preset("noisy").expect("preset");
+        assert_eq!(c.plant.noise.std_m, 1e-3);
+        assert!((c.observer.eps - 0.1).abs() < 1e-12);
+        let paper = preset("paper").expect("preset");
+        assert_eq!(paper.plant.noise.std_m, 0.0);
+        assert_eq!(paper.observer.eps, 0.005);
+        assert_eq!(paper.observer.gains_g.0, [12.0, 54.0, 108.0, 81.0]);
+    }
+
+    #[test]
+    fn unknown_preset_lists_the_known_ones() {
+        let err = load_preset("papr").expect_err("unknown").to_string();
+        assert!(
+            err.contains("papr") && err.contains("paper-as-printed"),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,13 @@
+//! The quadloop supervisor's library: configuration and presets, validation, the
+//! in-process simulation, and the run's outputs (summary, CSV, plots).
+//!
+//! The binary (`src/main.rs`) is a thin command line over these modules.
+
+pub mod config;
+pub mod exit;
+pub mod output;
+pub mod plots;
+pub mod record;
+pub mod sim;
+pub mod summary;
+pub mod validate;

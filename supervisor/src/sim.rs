@@ -1,0 +1,201 @@
+//! The whole closed loop in one process, through exactly the library calls the
+//! plant, estimator and controller processes make, in the same order:
+//!
+//! 1. the plant measures position at `t_k`;
+//! 2. the observer takes measurement k with the interval since k-1 and the snap command
+//!    `v_{k-1}` that was applied over it, and estimates the chains at `t_k`;
+//! 3. the controller turns the estimate and the reference at `t_k` into a command;
+//! 4. the plant applies the command over `[t_k, t_{k+1}]`.
+
+use std::time::Instant;
+
+use controller::{ControlError, FlatnessController};
+use estimator::{HighGainObserver, ObserverError};
+use plant::Plant;
+use quadloop_core::field::FieldErrors;
+use quadloop_core::{FlatReference, FlatState, RigidBodyState, VehicleParams};
+
+use crate::record::TrajectoryRow;
+use crate::summary::RunStatistics;
+use crate::validate::Scenario;
+
+/// Why a run stopped before its end.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Divergence {
+    #[error("controller: {0}")]
+    Controller(#[from] ControlError),
+    #[error("observer: {0}")]
+    Observer(#[from] ObserverError),
+    #[error("the vehicle state is no longer finite")]
+    NonFiniteState,
+    #[error("position error {error_m:.3} m exceeds evaluation.divergence_m = {limit_m} m")]
+    TrackingError { error_m: f64, limit_m: f64 },
+}
+
+/// What one cycle produced, for the record and the statistics.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleRecord {
+    pub row: TrajectoryRow,
+    /// The true flat chains at the sample time.
+    pub truth_chain: FlatState,
+    /// The observer's estimate at the sample time.
+    pub estimate: FlatState,
+    pub saturated: bool,
+}
+
+/// Plant, observer and controller of one scenario, stepped together.
+pub struct InProcessLoop<'a> {
+    scenario: &'a Scenario,
+    plant: Plant,
+    observer: HighGainObserver,
+    controller: FlatnessController,
+    true_params: VehicleParams,
+    v_prev: [f64; 3],
+}
+
+impl<'a> InProcessLoop<'a> {
+    pub fn new(scenario: &'a Scenario) -> Result<Self, FieldErrors> {
+        let c = &scenario.config;
+        let start = scenario.trajectory.sample(0.0).derivative(0);
+        let plant = Plant::new(&c.plant, &c.vehicle, RigidBodyState::at_rest(start))?;
+        Ok(Self {
+            true_params: *plant.params(),
+            plant,
+            observer: HighGainObserver::new(&c.observer, scenario.period_s)?,
+            controller: FlatnessController::new(
+                &c.controller,
+                &c.vehicle,
+                scenario.initial_thrust_n,
+            )?,
+            scenario,
+            v_prev: [0.0; 3],
+        })
+    }
+
+    /// Runs cycle `k` (sample time `k / rate`).
+    pub fn cycle(&mut self, k: u64) -> Result<CycleRecord, Divergence> {
+        let period = self.scenario.period_s;
+        let t = k as f64 * period;
+        let interval = if k == 0 { 0.0 } else { period };
+        let truth = self.plant.truth();
+        let y = self.plant.measure();
+        let estimate = self.observer.step(y, interval, self.v_prev)?;
+        let reference = self.scenario.trajectory.sample(t);
+        let out = self.controller.step(&reference, &estimate, interval)?;
+        let truth_chain = plant::model::flat_truth(
+            &truth.to_array(),
+            out.command.tau1,
+            out.command.tau1_dot,
+            &self.true_params,
+        );
+        self.plant.step(&out.command, period);
+        self.v_prev = out.snap_command;
+
+        let gravity = self.scenario.config.vehicle.gravity_mps2;
+        let reference_attitude =
+            reference_attitude(&reference, gravity, self.controller.feasible_set());
+        let row = TrajectoryRow {
+            t,
+            position: truth.position,
+            velocity: truth.velocity,
+            attitude: truth.attitude,
+            attitude_rate: truth.attitude_rate,
+            position_ref: reference.derivative(0),
+            velocity_ref: reference.derivative(1),
+            attitude_ref: [reference_attitude.0[0], reference_attitude.0[1]],
+            attitude_rate_ref: [reference_attitude.1[0], reference_attitude.1[1]],
+            position_hat: estimate.derivative(0),
+            velocity_hat: estimate.derivative(1),
+            attitude_hat: [out.attitude.theta, out.attitude.phi],
+            attitude_rate_hat: [out.attitude.theta_dot, out.attitude.phi_dot],
+            inputs: [
+                out.command.tau1,
+                out.command.tau2,
+                out.command.tau3,
+                self.plant.last_tau4(),
+            ],
+        };
+        if !truth.is_finite() {
+            return Err(Divergence::NonFiniteState);
+        }
+        let error_m = (0..3)
+            .map(|i| (truth.position[i] - reference.axes[i][0]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let limit_m = self.scenario.config.evaluation.divergence_m;
+        if !(error_m <= limit_m) {
+            return Err(Divergence::TrackingError { error_m, limit_m });
+        }
+        Ok(CycleRecord {
+            row,
+            truth_chain,
+            estimate,
+            saturated: out.saturated.any(),
+        })
+    }
+}
+
+/// Pitch and roll with their rates from the reference's acceleration and jerk; NaN
+/// where the reference leaves the feasible set (only a forced run gets there).
+fn reference_attitude(
+    reference: &FlatReference,
+    gravity: f64,
+    feasible: &controller::flatness::FeasibleSet,
+) -> ([f64; 2], [f64; 2]) {
+    match controller::flatness::attitude_from_flat(
+        reference.derivative(2),
+        reference.derivative(3),
+        gravity,
+        feasible,
+    ) {
+        Ok(a) => ([a.theta, a.phi], [a.theta_dot, a.phi_dot]),
+        Err(_) => ([f64::NAN; 2], [f64::NAN; 2]),
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunEnd {
+    Completed,
+    Diverged { reason: String, t_s: f64 },
+}
+
+/// A finished in-process run.
+#[derive(Debug, Clone)]
+pub struct SimResult {
+    pub end: RunEnd,
+    pub rows: Vec<TrajectoryRow>,
+    pub statistics: RunStatistics,
+    pub wall_time_s: f64,
+}
+
+/// Runs the scenario to its end or to divergence.
+pub fn simulate(scenario: &Scenario) -> Result<SimResult, FieldErrors> {
+    let mut sim = InProcessLoop::new(scenario)?;
+    // The whole record is allocated before the loop: no cycle allocates.
+    let mut rows = Vec::with_capacity(scenario.cycles as usize);
+    let mut statistics = RunStatistics::new(scenario.config.evaluation.settle_s);
+    let started = Instant::now();
+    let mut end = RunEnd::Completed;
+    for k in 0..scenario.cycles {
+        match sim.cycle(k) {
+            Ok(record) => {
+                statistics.add(&record);
+                rows.push(record.row);
+            }
+            Err(divergence) => {
+                end = RunEnd::Diverged {
+                    reason: divergence.to_string(),
+                    t_s: k as f64 * scenario.period_s,
+                };
+                break;
+            }
+        }
+    }
+    Ok(SimResult {
+        end,
+        rows,
+        statistics,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    })
+}

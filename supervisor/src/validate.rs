@@ -1,0 +1,267 @@
+//! Validation before anything runs. Two kinds of check:
+//!
+//! - field checks (finite, positive, in range): never overridable;
+//! - stability checks (K and G Hurwitz, the sampled closed loop's spectral radius below
+//!   1 at the configured rate and discretization, the trajectory feasible over its whole
+//!   duration): `--allow-unstable` runs anyway, and the run's summary records each
+//!   check it overrode.
+
+use controller::{ControllerConfig, InitialThrust};
+use estimator::{analysis, HighGainObserver};
+use quadloop_core::field::FieldErrors;
+use quadloop_core::{FieldError, Trajectory};
+
+use crate::config::ScenarioConfig;
+
+/// The largest number of cycles one run may have: the in-memory record holds one row
+/// per cycle (about 300 bytes), so this caps it near 6 GB.
+pub const MAX_CYCLES: u64 = 20_000_000;
+
+/// A configuration that passed validation (or was forced through), with everything
+/// derived from it resolved.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub config: ScenarioConfig,
+    pub trajectory: Trajectory,
+    pub rate_hz: f64,
+    pub period_s: f64,
+    pub duration_s: f64,
+    pub cycles: u64,
+    /// The thrust the controller's compensator starts from, N.
+    pub initial_thrust_n: f64,
+    /// Stability checks that failed and were overridden by `--allow-unstable`.
+    pub forced: Vec<String>,
+}
+
+/// Why a configuration was refused: every problem found, in one report.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", render(.field, .stability))]
+pub struct ValidationFailure {
+    /// Field problems: never overridable.
+    pub field: Vec<FieldError>,
+    /// Stability problems: overridable with `--allow-unstable`.
+    pub stability: Vec<FieldError>,
+}
+
+fn render(field: &[FieldError], stability: &[FieldError]) -> String {
+    let mut out = String::from("configuration refused:");
+    for e in field.iter().chain(stability) {
+        out.push_str("\n  - ");
+        out.push_str(&e.to_string());
+    }
+    if field.is_empty() {
+        out.push_str(
+            "\nonly stability checks failed: --allow-unstable runs it anyway (to demonstrate the failure)",
+        );
+    }
+    out
+}
+
+/// Validates `config`, with `rate_hz` and `duration_s` already applied to it.
+pub fn validate(
+    config: ScenarioConfig,
+    allow_unstable: bool,
+) -> Result<Scenario, ValidationFailure> {
+    let mut fields = FieldErrors::default();
+    config.vehicle.validate("vehicle", &mut fields);
+    config.plant.validate(&mut fields);
+    config.observer.validate_fields(&mut fields);
+    config.controller.validate_fields(&mut fields);
+    fields.in_range("loop.rate_hz", config.run.rate_hz, 0.0, 1e6);
+    if let Some(d) = config.run.duration_s {
+        fields.positive("loop.duration_s", d);
+    }
+    fields.non_negative("evaluation.settle_s", config.evaluation.settle_s);
+    fields.positive("evaluation.divergence_m", config.evaluation.divergence_m);
+    let trajectory = match config.trajectory.build("trajectory") {
+        Ok(t) => Some(t),
+        Err(errors) => {
+            fields.0.extend(errors.0);
+            None
+        }
+    };
+    let (Some(trajectory), true) = (trajectory, fields.is_empty()) else {
+        return Err(ValidationFailure {
+            field: fields.0,
+            stability: Vec::new(),
+        });
+    };
+
+    let rate_hz = config.run.rate_hz;
+    let period_s = 1.0 / rate_hz;
+    let duration_s = config
+        .run
+        .duration_s
+        .unwrap_or_else(|| trajectory.duration_s());
+    let cycles = (duration_s * rate_hz).round();
+    if !(cycles >= 1.0 && cycles <= MAX_CYCLES as f64) {
+        fields.push(FieldError::new(
+            "loop.duration_s",
+            duration_s,
+            format!("duration x rate must give 1..={MAX_CYCLES} cycles, not {cycles}"),
+        ));
+        return Err(ValidationFailure {
+            field: fields.0,
+            stability: Vec::new(),
+        });
+    }
+
+    let stability = stability_problems(&config, &trajectory, period_s);
+    if !stability.is_empty() && !allow_unstable {
+        return Err(ValidationFailure {
+            field: Vec::new(),
+            stability,
+        });
+    }
+    let initial_thrust_n = match config.controller.initial_thrust {
+        InitialThrust::NominalHover => config.vehicle.hover_thrust_n(),
+        InitialThrust::PlantHover => config.plant.true_params(&config.vehicle).hover_thrust_n(),
+    };
+    Ok(Scenario {
+        forced: stability.iter().map(|e| e.to_string()).collect(),
+        trajectory,
+        rate_hz,
+        period_s,
+        duration_s,
+        cycles: cycles as u64,
+        initial_thrust_n,
+        config,
+    })
+}
+
+fn stability_problems(
+    config: &ScenarioConfig,
+    trajectory: &Trajectory,
+    period_s: f64,
+) -> Vec<FieldError> {
+    let mut problems = Vec::new();
+    problems.extend(estimator::hurwitz_error(&config.observer));
+    problems.extend(config.controller.hurwitz_error());
+    if let Ok(observer) = HighGainObserver::new(&config.observer, period_s) {
+        let radius =
+            analysis::closed_loop_spectral_radius(&observer, config.controller.gains_k, period_s);
+        if !(radius < 1.0) {
+            problems.push(FieldError::new(
+                "observer.discretization",
+                config.observer.discretization,
+                format!(
+                    "the sampled closed loop (chain, observer and outer law) at {} Hz with eps = {} \
+                     must have spectral radius < 1, but it is {radius:.6}; raise the rate, raise \
+                     eps, or use discretization = \"discrete\"",
+                    1.0 / period_s,
+                    config.observer.eps
+                ),
+            ));
+        }
+    }
+    if let Some(problem) =
+        infeasibility(&config.controller, config.vehicle.gravity_mps2, trajectory)
+    {
+        problems.push(problem);
+    }
+    problems
+}
+
+/// The first time the reference leaves the controller's feasible set, sampled every
+/// millisecond over the trajectory's duration.
+fn infeasibility(
+    controller: &ControllerConfig,
+    gravity: f64,
+    trajectory: &Trajectory,
+) -> Option<FieldError> {
+    let feasible = controller.limits.feasible_set(gravity);
+    let step = 1e-3;
+    let n = (trajectory.duration_s() / step).ceil() as usize;
+    (0..=n).find_map(|i| {
+        let t = i as f64 * step;
+        let r = trajectory.sample(t);
+        controller::flatness::attitude_from_flat(r.derivative(2), r.derivative(3), gravity, &feasible)
+            .err()
+            .map(|e| {
+                FieldError::new(
+                    "trajectory",
+                    format!("t = {t:.3} s"),
+                    format!("the reference must stay feasible for controller.limits over its whole duration: {e}"),
+                )
+            })
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::preset;
+    use estimator::Discretization;
+
+    #[test]
+    fn shipped_presets_pass_except_the_printed_one() {
+        for name in ["paper", "paper-minus-30", "nominal", "noisy"] {
+            let config = preset(name).expect("preset");
+            if let Err(e) = validate(config, false) {
+                panic!("{name}: {e}");
+            }
+        }
+        let err =
+            validate(preset("paper-as-printed").expect("preset"), false).expect_err("refused");
+        let text = err.to_string();
+        assert!(err.field.is_empty(), "{text}");
+        assert!(text.contains("observer.gains_g"), "{text}");
+        assert!(text.contains("c1 c2 c3 > c3^2 + c1^2 c4"), "{text}");
+        assert!(text.contains("preset `paper`"), "{text}");
+        assert!(text.contains("--allow-unstable"), "{text}");
+    }
+
+    #[test]
+    fn allow_unstable_records_what_it_overrode() {
+        let scenario = validate(preset("paper-as-printed").expect("preset"), true).expect("forced");
+        assert!(!scenario.forced.is_empty());
+        assert!(scenario
+            .forced
+            .iter()
+            .any(|f| f.contains("observer.gains_g")));
+    }
+
+    #[test]
+    fn euler_at_250_hz_and_held_exp_are_caught_by_the_sampled_loop() {
+        let mut config = preset("nominal").expect("preset");
+        config.observer.discretization = Discretization::Euler;
+        config.run.rate_hz = 250.0;
+        let text = validate(config.clone(), false)
+            .expect_err("unstable")
+            .to_string();
+        assert!(text.contains("spectral radius"), "{text}");
+        config.run.rate_hz = 1000.0;
+        assert!(validate(config.clone(), false).is_ok());
+        config.observer.discretization = Discretization::HeldExp;
+        let text = validate(config, false).expect_err("unstable").to_string();
+        assert!(text.contains("spectral radius"), "{text}");
+    }
+
+    #[test]
+    fn field_errors_are_never_overridable() {
+        let mut config = preset("paper").expect("preset");
+        config.vehicle.mass_kg = -0.4;
+        config.run.rate_hz = f64::NAN;
+        let err = validate(config, true).expect_err("refused");
+        let text = err.to_string();
+        assert!(text.contains("`vehicle.mass_kg` = -0.4"), "{text}");
+        assert!(text.contains("`loop.rate_hz` = NaN"), "{text}");
+        assert!(!text.contains("--allow-unstable"), "{text}");
+    }
+
+    #[test]
+    fn an_infeasible_trajectory_is_refused_with_its_time() {
+        let mut config = preset("nominal").expect("preset");
+        // 6 m in 1 s needs far more than 60 degrees of tilt.
+        config.trajectory = quadloop_core::TrajectorySpec::RestToRest {
+            from: [0.0; 3],
+            to: [6.0, 0.0, 0.0],
+            duration_s: 1.0,
+        };
+        let text = validate(config, false).expect_err("infeasible").to_string();
+        assert!(
+            text.contains("trajectory") && text.contains("tilt"),
+            "{text}"
+        );
+    }
+}

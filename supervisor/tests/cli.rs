@@ -1,0 +1,201 @@
+//! End-to-end tests of the `supervisor` command line, as a user runs it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_supervisor");
+
+/// A scratch directory removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(label: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("quadloop-cli-{label}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        Self(dir)
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn supervisor(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("supervisor runs")
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn default_sim_completes_and_writes_every_file() {
+    let scratch = Scratch::new("default");
+    let out = scratch.path("run");
+    let o = supervisor(&["sim", "--out", out.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["preset"], "paper");
+    assert_eq!(s["rate_hz"], 1000.0);
+    assert_eq!(s["cycles"], 10_000);
+    // Millimetre tracking on the paper's move, which the figures show.
+    for axis in 0..3 {
+        let rms = s["tracking"]["rms_m"][axis].as_f64().expect("number");
+        assert!(rms < 1e-3, "axis {axis} rms {rms} m");
+    }
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).expect("csv");
+    let header = csv.lines().next().expect("header");
+    assert!(header.starts_with(
+        "t,x,y,z,vx,vy,vz,theta,phi,psi,theta_dot,phi_dot,psi_dot,x_ref,y_ref,z_ref,vx_ref,vy_ref,vz_ref,\
+         x_hat,y_hat,z_hat,vx_hat,vy_hat,vz_hat,tau1,tau2,tau3,tau4"
+    ));
+    assert_eq!(csv.lines().count(), 10_001);
+    for figure in ["position", "attitude", "velocity", "angular_velocity"] {
+        for ext in ["png", "svg"] {
+            let path = out.join(format!("{figure}.{ext}"));
+            let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            assert!(size > 1000, "{} is {size} bytes", path.display());
+        }
+    }
+}
+
+#[test]
+fn printed_gains_are_refused_with_exit_code_2() {
+    let o = supervisor(&["sim", "--preset", "paper-as-printed", "--no-plots"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("c1 c2 c3 > c3^2 + c1^2 c4"), "{err}");
+    assert!(err.contains("preset `paper`"), "{err}");
+}
+
+#[test]
+fn a_forced_unstable_run_diverges_cleanly_and_still_writes_its_files() {
+    let scratch = Scratch::new("forced");
+    let shown = supervisor(&["config", "show", "nominal"]);
+    assert_eq!(shown.status.code(), Some(0));
+    let toml = String::from_utf8(shown.stdout).expect("utf8").replace(
+        "discretization = \"discrete\"",
+        "discretization = \"euler\"",
+    );
+    let file = scratch.path("euler.toml");
+    std::fs::write(&file, toml).expect("write");
+    let out = scratch.path("run");
+    let args = [
+        "sim",
+        "--config",
+        file.to_str().expect("utf8"),
+        "--rate",
+        "250",
+    ];
+    let refused = supervisor(&args);
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("spectral radius"));
+
+    let mut forced = args.to_vec();
+    forced.extend(["--allow-unstable", "--out", out.to_str().expect("utf8")]);
+    let o = supervisor(&forced);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["status"], "diverged");
+    assert_eq!(s["forced"], true);
+    assert!(s["reason"].as_str().is_some_and(|r| !r.is_empty()));
+    let t = s["t_s"].as_f64().expect("t_s");
+    assert!(
+        t > 0.0 && t < 1.0,
+        "Euler at 250 Hz diverges within a second, here at {t} s"
+    );
+    assert!(out.join("trajectory.csv").exists() && out.join("position.png").exists());
+}
+
+#[test]
+fn the_same_seed_gives_an_identical_csv() {
+    let scratch = Scratch::new("seed");
+    let run = |name: &str, seed: &str| {
+        let out = scratch.path(name);
+        let o = supervisor(&[
+            "sim",
+            "--preset",
+            "noisy",
+            "--duration",
+            "2",
+            "--seed",
+            seed,
+            "--no-plots",
+            "--out",
+            out.to_str().expect("utf8"),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        std::fs::read(out.join("trajectory.csv")).expect("csv")
+    };
+    let a = run("a", "7");
+    let b = run("b", "7");
+    let c = run("c", "8");
+    assert!(a == b, "same seed, different CSV");
+    assert!(a != c, "different seeds, same CSV");
+}
+
+#[test]
+fn a_shown_preset_is_accepted_back_and_runs_identically() {
+    let scratch = Scratch::new("roundtrip");
+    let shown = supervisor(&["config", "show", "paper"]);
+    let file = scratch.path("paper.toml");
+    std::fs::write(&file, &shown.stdout).expect("write");
+    let from_file = scratch.path("file");
+    let from_preset = scratch.path("preset");
+    for (out, source) in [
+        (&from_file, ["--config", file.to_str().expect("utf8")]),
+        (&from_preset, ["--preset", "paper"]),
+    ] {
+        let mut args = vec![
+            "sim",
+            "--duration",
+            "1",
+            "--no-plots",
+            "--out",
+            out.to_str().expect("utf8"),
+        ];
+        args.extend(source);
+        let o = supervisor(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let a = std::fs::read(from_file.join("trajectory.csv")).expect("csv");
+    let b = std::fs::read(from_preset.join("trajectory.csv")).expect("csv");
+    assert!(a == b);
+}
+
+#[test]
+fn bad_configuration_files_name_the_field() {
+    let scratch = Scratch::new("bad");
+    let shown = String::from_utf8(supervisor(&["config", "show", "paper"]).stdout).expect("utf8");
+    let file = scratch.path("bad.toml");
+    std::fs::write(
+        &file,
+        shown.replace("[observer]\n", "[observer]\nepsilon = 1.0\n"),
+    )
+    .expect("write");
+    let o = supervisor(&["config", "check", "--config", file.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("epsilon"), "{}", stderr(&o));
+    let o = supervisor(&["sim", "--rate=-5", "--no-plots"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("`loop.rate_hz` = -5.0"),
+        "{}",
+        stderr(&o)
+    );
+}
