@@ -7,6 +7,8 @@
 //! every validation reports with. It holds no process logic and no I/O.
 
 pub mod chain;
+pub mod clock;
+pub mod config_file;
 pub mod field;
 pub mod integrate;
 pub mod params;

@@ -167,6 +167,45 @@ impl Plant {
         self.time_s += dt;
     }
 
+    /// Advances the vehicle by `dt` seconds under `command`, starting `offset_s` into the
+    /// command's thrust profile, with sub-steps no longer than `max_substep_s`. The
+    /// real-time plant uses this to integrate exactly the time that passed, switching
+    /// commands at the moment they arrive.
+    pub fn advance(&mut self, command: &ActuatorCommand, offset_s: f64, dt: f64, max_substep_s: f64) {
+        if !(dt > 0.0) {
+            return;
+        }
+        // The small tolerance keeps a whole number of sub-steps from rounding up.
+        let n = ((dt / max_substep_s) * (1.0 - 1e-12)).ceil().max(1.0) as u32;
+        let h = dt / f64::from(n);
+        let params = self.params;
+        let yaw_hold = self.yaw_hold;
+        let profile = self.follow_thrust_profile;
+        self.last_tau4 = yaw_hold.torque(&self.state);
+        for i in 0..n {
+            let t0 = offset_s + f64::from(i) * h;
+            self.state = rk4_step(&self.state, t0, h, |tau, x| {
+                let tau1 = if profile {
+                    command.thrust_at(tau)
+                } else {
+                    command.tau1
+                };
+                model::derivative(x, &[tau1, command.tau2, command.tau3, yaw_hold.torque(x)], &params)
+            });
+        }
+        self.time_s += dt;
+    }
+
+    /// The yaw hold's torque at the current state, N m.
+    pub fn yaw_hold_torque(&self) -> f64 {
+        self.yaw_hold.torque(&self.state)
+    }
+
+    /// RK4 sub-steps per control period.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
     /// The true state (for evaluation only).
     pub fn truth(&self) -> RigidBodyState {
         RigidBodyState::from_array(&self.state)

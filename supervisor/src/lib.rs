@@ -5,6 +5,7 @@
 
 pub mod config;
 pub mod exit;
+pub mod multiprocess;
 pub mod output;
 pub mod plots;
 pub mod record;

@@ -9,7 +9,9 @@ use supervisor::exit;
 use supervisor::output;
 use supervisor::sim::{self, RunEnd};
 use supervisor::summary::Summary;
+use supervisor::multiprocess::{self, RunOptions};
 use supervisor::validate::{self, Scenario};
+use bus::node::Mode;
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +27,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run plant, estimator and controller as three processes over iceoryx2 shared
+    /// memory (the main job), and write the run's files.
+    #[command(after_help = exit::HELP)]
+    Run(RunArgs),
     /// Run plant, estimator and controller in this one process and write the run's
     /// summary.json, trajectory.csv and figures.
     #[command(after_help = exit::HELP)]
@@ -65,6 +71,36 @@ struct SimArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Skip the figures (faster for sweeps).
+    #[arg(long)]
+    no_plots: bool,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// realtime: the plant ticks on an absolute clock; lockstep: it waits for each
+    /// command, nothing sleeps, the run is deterministic.
+    #[arg(long, value_enum, default_value = "realtime")]
+    mode: Mode,
+    /// Cores for plant,estimator,controller,supervisor, e.g. 1,1,1,0 (the default on
+    /// two or more cores: the loop on one core, the supervisor on the other).
+    #[arg(long, value_delimiter = ',')]
+    cores: Option<Vec<usize>>,
+    /// Do not ask for SCHED_FIFO and mlockall.
+    #[arg(long)]
+    no_rt: bool,
+    /// Where the plant, estimator and controller binaries are (default: next to this one).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+    /// A role started by someone else (a bridge to hardware or another simulator);
+    /// repeatable. The supervisor prints the flags it must be started with.
+    #[arg(long, value_parser = ["plant", "estimator", "controller"])]
+    external: Vec<String>,
+    /// Output directory (default: a new folder under runs/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Skip the figures.
     #[arg(long)]
     no_plots: bool,
 }
@@ -134,10 +170,90 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     };
     output::write_run(&dir, &summary, &result.rows, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
-    Ok(match result.end {
+    Ok(exit_code(&result.end))
+}
+
+fn exit_code(end: &RunEnd) -> u8 {
+    match end {
         RunEnd::Completed => exit::COMPLETED,
         RunEnd::Diverged { .. } => exit::DIVERGED,
-    })
+        RunEnd::Failed { .. } => exit::INTERNAL_ERROR,
+    }
+}
+
+/// The fastest rate the real-time loop is run at: a period of at least 100 us, several
+/// times the 15-30 us a measurement -> estimate -> command round trip takes here.
+const MAX_REALTIME_RATE_HZ: f64 = 10_000.0;
+
+fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
+    let scenario = load_scenario(&args.scenario)?;
+    if args.mode == Mode::Realtime && scenario.rate_hz > MAX_REALTIME_RATE_HZ {
+        return Err(Failure::config(format!(
+            "`loop.rate_hz` = {}: realtime mode needs a period of at least 100 us (the loop's round trip is \
+             15-30 us on this machine), so at most {MAX_REALTIME_RATE_HZ} Hz; lockstep runs any rate",
+            scenario.rate_hz
+        )));
+    }
+    for forced in &scenario.forced {
+        eprintln!("warning: --allow-unstable overrides: {forced}");
+    }
+    let mut options = RunOptions::defaults(args.mode);
+    if let Some(cores) = &args.cores {
+        if cores.len() != 4 {
+            return Err(Failure::config(format!(
+                "`--cores` = {cores:?}: give four cores, for plant,estimator,controller,supervisor"
+            )));
+        }
+        options.cores = [Some(cores[0]), Some(cores[1]), Some(cores[2]), Some(cores[3])];
+    }
+    if args.no_rt {
+        options.rt_priority = None;
+    }
+    if let Some(dir) = &args.bin_dir {
+        options.bin_dir = dir.clone();
+    }
+    options.external = args.external.clone();
+    let dir = match &args.out {
+        Some(dir) => dir.clone(),
+        None => output::new_run_dir(std::path::Path::new("runs"), &scenario.config.name)
+            .map_err(Failure::internal)?,
+    };
+    let result = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
+    let summary = Summary::of_run(&scenario, &result);
+    output::write_run(&dir, &summary, &result.rows, !args.no_plots).map_err(Failure::internal)?;
+    print_summary(&summary, &dir);
+    print_loop(&result.report);
+    Ok(exit_code(&result.end))
+}
+
+fn print_loop(r: &multiprocess::LoopReport) {
+    if let Some(latency) = r
+        .processes
+        .get("plant")
+        .and_then(|p| p.get("loop_latency"))
+        .and_then(|l| serde_json::from_value::<bus::node::Percentiles>(l.clone()).ok())
+    {
+        println!(
+            "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  max {:.1} us  ({} cycles)",
+            latency.p50_us, latency.p99_us, latency.max_us, latency.count
+        );
+    }
+    for (role, report) in &r.processes {
+        if let Some(policy) = report.pointer("/scheduling/policy").and_then(|v| v.as_str()) {
+            let cores = report.pointer("/scheduling/cores_allowed").map(|v| v.to_string()).unwrap_or_default();
+            println!("  {role}: {policy} on cores {cores}");
+        }
+        if let Some(fallbacks) = report.pointer("/scheduling/fallbacks").and_then(|v| v.as_array()) {
+            for f in fallbacks {
+                println!("  {role}: fell back: {}", f.as_str().unwrap_or_default());
+            }
+        }
+    }
+    let lost: u64 = r.observed.values().map(|i| i.missing + i.rejected).sum();
+    println!(
+        "  run {}: connected in {:.3} s, frames the supervisor missed or rejected: {lost}, iceoryx2 files left: {}",
+        r.run_id, r.connect_time_s, r.resources_left
+    );
 }
 
 fn print_summary(s: &Summary, dir: &std::path::Path) {
@@ -151,8 +267,10 @@ fn print_summary(s: &Summary, dir: &std::path::Path) {
         s.performance.wall_time_s,
         s.performance.cycles_per_second
     );
-    if let (Some(reason), Some(t)) = (&s.reason, s.t_s) {
-        println!("  diverged at t = {t:.4} s: {reason}");
+    match (&s.reason, s.t_s) {
+        (Some(reason), Some(t)) => println!("  diverged at t = {t:.4} s: {reason}"),
+        (Some(reason), None) => println!("  {reason}"),
+        _ => {}
     }
     let mm = |v: [f64; 3]| {
         format!(
@@ -180,6 +298,7 @@ fn print_summary(s: &Summary, dir: &std::path::Path) {
 fn run(cli: Cli) -> Result<u8, Failure> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
+        Command::Run(args) => run_processes(&args),
         Command::Config(ConfigCommand::Show { preset }) => {
             let c = config::load_preset(&preset).map_err(Failure::config)?;
             print!("{}", config::to_toml(&c));

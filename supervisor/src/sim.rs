@@ -9,11 +9,13 @@
 
 use std::time::Instant;
 
+use controller::flatness::FeasibleSet;
 use controller::{ControlError, FlatnessController};
 use estimator::{HighGainObserver, ObserverError};
 use plant::Plant;
 use quadloop_core::field::FieldErrors;
-use quadloop_core::{FlatReference, FlatState, RigidBodyState, VehicleParams};
+use quadloop_core::clock::ns_to_s;
+use quadloop_core::{ActuatorCommand, FlatReference, FlatState, RigidBodyState, VehicleParams};
 
 use crate::record::TrajectoryRow;
 use crate::summary::RunStatistics;
@@ -49,7 +51,7 @@ pub struct InProcessLoop<'a> {
     plant: Plant,
     observer: HighGainObserver,
     controller: FlatnessController,
-    true_params: VehicleParams,
+    context: RecordContext<'a>,
     v_prev: [f64; 3],
 }
 
@@ -59,41 +61,86 @@ impl<'a> InProcessLoop<'a> {
         let start = scenario.trajectory.sample(0.0).derivative(0);
         let plant = Plant::new(&c.plant, &c.vehicle, RigidBodyState::at_rest(start))?;
         Ok(Self {
-            true_params: *plant.params(),
+            context: RecordContext::new(scenario, plant.params()),
             plant,
             observer: HighGainObserver::new(&c.observer, scenario.period_s)?,
-            controller: FlatnessController::new(
-                &c.controller,
-                &c.vehicle,
-                scenario.initial_thrust_n,
-            )?,
+            controller: FlatnessController::new(&c.controller, &c.vehicle, scenario.initial_thrust_n)?,
             scenario,
             v_prev: [0.0; 3],
         })
     }
 
-    /// Runs cycle `k` (sample time `k / rate`).
+    /// Runs cycle `k`: sample time `k` periods, in whole nanoseconds as the processes
+    /// count it.
     pub fn cycle(&mut self, k: u64) -> Result<CycleRecord, Divergence> {
         let period = self.scenario.period_s;
-        let t = k as f64 * period;
+        let t_ns = k * self.scenario.period_ns;
         let interval = if k == 0 { 0.0 } else { period };
         let truth = self.plant.truth();
+        let tau4 = self.plant.yaw_hold_torque();
         let y = self.plant.measure();
         let estimate = self.observer.step(y, interval, self.v_prev)?;
-        let reference = self.scenario.trajectory.sample(t);
+        let reference = self.scenario.trajectory.sample(ns_to_s(t_ns));
         let out = self.controller.step(&reference, &estimate, interval)?;
-        let truth_chain = plant::model::flat_truth(
-            &truth.to_array(),
-            out.command.tau1,
-            out.command.tau1_dot,
-            &self.true_params,
-        );
         self.plant.step(&out.command, period);
         self.v_prev = out.snap_command;
+        ObservedCycle {
+            t_ns,
+            truth,
+            tau4,
+            estimate,
+            command: out.command,
+            attitude_hat: [out.attitude.theta, out.attitude.phi, out.attitude.theta_dot, out.attitude.phi_dot],
+            saturated: out.saturated.any(),
+        }
+        .record(&self.context)
+    }
+}
 
-        let gravity = self.scenario.config.vehicle.gravity_mps2;
-        let reference_attitude =
-            reference_attitude(&reference, gravity, self.controller.feasible_set());
+/// What an observer of the loop sees of one cycle: the truth at the sample, the
+/// estimate and the command answering it. The in-process loop fills it directly, the
+/// supervisor from the frames; both turn it into a record the same way.
+#[derive(Debug, Clone, Copy)]
+pub struct ObservedCycle {
+    pub t_ns: u64,
+    pub truth: RigidBodyState,
+    /// The yaw hold's torque at the sample, N m.
+    pub tau4: f64,
+    pub estimate: FlatState,
+    pub command: ActuatorCommand,
+    /// `[theta, phi, theta_dot, phi_dot]` the controller read from the estimate.
+    pub attitude_hat: [f64; 4],
+    pub saturated: bool,
+}
+
+/// What turning an observed cycle into a record needs from the scenario.
+pub struct RecordContext<'a> {
+    scenario: &'a Scenario,
+    true_params: VehicleParams,
+    feasible: FeasibleSet,
+}
+
+impl<'a> RecordContext<'a> {
+    pub fn new(scenario: &'a Scenario, true_params: &VehicleParams) -> Self {
+        let c = &scenario.config;
+        Self {
+            scenario,
+            true_params: *true_params,
+            feasible: c.controller.limits.feasible_set(c.vehicle.gravity_mps2),
+        }
+    }
+}
+
+impl ObservedCycle {
+    /// The record of this cycle, or why the run diverged at it.
+    pub fn record(&self, ctx: &RecordContext<'_>) -> Result<CycleRecord, Divergence> {
+        let t = ns_to_s(self.t_ns);
+        let truth = &self.truth;
+        let reference = ctx.scenario.trajectory.sample(t);
+        let truth_chain =
+            plant::model::flat_truth(&truth.to_array(), self.command.tau1, self.command.tau1_dot, &ctx.true_params);
+        let gravity = ctx.scenario.config.vehicle.gravity_mps2;
+        let (attitude_ref, attitude_rate_ref) = reference_attitude(&reference, gravity, &ctx.feasible);
         let row = TrajectoryRow {
             t,
             position: truth.position,
@@ -102,18 +149,13 @@ impl<'a> InProcessLoop<'a> {
             attitude_rate: truth.attitude_rate,
             position_ref: reference.derivative(0),
             velocity_ref: reference.derivative(1),
-            attitude_ref: [reference_attitude.0[0], reference_attitude.0[1]],
-            attitude_rate_ref: [reference_attitude.1[0], reference_attitude.1[1]],
-            position_hat: estimate.derivative(0),
-            velocity_hat: estimate.derivative(1),
-            attitude_hat: [out.attitude.theta, out.attitude.phi],
-            attitude_rate_hat: [out.attitude.theta_dot, out.attitude.phi_dot],
-            inputs: [
-                out.command.tau1,
-                out.command.tau2,
-                out.command.tau3,
-                self.plant.last_tau4(),
-            ],
+            attitude_ref,
+            attitude_rate_ref,
+            position_hat: self.estimate.derivative(0),
+            velocity_hat: self.estimate.derivative(1),
+            attitude_hat: [self.attitude_hat[0], self.attitude_hat[1]],
+            attitude_rate_hat: [self.attitude_hat[2], self.attitude_hat[3]],
+            inputs: [self.command.tau1, self.command.tau2, self.command.tau3, self.tau4],
         };
         if !truth.is_finite() {
             return Err(Divergence::NonFiniteState);
@@ -122,32 +164,24 @@ impl<'a> InProcessLoop<'a> {
             .map(|i| (truth.position[i] - reference.axes[i][0]).powi(2))
             .sum::<f64>()
             .sqrt();
-        let limit_m = self.scenario.config.evaluation.divergence_m;
+        let limit_m = ctx.scenario.config.evaluation.divergence_m;
         if !(error_m <= limit_m) {
             return Err(Divergence::TrackingError { error_m, limit_m });
         }
         Ok(CycleRecord {
             row,
             truth_chain,
-            estimate,
-            saturated: out.saturated.any(),
+            estimate: self.estimate,
+            saturated: self.saturated,
         })
     }
 }
 
 /// Pitch and roll with their rates from the reference's acceleration and jerk; NaN
 /// where the reference leaves the feasible set (only a forced run gets there).
-fn reference_attitude(
-    reference: &FlatReference,
-    gravity: f64,
-    feasible: &controller::flatness::FeasibleSet,
-) -> ([f64; 2], [f64; 2]) {
-    match controller::flatness::attitude_from_flat(
-        reference.derivative(2),
-        reference.derivative(3),
-        gravity,
-        feasible,
-    ) {
+fn reference_attitude(reference: &FlatReference, gravity: f64, feasible: &FeasibleSet) -> ([f64; 2], [f64; 2]) {
+    match controller::flatness::attitude_from_flat(reference.derivative(2), reference.derivative(3), gravity, feasible)
+    {
         Ok(a) => ([a.theta, a.phi], [a.theta_dot, a.phi_dot]),
         Err(_) => ([f64::NAN; 2], [f64::NAN; 2]),
     }
@@ -158,6 +192,8 @@ fn reference_attitude(
 pub enum RunEnd {
     Completed,
     Diverged { reason: String, t_s: f64 },
+    /// The loop broke (a process died, frames stopped): multi-process runs only.
+    Failed { reason: String },
 }
 
 /// A finished in-process run.
@@ -186,7 +222,7 @@ pub fn simulate(scenario: &Scenario) -> Result<SimResult, FieldErrors> {
             Err(divergence) => {
                 end = RunEnd::Diverged {
                     reason: divergence.to_string(),
-                    t_s: k as f64 * scenario.period_s,
+                    t_s: ns_to_s(k * scenario.period_ns),
                 };
                 break;
             }

@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::sim::{CycleRecord, RunEnd, SimResult};
+use crate::multiprocess::MultiProcessResult;
 use crate::validate::Scenario;
 
 /// Running statistics of a run, updated once per cycle without allocating.
@@ -64,7 +65,7 @@ impl RunStatistics {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
-    /// "completed" or "diverged".
+    /// "completed", "diverged" or "failed".
     pub status: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -72,7 +73,7 @@ pub struct Summary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub t_s: Option<f64>,
     pub preset: String,
-    /// "in-process" for `supervisor sim`.
+    /// "in-process" for `supervisor sim`, "lockstep" or "realtime" for `supervisor run`.
     pub mode: &'static str,
     pub rate_hz: f64,
     pub duration_s: f64,
@@ -91,6 +92,9 @@ pub struct Summary {
     pub inputs: Inputs,
     pub saturation: Saturation,
     pub performance: Performance,
+    /// The multi-process loop: processes, frames, scheduling (`supervisor run` only).
+    #[serde(rename = "loop", skip_serializing_if = "Option::is_none")]
+    pub loop_report: Option<serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -145,18 +149,38 @@ pub struct Performance {
 
 impl Summary {
     pub fn of_sim(scenario: &Scenario, result: &SimResult) -> Self {
-        let s = &result.statistics;
+        Self::new(scenario, &result.end, &result.statistics, result.wall_time_s, "in-process", None)
+    }
+
+    pub fn of_run(scenario: &Scenario, result: &MultiProcessResult) -> Self {
+        let mode = match result.report.mode {
+            bus::node::Mode::Lockstep => "lockstep",
+            bus::node::Mode::Realtime => "realtime",
+        };
+        let report = serde_json::to_value(&result.report).ok();
+        Self::new(scenario, &result.end, &result.statistics, result.wall_time_s, mode, report)
+    }
+
+    fn new(
+        scenario: &Scenario,
+        end: &RunEnd,
+        s: &RunStatistics,
+        wall_time_s: f64,
+        mode: &'static str,
+        loop_report: Option<serde_json::Value>,
+    ) -> Self {
         let c = &scenario.config;
-        let (status, reason, t_s) = match &result.end {
+        let (status, reason, t_s) = match end {
             RunEnd::Completed => ("completed", None, None),
             RunEnd::Diverged { reason, t_s } => ("diverged", Some(reason.clone()), Some(*t_s)),
+            RunEnd::Failed { reason } => ("failed", Some(reason.clone()), None),
         };
         Self {
             status,
             reason,
             t_s,
             preset: c.name.clone(),
-            mode: "in-process",
+            mode,
             rate_hz: scenario.rate_hz,
             duration_s: scenario.duration_s,
             cycles: s.cycles,
@@ -190,9 +214,10 @@ impl Summary {
                 cycles: s.saturated_cycles,
             },
             performance: Performance {
-                wall_time_s: result.wall_time_s,
-                cycles_per_second: s.cycles as f64 / result.wall_time_s.max(1e-12),
+                wall_time_s,
+                cycles_per_second: s.cycles as f64 / wall_time_s.max(1e-12),
             },
+            loop_report,
         }
     }
 }

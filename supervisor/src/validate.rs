@@ -24,6 +24,9 @@ pub struct Scenario {
     pub config: ScenarioConfig,
     pub trajectory: Trajectory,
     pub rate_hz: f64,
+    /// The control period in whole nanoseconds (every process counts time in ns).
+    pub period_ns: u64,
+    /// `period_ns` in seconds.
     pub period_s: f64,
     pub duration_s: f64,
     pub cycles: u64,
@@ -88,12 +91,13 @@ pub fn validate(
     };
 
     let rate_hz = config.run.rate_hz;
-    let period_s = 1.0 / rate_hz;
+    let period_ns = quadloop_core::clock::period_ns(rate_hz);
+    let period_s = quadloop_core::clock::ns_to_s(period_ns);
     let duration_s = config
         .run
         .duration_s
         .unwrap_or_else(|| trajectory.duration_s());
-    let cycles = (duration_s * rate_hz).round();
+    let cycles = quadloop_core::clock::cycles(duration_s, rate_hz);
     if !(cycles >= 1.0 && cycles <= MAX_CYCLES as f64) {
         fields.push(FieldError::new(
             "loop.duration_s",
@@ -121,6 +125,7 @@ pub fn validate(
         forced: stability.iter().map(|e| e.to_string()).collect(),
         trajectory,
         rate_hz,
+        period_ns,
         period_s,
         duration_s,
         cycles: cycles as u64,

@@ -1,0 +1,512 @@
+//! The one place that touches iceoryx2.
+//!
+//! - Every run has its own iceoryx2 configuration: the prefix `ql_<run-id>_` for its
+//!   shared-memory files and the root `/tmp/quadloop-iox2/<run-id>/` for the rest, so two
+//!   runs on one machine never see each other and one run's resources can be removed
+//!   whole ([`remove_run_resources`]).
+//! - Service names live under `quadloop/<run-id>/`; each data service is a
+//!   publish-subscribe service paired with an event service of the same name, so a
+//!   consumer sleeps until its input arrives.
+//! - The supervisor creates every service ([`Bus::create_services`]) before any process
+//!   starts, with the event deadline and the notifier-created, -dropped and -dead events
+//!   set at creation; the processes only open what exists.
+
+pub mod node;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use frames::{CommandFrame, ControlFrame, EstimateFrame, Frame, FrameCounters, MeasurementFrame, TruthFrame};
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+/// Event ids on every event service.
+pub const EVENT_DATA: usize = 1;
+pub const EVENT_NOTIFIER_CREATED: usize = 2;
+pub const EVENT_NOTIFIER_DROPPED: usize = 3;
+pub const EVENT_NOTIFIER_DEAD: usize = 4;
+
+/// Where the per-run iceoryx2 roots live.
+pub const RUNS_ROOT: &str = "/tmp/quadloop-iox2";
+
+/// The largest buffer a subscriber may ask for: the supervisor, which watches every
+/// frame passively, needs room to fall behind for a while without losing any.
+pub const MAX_SUBSCRIBER_BUFFER: usize = 8192;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("run id `{0}` must be 1-40 characters of [A-Za-z0-9_-]")]
+    BadRunId(String),
+    #[error("iceoryx2: {what}: {detail}")]
+    Iceoryx { what: String, detail: String },
+    #[error("cannot remove run resources at {path}: {source}")]
+    Cleanup { path: String, source: std::io::Error },
+}
+
+fn iox<E: core::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
+    let what = what.into();
+    move |e| BusError::Iceoryx {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// CLOCK_MONOTONIC, ns.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// A checked run id.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunId(String);
+
+impl RunId {
+    pub fn new(id: &str) -> Result<Self, BusError> {
+        let ok = !id.is_empty()
+            && id.len() <= 40
+            && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if ok {
+            Ok(Self(id.to_owned()))
+        } else {
+            Err(BusError::BadRunId(id.to_owned()))
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The prefix of this run's files in /dev/shm and in its root.
+    pub fn prefix(&self) -> String {
+        format!("ql_{}_", self.0)
+    }
+
+    /// This run's iceoryx2 root directory.
+    pub fn root_dir(&self) -> PathBuf {
+        PathBuf::from(RUNS_ROOT).join(&self.0)
+    }
+
+    /// The iceoryx2 configuration every process of this run must build identically.
+    pub fn iceoryx_config(&self) -> Result<Config, BusError> {
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(self.prefix().as_bytes()).map_err(iox("prefix"))?;
+        let root = format!("{}/", self.root_dir().display());
+        config
+            .global
+            .set_root_path(&iceoryx2::prelude::Path::new(root.as_bytes()).map_err(iox("root path"))?);
+        Ok(config)
+    }
+}
+
+/// The services of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    Measurement,
+    Estimate,
+    Command,
+    Truth,
+    Control,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 5] = [Topic::Measurement, Topic::Estimate, Topic::Command, Topic::Truth, Topic::Control];
+
+    pub fn short_name(self) -> &'static str {
+        match self {
+            Topic::Measurement => "measurement",
+            Topic::Estimate => "estimate",
+            Topic::Command => "command",
+            Topic::Truth => "truth",
+            Topic::Control => "control",
+        }
+    }
+
+    pub fn service_name(self, run: &RunId) -> Result<ServiceName, BusError> {
+        let name = format!("quadloop/{}/{}", run.as_str(), self.short_name());
+        ServiceName::new(&name).map_err(iox(format!("service name {name}")))
+    }
+}
+
+/// Removes everything iceoryx2 left for `run`: its root directory and its
+/// shared-memory files. Call only when no process of the run is alive.
+pub fn remove_run_resources(run: &RunId) -> Result<usize, BusError> {
+    let mut removed = 0;
+    let root = run.root_dir();
+    if root.exists() {
+        std::fs::remove_dir_all(&root).map_err(|source| BusError::Cleanup {
+            path: root.display().to_string(),
+            source,
+        })?;
+        removed += 1;
+    }
+    let prefix = run.prefix();
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                std::fs::remove_file(entry.path()).map_err(|source| BusError::Cleanup {
+                    path: entry.path().display().to_string(),
+                    source,
+                })?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}
+
+/// Files of `run` still present (for tests: zero after a clean run).
+pub fn run_resources(run: &RunId) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    if run.root_dir().exists() {
+        found.push(run.root_dir());
+    }
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        let prefix = run.prefix();
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                found.push(entry.path());
+            }
+        }
+    }
+    found
+}
+
+/// The file a supervisor writes into its run's root with its pid, so that a later
+/// supervisor can tell a stale run (owner dead) from a live one.
+pub const OWNER_FILE: &str = "owner.pid";
+
+/// Runs under [`RUNS_ROOT`] whose owner process is gone.
+pub fn stale_runs() -> Vec<RunId> {
+    let Ok(entries) = std::fs::read_dir(RUNS_ROOT) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|entry| {
+            let id = RunId::new(&entry.file_name().to_string_lossy()).ok()?;
+            let owner = std::fs::read_to_string(entry.path().join(OWNER_FILE))
+                .ok()
+                .and_then(|s| s.trim().parse::<i32>().ok());
+            let alive = owner.is_some_and(|pid| {
+                // SAFETY: kill with signal 0 only checks whether the process exists.
+                unsafe { libc::kill(pid, 0) == 0 }
+            });
+            (!alive).then_some(id)
+        })
+        .collect()
+}
+
+/// How many ports of each kind a topic has connected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Connections {
+    pub publishers: usize,
+    pub subscribers: usize,
+    pub notifiers: usize,
+    pub listeners: usize,
+}
+
+type PubSubFactory<F> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, F, ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// The supervisor's handles on every service of the run: they keep the services
+/// alive for the whole run and show who is connected.
+pub struct ServiceSet {
+    measurement: (PubSubFactory<MeasurementFrame>, EventFactory),
+    estimate: (PubSubFactory<EstimateFrame>, EventFactory),
+    command: (PubSubFactory<CommandFrame>, EventFactory),
+    truth: (PubSubFactory<TruthFrame>, EventFactory),
+    control: (PubSubFactory<ControlFrame>, EventFactory),
+}
+
+impl ServiceSet {
+    pub fn connections(&self, topic: Topic) -> Connections {
+        fn of<F: Frame>(f: &(PubSubFactory<F>, EventFactory)) -> Connections {
+            Connections {
+                publishers: f.0.dynamic_config().number_of_publishers(),
+                subscribers: f.0.dynamic_config().number_of_subscribers(),
+                notifiers: f.1.dynamic_config().number_of_notifiers(),
+                listeners: f.1.dynamic_config().number_of_listeners(),
+            }
+        }
+        match topic {
+            Topic::Measurement => of(&self.measurement),
+            Topic::Estimate => of(&self.estimate),
+            Topic::Command => of(&self.command),
+            Topic::Truth => of(&self.truth),
+            Topic::Control => of(&self.control),
+        }
+    }
+}
+
+/// A process's node on the run's bus.
+pub struct Bus {
+    node: Node<ipc::Service>,
+    run: RunId,
+}
+
+impl Bus {
+    /// Joins the run's bus as node `name`.
+    pub fn join(run: &RunId, name: &str) -> Result<Self, BusError> {
+        set_log_level_from_env_or(LogLevel::Error);
+        let config = run.iceoryx_config()?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(name).map_err(iox("node name"))?)
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(iox(format!("create node {name}")))?;
+        Ok(Self { node, run: run.clone() })
+    }
+
+    pub fn run(&self) -> &RunId {
+        &self.run
+    }
+
+    fn create_pair<F: Frame>(
+        &self,
+        topic: Topic,
+        history: usize,
+        deadline: Duration,
+    ) -> Result<(PubSubFactory<F>, EventFactory), BusError> {
+        let name = topic.service_name(&self.run)?;
+        let what = format!("create service {}", topic.short_name());
+        let pubsub = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<F>()
+            // One spare publisher slot: a replacement process (a bridge) can open the
+            // service before the dead one it replaces has been cleaned up.
+            .max_publishers(2)
+            .max_subscribers(6)
+            .max_nodes(8)
+            .history_size(history)
+            .subscriber_max_buffer_size(MAX_SUBSCRIBER_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(iox(what.clone()))?;
+        let event = self
+            .node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(4)
+            .max_listeners(6)
+            .max_nodes(8)
+            .event_id_max_value(8)
+            .deadline(deadline)
+            .notifier_created_event(EventId::new(EVENT_NOTIFIER_CREATED))
+            .notifier_dropped_event(EventId::new(EVENT_NOTIFIER_DROPPED))
+            .notifier_dead_event(EventId::new(EVENT_NOTIFIER_DEAD))
+            .create()
+            .map_err(iox(what))?;
+        Ok((pubsub, event))
+    }
+
+    /// Creates every service of the run (the supervisor does this, once, before any
+    /// process starts). `deadline`: the longest silence an event service expects.
+    pub fn create_services(&self, deadline: Duration) -> Result<ServiceSet, BusError> {
+        Ok(ServiceSet {
+            measurement: self.create_pair(Topic::Measurement, 0, deadline)?,
+            estimate: self.create_pair(Topic::Estimate, 0, deadline)?,
+            command: self.create_pair(Topic::Command, 0, deadline)?,
+            truth: self.create_pair(Topic::Truth, 0, deadline)?,
+            // The last run command stays readable for a process that connects late.
+            control: self.create_pair(Topic::Control, 1, Duration::from_secs(3600))?,
+        })
+    }
+
+    /// Opens `topic` for publishing frames of type `F`.
+    pub fn output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
+        let name = topic.service_name(&self.run)?;
+        let what = format!("open {} for publishing", topic.short_name());
+        let publisher = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<F>()
+            .open()
+            .map_err(iox(what.clone()))?
+            .publisher_builder()
+            .create()
+            .map_err(iox(what.clone()))?;
+        let notifier = self
+            .node
+            .service_builder(&name)
+            .event()
+            .open()
+            .map_err(iox(what.clone()))?
+            .notifier_builder()
+            .default_event_id(EventId::new(EVENT_DATA))
+            .create()
+            .map_err(iox(what))?;
+        Ok(Output { publisher, notifier })
+    }
+
+    /// Opens `topic` for receiving frames of type `F`, buffering up to `buffer` frames.
+    pub fn input<F: Frame>(&self, topic: Topic, buffer: usize) -> Result<Input<F>, BusError> {
+        let name = topic.service_name(&self.run)?;
+        let what = format!("open {} for receiving", topic.short_name());
+        let subscriber = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<F>()
+            .open()
+            .map_err(iox(what.clone()))?
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, MAX_SUBSCRIBER_BUFFER))
+            .create()
+            .map_err(iox(what.clone()))?;
+        let listener = self
+            .node
+            .service_builder(&name)
+            .event()
+            .open()
+            .map_err(iox(what.clone()))?
+            .listener_builder()
+            .create()
+            .map_err(iox(what))?;
+        Ok(Input {
+            subscriber,
+            listener,
+            counters: FrameCounters::default(),
+            upstream_dead: false,
+            upstream_dropped: false,
+        })
+    }
+}
+
+/// Publishes frames of one type and wakes their consumers.
+pub struct Output<F: Frame> {
+    publisher: Publisher<ipc::Service, F, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<F: Frame> Output<F> {
+    /// Stamps `publish_time_ns`, publishes and notifies. Returns the number of
+    /// subscribers the frame reached.
+    pub fn publish(&self, frame: &mut F) -> Result<usize, BusError> {
+        frame.header_mut().publish_time_ns = now_ns();
+        self.publish_as_is(frame)
+    }
+
+    /// Publishes `frame` without touching it (fault injection: corrupt frames).
+    pub fn publish_as_is(&self, frame: &F) -> Result<usize, BusError> {
+        let sample = self.publisher.loan_uninit().map_err(iox("loan"))?;
+        let reached = sample.write_payload(*frame).send().map_err(iox("send"))?;
+        match self.notifier.notify() {
+            // Delivered; only the service's deadline between notifications was exceeded,
+            // which the supervisor's own deadline accounting reports.
+            Ok(_) | Err(NotifierNotifyError::MissedDeadline) => Ok(reached),
+            Err(e) => Err(iox::<NotifierNotifyError>("notify")(e)),
+        }
+    }
+}
+
+/// What woke a consumer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Wake {
+    /// Data notifications arrived.
+    pub data: bool,
+    /// The producer's notifier was dropped (it stopped) or found dead.
+    pub producer_gone: bool,
+}
+
+/// Receives and validates frames of one type.
+pub struct Input<F: Frame> {
+    subscriber: Subscriber<ipc::Service, F, ()>,
+    listener: Listener<ipc::Service>,
+    pub counters: FrameCounters,
+    upstream_dead: bool,
+    upstream_dropped: bool,
+}
+
+impl<F: Frame> Input<F> {
+    fn on_event(&mut self, wake: &mut Wake, id: usize) {
+        match id {
+            EVENT_DATA => wake.data = true,
+            EVENT_NOTIFIER_DEAD => {
+                self.upstream_dead = true;
+                wake.producer_gone = true;
+            }
+            EVENT_NOTIFIER_DROPPED => {
+                self.upstream_dropped = true;
+                wake.producer_gone = true;
+            }
+            _ => {}
+        }
+    }
+
+    /// Sleeps until a notification arrives or `timeout` passes, then drains the
+    /// notifications (frames are then read with [`Input::receive`]).
+    pub fn wait(&mut self, timeout: Duration) -> Result<Wake, BusError> {
+        let mut ids = [0usize; 8];
+        let mut n = 0;
+        self.listener
+            .timed_wait(
+                |e| {
+                    if n < ids.len() {
+                        ids[n] = e.id.as_value();
+                        n += 1;
+                    }
+                },
+                timeout,
+            )
+            .map_err(iox("wait"))?;
+        let mut wake = Wake::default();
+        for &id in &ids[..n] {
+            self.on_event(&mut wake, id);
+        }
+        Ok(wake)
+    }
+
+    /// Drains notifications without sleeping.
+    pub fn poll(&mut self) -> Result<Wake, BusError> {
+        self.wait_inner_try()
+    }
+
+    fn wait_inner_try(&mut self) -> Result<Wake, BusError> {
+        let mut ids = [0usize; 8];
+        let mut n = 0;
+        self.listener
+            .try_wait(|e| {
+                if n < ids.len() {
+                    ids[n] = e.id.as_value();
+                    n += 1;
+                }
+            })
+            .map_err(iox("wait"))?;
+        let mut wake = Wake::default();
+        for &id in &ids[..n] {
+            self.on_event(&mut wake, id);
+        }
+        Ok(wake)
+    }
+
+    /// The next accepted frame, if any; rejected frames are counted and skipped.
+    pub fn receive(&mut self) -> Result<Option<F>, BusError> {
+        loop {
+            let Some(sample) = self.subscriber.receive().map_err(iox("receive"))? else {
+                return Ok(None);
+            };
+            let frame = *sample;
+            drop(sample);
+            if self.counters.check(&frame).is_ok() {
+                return Ok(Some(frame));
+            }
+        }
+    }
+
+    /// Whether the producer was reported dead or gone.
+    pub fn producer_gone(&self) -> bool {
+        self.upstream_dead || self.upstream_dropped
+    }
+
+    pub fn producer_dead(&self) -> bool {
+        self.upstream_dead
+    }
+}

@@ -1,0 +1,248 @@
+//! What every quadloop process does around its loop: pin itself to a core, ask for
+//! real-time scheduling and locked memory (saying plainly when it is refused), sleep
+//! on an absolute clock, and leave a report of what it saw.
+
+use std::path::Path;
+
+use frames::FrameCounters;
+use serde::Serialize;
+
+/// The scheduling a process asked for and what it actually got.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Scheduling {
+    pub core_requested: Option<usize>,
+    /// Cores the process may run on after pinning (from sched_getaffinity).
+    pub cores_allowed: Vec<usize>,
+    pub rt_priority_requested: Option<i32>,
+    /// "SCHED_FIFO 80", "SCHED_OTHER", ...
+    pub policy: String,
+    pub memory_locked: bool,
+    /// Every request that was refused, with the reason.
+    pub fallbacks: Vec<String>,
+}
+
+fn errno_text() -> String {
+    std::io::Error::last_os_error().to_string()
+}
+
+/// Pins the calling process to `core`, asks for SCHED_FIFO at `rt_priority` and
+/// locks its memory. Each refusal is printed as a warning on stderr and recorded.
+pub fn apply_scheduling(role: &str, core: Option<usize>, rt_priority: Option<i32>) -> Scheduling {
+    let mut fallbacks = Vec::new();
+    if let Some(core) = core {
+        // Not filtered by get_core_ids(): that lists only the cores of the current
+        // mask, which a child inherits from whoever started it.
+        if !core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
+            fallbacks.push(format!(
+                "pinning to core {core} refused ({}; this machine has {} cores)",
+                errno_text(),
+                std::thread::available_parallelism().map_or(1, |n| n.get())
+            ));
+        }
+    }
+    if let Some(priority) = rt_priority {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: sched_setscheduler on our own pid (0) with a valid param struct.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+            fallbacks.push(format!(
+                "SCHED_FIFO {priority} refused ({}); running with the default scheduler",
+                errno_text()
+            ));
+        }
+        // Timer slack: wake-ups as close to the asked time as the kernel allows.
+        // SAFETY: prctl(PR_SET_TIMERSLACK, ns) takes plain integers.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0u64, 0u64, 0u64) };
+    }
+    // SAFETY: mlockall takes flags only.
+    let memory_locked = if rt_priority.is_some() {
+        let ok = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
+        if !ok {
+            fallbacks.push(format!("mlockall refused ({})", errno_text()));
+        }
+        ok
+    } else {
+        false
+    };
+    for f in &fallbacks {
+        eprintln!("warning: {role}: {f}");
+    }
+    Scheduling {
+        core_requested: core,
+        cores_allowed: allowed_cores(),
+        rt_priority_requested: rt_priority,
+        policy: current_policy(),
+        memory_locked,
+        fallbacks,
+    }
+}
+
+fn allowed_cores() -> Vec<usize> {
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it for our pid (0).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
+}
+
+fn current_policy() -> String {
+    // SAFETY: plain queries about our own pid.
+    unsafe {
+        let policy = libc::sched_getscheduler(0);
+        let mut param = libc::sched_param { sched_priority: 0 };
+        libc::sched_getparam(0, &mut param);
+        match policy {
+            libc::SCHED_FIFO => format!("SCHED_FIFO {}", param.sched_priority),
+            libc::SCHED_RR => format!("SCHED_RR {}", param.sched_priority),
+            libc::SCHED_OTHER => "SCHED_OTHER".to_owned(),
+            other => format!("policy {other}"),
+        }
+    }
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute, so a late wake-up
+/// does not push every later tick back).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: absolute sleep on CLOCK_MONOTONIC with a valid timespec.
+        let rc = unsafe {
+            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+        };
+        if rc != libc::EINTR {
+            break;
+        }
+    }
+}
+
+/// One input's counts, as reports show them.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct InputReport {
+    pub received: u64,
+    pub accepted: u64,
+    pub rejected: u64,
+    pub rejected_by_reason: std::collections::BTreeMap<String, u64>,
+    pub missing: u64,
+    pub gaps: u64,
+}
+
+impl From<&FrameCounters> for InputReport {
+    fn from(c: &FrameCounters) -> Self {
+        Self {
+            received: c.received,
+            accepted: c.accepted,
+            rejected: c.rejected_total(),
+            rejected_by_reason: c
+                .rejected_by_reason()
+                .map(|(name, n)| (name.to_owned(), n))
+                .collect(),
+            missing: c.missing,
+            gaps: c.gaps,
+        }
+    }
+}
+
+/// Writes a process's report as JSON (the supervisor merges them into summary.json).
+pub fn write_report(path: &Path, report: &impl Serialize) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    std::fs::write(path, text + "\n")
+}
+
+/// How a process paces its loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The plant ticks on an absolute clock; the others run when their input arrives.
+    Realtime,
+    /// The plant steps only once the command answering its measurement arrives.
+    Lockstep,
+}
+
+/// The flags every quadloop process takes (the supervisor passes exactly these; a
+/// process started by hand takes the same).
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// The run's id: its iceoryx2 namespace, prefix and root (`quadloop/<run-id>/...`).
+    #[arg(long)]
+    pub run_id: String,
+    /// The scenario TOML (the supervisor writes the validated one into the run dir).
+    #[arg(long)]
+    pub scenario: std::path::PathBuf,
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub mode: Mode,
+    /// Pin this process to one core.
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Ask for SCHED_FIFO at this priority (and mlockall); falls back with a warning.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Where to write this process's JSON report at exit.
+    #[arg(long)]
+    pub report: Option<std::path::PathBuf>,
+}
+
+/// A latency histogram in nanoseconds (1 ns to 60 s, 3 significant digits), allocated
+/// once: recording never allocates.
+#[derive(Debug, Clone)]
+pub struct LatencyHistogram(hdrhistogram::Histogram<u64>);
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl LatencyHistogram {
+    pub fn new() -> Self {
+        Self(
+            hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
+                .expect("constant histogram bounds are valid"),
+        )
+    }
+
+    pub fn record_ns(&mut self, ns: u64) {
+        self.0.saturating_record(ns.max(1));
+    }
+
+    pub fn inner(&self) -> &hdrhistogram::Histogram<u64> {
+        &self.0
+    }
+
+    /// Count and percentiles in microseconds.
+    pub fn percentiles_us(&self) -> Percentiles {
+        let h = &self.0;
+        let us = |v: u64| v as f64 / 1e3;
+        Percentiles {
+            count: h.len(),
+            min_us: if h.is_empty() { 0.0 } else { us(h.min()) },
+            p50_us: us(h.value_at_quantile(0.5)),
+            p90_us: us(h.value_at_quantile(0.9)),
+            p99_us: us(h.value_at_quantile(0.99)),
+            p999_us: us(h.value_at_quantile(0.999)),
+            p9999_us: us(h.value_at_quantile(0.9999)),
+            max_us: us(h.max()),
+        }
+    }
+}
+
+/// A histogram's summary.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, serde::Deserialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub min_us: f64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub p9999_us: f64,
+    pub max_us: f64,
+}

@@ -1,0 +1,159 @@
+//! `controller`: the flatness-based tracking controller as a process.
+//!
+//! Wakes on each estimate, evaluates the reference at the estimate's sample time and
+//! publishes the command. If the estimate is infeasible it publishes the last good
+//! command marked `COMMAND_INFEASIBLE` (the run must end) and computes nothing more.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, Scheduling};
+use bus::{Bus, RunId, Topic};
+use clap::Parser;
+use controller::{ControllerConfig, FlatnessController};
+use frames::{CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, RunCommand, COMMAND_INFEASIBLE, COMMAND_OK};
+use quadloop_core::clock::ns_to_s;
+use quadloop_core::config_file::ScenarioFile;
+use quadloop_core::{FlatState, TrajectorySpec, VehicleParams};
+use serde::Serialize;
+
+#[derive(Parser)]
+#[command(name = "controller", about = "The tracking-controller process of a quadloop run.")]
+struct Args {
+    #[command(flatten)]
+    node: NodeArgs,
+    /// Thrust the dynamic compensator starts from, N (default: the nominal hover thrust).
+    #[arg(long)]
+    initial_thrust_n: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct Report {
+    role: &'static str,
+    mode: Mode,
+    commands_published: u64,
+    /// Why the controller stopped computing, if it did.
+    infeasible: Option<String>,
+    estimate_input: InputReport,
+    control_input: InputReport,
+    end: &'static str,
+    scheduling: Scheduling,
+}
+
+fn run() -> anyhow::Result<ExitCode> {
+    let args = Args::parse();
+    let node = &args.node;
+    let scheduling = apply_scheduling("controller", node.core, node.rt_priority);
+    let text = std::fs::read_to_string(&node.scenario)
+        .with_context(|| format!("cannot read scenario {}", node.scenario.display()))?;
+    let file = ScenarioFile::parse(&text, &node.scenario.display().to_string())?;
+    let vehicle: VehicleParams = file.section("vehicle")?;
+    let config: ControllerConfig = file.section("controller")?;
+    let trajectory = file
+        .section::<TrajectorySpec>("trajectory")?
+        .build("trajectory")
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let initial = args.initial_thrust_n.unwrap_or_else(|| vehicle.hover_thrust_n());
+    let mut controller = FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
+
+    let run = RunId::new(&node.run_id)?;
+    let bus = Bus::join(&run, "controller")?;
+    let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
+    let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
+    let commands = bus.output::<CommandFrame>(Topic::Command)?;
+
+    let mut last_good: Option<CommandFrame> = None;
+    let mut infeasible: Option<String> = None;
+    let mut published = 0u64;
+    let mut running = false;
+    let end = 'run: loop {
+        while let Some(f) = control.receive()? {
+            match RunCommand::from_u32(f.command) {
+                Some(RunCommand::Run) => running = true,
+                Some(RunCommand::Stop) => break 'run "stopped",
+                Some(RunCommand::Failsafe) => break 'run "failsafe",
+                _ => {}
+            }
+        }
+        if !running {
+            control.wait(Duration::from_millis(20))?;
+            continue;
+        }
+        let wake = estimates.wait(Duration::from_millis(20))?;
+        while let Some(e) = estimates.receive()? {
+            if infeasible.is_some() {
+                continue;
+            }
+            let reference = trajectory.sample(ns_to_s(e.header.sample_time_ns));
+            let header = FrameHeader::new(FrameKind::Command, e.header.sequence, e.header.sample_time_ns, e.header.flags);
+            let mut frame = match controller.step(&reference, &FlatState { axes: e.chains }, e.interval_s) {
+                Ok(out) => CommandFrame {
+                    header,
+                    tau1: out.command.tau1,
+                    tau1_dot: out.command.tau1_dot,
+                    tau1_ddot: out.command.tau1_ddot,
+                    tau2: out.command.tau2,
+                    tau3: out.command.tau3,
+                    snap_command: out.snap_command,
+                    attitude_estimate: [out.attitude.theta, out.attitude.phi, out.attitude.theta_dot, out.attitude.phi_dot],
+                    estimate_sequence: e.header.sequence,
+                    saturation: out.saturated.0,
+                    status: COMMAND_OK,
+                },
+                Err(err) => {
+                    infeasible = Some(format!("t = {:.4} s: {err}", ns_to_s(e.header.sample_time_ns)));
+                    let mut hold = last_good.unwrap_or(CommandFrame {
+                        header,
+                        tau1: initial,
+                        tau1_dot: 0.0,
+                        tau1_ddot: 0.0,
+                        tau2: 0.0,
+                        tau3: 0.0,
+                        snap_command: [0.0; 3],
+                        attitude_estimate: [0.0; 4],
+                        estimate_sequence: e.header.sequence,
+                        saturation: 0,
+                        status: COMMAND_OK,
+                    });
+                    hold.header = header;
+                    hold.estimate_sequence = e.header.sequence;
+                    hold.status = COMMAND_INFEASIBLE;
+                    hold
+                }
+            };
+            commands.publish(&mut frame)?;
+            published += 1;
+            if frame.status == COMMAND_OK {
+                last_good = Some(frame);
+            }
+        }
+        if wake.producer_gone && estimates.producer_gone() {
+            break 'run "estimator-gone";
+        }
+    };
+    let report = Report {
+        role: "controller",
+        mode: node.mode,
+        commands_published: published,
+        infeasible,
+        estimate_input: InputReport::from(&estimates.counters),
+        control_input: InputReport::from(&control.counters),
+        end,
+        scheduling,
+    };
+    if let Some(path) = &node.report {
+        bus::node::write_report(path, &report).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("controller: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! `estimator`: the high-gain observer as a process.
+//!
+//! Wakes on each measurement, integrates the observer over the real interval since the
+//! previous one with the snap command that drove it (read from the command frames,
+//! matched by the sequence the measurement names), and publishes the estimate.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, Scheduling};
+use bus::{Bus, RunId, Topic};
+use clap::Parser;
+use estimator::{HighGainObserver, ObserverConfig};
+use frames::{CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand};
+use quadloop_core::clock::{ns_to_s, period_ns};
+use quadloop_core::config_file::ScenarioFile;
+use serde::Serialize;
+
+#[derive(Parser)]
+#[command(name = "estimator", about = "The high-gain observer process of a quadloop run.")]
+struct Args {
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+/// The snap commands of the last few cycles, by sequence.
+struct CommandHistory {
+    entries: [(u64, [f64; 3]); 16],
+    next: usize,
+}
+
+impl CommandHistory {
+    fn new() -> Self {
+        Self {
+            entries: [(frames::NO_SEQUENCE, [0.0; 3]); 16],
+            next: 0,
+        }
+    }
+    fn push(&mut self, sequence: u64, v: [f64; 3]) {
+        self.entries[self.next] = (sequence, v);
+        self.next = (self.next + 1) % self.entries.len();
+    }
+    fn find(&self, sequence: u64) -> Option<[f64; 3]> {
+        self.entries.iter().find(|(s, _)| *s == sequence).map(|(_, v)| *v)
+    }
+}
+
+#[derive(Serialize)]
+struct Report {
+    role: &'static str,
+    mode: Mode,
+    estimates_published: u64,
+    /// Measurements whose driving command was not (yet) known: zero snap assumed.
+    unknown_commands: u64,
+    /// Measurements the observer refused (non-increasing sample time).
+    refused_samples: u64,
+    measurement_input: InputReport,
+    command_input: InputReport,
+    control_input: InputReport,
+    end: &'static str,
+    scheduling: Scheduling,
+}
+
+fn run() -> anyhow::Result<ExitCode> {
+    let args = Args::parse();
+    let node = &args.node;
+    let scheduling = apply_scheduling("estimator", node.core, node.rt_priority);
+    let text = std::fs::read_to_string(&node.scenario)
+        .with_context(|| format!("cannot read scenario {}", node.scenario.display()))?;
+    let file = ScenarioFile::parse(&text, &node.scenario.display().to_string())?;
+    let config: ObserverConfig = file.section("observer")?;
+    let rate_hz: f64 = file.section("loop.rate_hz")?;
+    let mut observer =
+        HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz))).map_err(|e| anyhow::anyhow!("{e}"))?;
+
+    let run = RunId::new(&node.run_id)?;
+    let bus = Bus::join(&run, "estimator")?;
+    let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
+    let mut commands = bus.input::<CommandFrame>(Topic::Command, 64)?;
+    let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
+    let estimates = bus.output::<EstimateFrame>(Topic::Estimate)?;
+
+    let mut history = CommandHistory::new();
+    let mut previous_ns: Option<u64> = None;
+    let (mut published, mut unknown, mut refused) = (0u64, 0u64, 0u64);
+    let mut running = false;
+    let end = 'run: loop {
+        while let Some(f) = control.receive()? {
+            match RunCommand::from_u32(f.command) {
+                Some(RunCommand::Run) => running = true,
+                Some(RunCommand::Stop) => break 'run "stopped",
+                Some(RunCommand::Failsafe) => break 'run "failsafe",
+                _ => {}
+            }
+        }
+        if !running {
+            control.wait(Duration::from_millis(20))?;
+            continue;
+        }
+        let wake = measurements.wait(Duration::from_millis(20))?;
+        // Commands first: the one that drove the interval ending at the next
+        // measurement was published before that measurement.
+        while let Some(c) = commands.receive()? {
+            history.push(c.header.sequence, c.snap_command);
+        }
+        while let Some(m) = measurements.receive()? {
+            let interval = previous_ns.map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
+            let v = match history.find(m.applied_command_sequence) {
+                Some(v) => v,
+                None => {
+                    if m.applied_command_sequence != frames::NO_SEQUENCE {
+                        unknown += 1;
+                    }
+                    [0.0; 3]
+                }
+            };
+            let estimate = match observer.step(m.position, interval, v) {
+                Ok(e) => e,
+                Err(_) => {
+                    refused += 1;
+                    continue;
+                }
+            };
+            previous_ns = Some(m.header.sample_time_ns);
+            let mut frame = EstimateFrame {
+                header: FrameHeader::new(FrameKind::Estimate, m.header.sequence, m.header.sample_time_ns, m.header.flags),
+                chains: estimate.axes,
+                measurement_sequence: m.header.sequence,
+                interval_s: interval,
+            };
+            estimates.publish(&mut frame)?;
+            published += 1;
+        }
+        if wake.producer_gone && measurements.producer_gone() {
+            break 'run "plant-gone";
+        }
+    };
+    let report = Report {
+        role: "estimator",
+        mode: node.mode,
+        estimates_published: published,
+        unknown_commands: unknown,
+        refused_samples: refused,
+        measurement_input: InputReport::from(&measurements.counters),
+        command_input: InputReport::from(&commands.counters),
+        control_input: InputReport::from(&control.counters),
+        end,
+        scheduling,
+    };
+    if let Some(path) = &node.report {
+        bus::node::write_report(path, &report).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("estimator: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
