@@ -16,7 +16,9 @@ pub mod node;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use frames::{CommandFrame, ControlFrame, EstimateFrame, Frame, FrameCounters, MeasurementFrame, TruthFrame};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, Frame, FrameCounters, MeasurementFrame, TruthFrame,
+};
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
@@ -44,20 +46,27 @@ pub enum BusError {
     #[error("iceoryx2: {what}: {detail}")]
     Iceoryx { what: String, detail: String },
     #[error("cannot remove run resources at {path}: {source}")]
-    Cleanup { path: String, source: std::io::Error },
+    Cleanup {
+        path: String,
+        source: std::io::Error,
+    },
 }
 
-fn iox<E: core::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
-    let what = what.into();
+/// Maps an iceoryx2 error, allocating its text only when there is an error: this is
+/// on the loop's path.
+fn iox<E: core::fmt::Debug, W: Into<String>>(what: W) -> impl FnOnce(E) -> BusError {
     move |e| BusError::Iceoryx {
-        what,
+        what: what.into(),
         detail: format!("{e:?}"),
     }
 }
 
 /// CLOCK_MONOTONIC, ns.
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -71,7 +80,9 @@ impl RunId {
     pub fn new(id: &str) -> Result<Self, BusError> {
         let ok = !id.is_empty()
             && id.len() <= 40
-            && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+            && id
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
         if ok {
             Ok(Self(id.to_owned()))
         } else {
@@ -98,9 +109,9 @@ impl RunId {
         let mut config = Config::default();
         config.global.prefix = FileName::new(self.prefix().as_bytes()).map_err(iox("prefix"))?;
         let root = format!("{}/", self.root_dir().display());
-        config
-            .global
-            .set_root_path(&iceoryx2::prelude::Path::new(root.as_bytes()).map_err(iox("root path"))?);
+        config.global.set_root_path(
+            &iceoryx2::prelude::Path::new(root.as_bytes()).map_err(iox("root path"))?,
+        );
         Ok(config)
     }
 }
@@ -116,7 +127,13 @@ pub enum Topic {
 }
 
 impl Topic {
-    pub const ALL: [Topic; 5] = [Topic::Measurement, Topic::Estimate, Topic::Command, Topic::Truth, Topic::Control];
+    pub const ALL: [Topic; 5] = [
+        Topic::Measurement,
+        Topic::Estimate,
+        Topic::Command,
+        Topic::Truth,
+        Topic::Control,
+    ];
 
     pub fn short_name(self) -> &'static str {
         match self {
@@ -212,7 +229,8 @@ pub struct Connections {
     pub listeners: usize,
 }
 
-type PubSubFactory<F> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, F, ()>;
+type PubSubFactory<F> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, F, ()>;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
 /// The supervisor's handles on every service of the run: they keep the services
@@ -261,7 +279,10 @@ impl Bus {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(iox(format!("create node {name}")))?;
-        Ok(Self { node, run: run.clone() })
+        Ok(Self {
+            node,
+            run: run.clone(),
+        })
     }
 
     pub fn run(&self) -> &RunId {
@@ -344,7 +365,10 @@ impl Bus {
             .default_event_id(EventId::new(EVENT_DATA))
             .create()
             .map_err(iox(what))?;
-        Ok(Output { publisher, notifier })
+        Ok(Output {
+            publisher,
+            notifier,
+        })
     }
 
     /// Opens `topic` for receiving frames of type `F`, buffering up to `buffer` frames.
@@ -402,7 +426,7 @@ impl<F: Frame> Output<F> {
             // Delivered; only the service's deadline between notifications was exceeded,
             // which the supervisor's own deadline accounting reports.
             Ok(_) | Err(NotifierNotifyError::MissedDeadline) => Ok(reached),
-            Err(e) => Err(iox::<NotifierNotifyError>("notify")(e)),
+            Err(e) => Err(iox::<NotifierNotifyError, _>("notify")(e)),
         }
     }
 }

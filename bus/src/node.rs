@@ -116,7 +116,12 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     loop {
         // SAFETY: absolute sleep on CLOCK_MONOTONIC with a valid timespec.
         let rc = unsafe {
-            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
         };
         if rc != libc::EINTR {
             break;
@@ -165,6 +170,16 @@ pub enum Mode {
     Realtime,
     /// The plant steps only once the command answering its measurement arrives.
     Lockstep,
+}
+
+impl Mode {
+    /// The name on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+    }
 }
 
 /// The flags every quadloop process takes (the supervisor passes exactly these; a
@@ -245,4 +260,54 @@ pub struct Percentiles {
     pub p999_us: f64,
     pub p9999_us: f64,
     pub max_us: f64,
+}
+
+static ALLOCATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// A global allocator that counts allocations (one relaxed atomic add each), so a
+/// process can report whether its loop allocated. The executables install it.
+pub struct CountingAllocator;
+
+// SAFETY: forwards every call unchanged to the system allocator.
+unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// Heap allocations so far, if [`CountingAllocator`] is installed.
+pub fn allocations() -> Option<u64> {
+    let before = ALLOCATIONS.load(std::sync::atomic::Ordering::Relaxed);
+    std::hint::black_box(Box::new(0u8));
+    let after = ALLOCATIONS.load(std::sync::atomic::Ordering::Relaxed);
+    // The probe itself allocated once; count it out.
+    (after > before).then(|| {
+        ALLOCATIONS.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+        before
+    })
+}
+
+/// Counts the allocations of a stretch of code (the loop).
+pub struct AllocationWindow(Option<u64>);
+
+impl AllocationWindow {
+    pub fn open() -> Self {
+        Self(allocations())
+    }
+
+    /// Allocations since [`AllocationWindow::open`]; `None` when not counted.
+    pub fn close(&self) -> Option<u64> {
+        Some(allocations()? - self.0?)
+    }
 }

@@ -13,6 +13,7 @@
 //! typed errors: a command never carries NaN or infinity.
 
 pub mod flatness;
+pub mod process;
 pub mod snap;
 
 use quadloop_core::field::FieldErrors;

@@ -29,10 +29,12 @@ pub struct ScenarioFile {
 
 impl ScenarioFile {
     pub fn parse(text: &str, origin: &str) -> Result<Self, SectionError> {
-        let table = text.parse::<toml::Table>().map_err(|e| SectionError::Syntax {
-            origin: origin.to_owned(),
-            message: e.to_string(),
-        })?;
+        let table = text
+            .parse::<toml::Table>()
+            .map_err(|e| SectionError::Syntax {
+                origin: origin.to_owned(),
+                message: e.to_string(),
+            })?;
         Ok(Self {
             origin: origin.to_owned(),
             table,
@@ -53,11 +55,14 @@ impl ScenarioFile {
             origin: self.origin.clone(),
             section: name.to_owned(),
         })?;
-        value.clone().try_into().map_err(|e: toml::de::Error| SectionError::Invalid {
-            origin: self.origin.clone(),
-            section: name.to_owned(),
-            message: e.to_string(),
-        })
+        value
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| SectionError::Invalid {
+                origin: self.origin.clone(),
+                section: name.to_owned(),
+                message: e.to_string(),
+            })
     }
 }
 
@@ -74,10 +79,17 @@ mod tests {
         assert_eq!(v, VehicleParams::AR_DRONE);
         let rate: f64 = file.section("loop.rate_hz").expect("rate");
         assert_eq!(rate, 500.0);
-        let err = file.section::<VehicleParams>("plant").err().map(|e| e.to_string());
+        let err = file
+            .section::<VehicleParams>("plant")
+            .err()
+            .map(|e| e.to_string());
         assert_eq!(err.as_deref(), Some("test: has no [plant] section"));
         let bad = ScenarioFile::parse(&text.replace("mass_kg", "mass"), "t").expect("toml");
-        let err = bad.section::<VehicleParams>("vehicle").err().map(|e| e.to_string()).unwrap_or_default();
+        let err = bad
+            .section::<VehicleParams>("vehicle")
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(err.contains("mass"), "{err}");
     }
 }

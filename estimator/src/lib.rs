@@ -22,6 +22,7 @@
 
 pub mod analysis;
 pub mod discrete;
+pub mod process;
 
 use nalgebra::{Matrix4, SMatrix, Vector4};
 use quadloop_core::field::FieldErrors;

@@ -280,11 +280,18 @@ frame_impl!(CommandFrame, FrameKind::Command, |s| {
         && all_finite(&s.snap_command)
         && all_finite(&s.attitude_estimate)
 });
-frame_impl!(TruthFrame, FrameKind::Truth, |s| all_finite(&s.state) && s.tau4.is_finite());
+frame_impl!(TruthFrame, FrameKind::Truth, |s| all_finite(&s.state)
+    && s.tau4.is_finite());
 frame_impl!(ControlFrame, FrameKind::Control, |_s| true);
 
 impl MeasurementFrame {
-    pub fn new(sequence: u64, sample_time_ns: u64, position: [f64; 3], applied_command_sequence: u64, flags: u32) -> Self {
+    pub fn new(
+        sequence: u64,
+        sample_time_ns: u64,
+        position: [f64; 3],
+        applied_command_sequence: u64,
+        flags: u32,
+    ) -> Self {
         Self {
             header: FrameHeader::new(FrameKind::Measurement, sequence, sample_time_ns, flags),
             position,

@@ -47,7 +47,9 @@ pub enum SequenceCheck {
     First,
     Next,
     /// `missing` frames were skipped.
-    Gap { missing: u64 },
+    Gap {
+        missing: u64,
+    },
 }
 
 /// Per-input counts: received, accepted, rejected by reason, sequence gaps.
@@ -118,7 +120,9 @@ impl FrameCounters {
 
     /// `(reason name, count)` for every reason.
     pub fn rejected_by_reason(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
-        Rejection::ALL.iter().map(|r| (r.name(), self.rejected[r.index()]))
+        Rejection::ALL
+            .iter()
+            .map(|r| (r.name(), self.rejected[r.index()]))
     }
 }
 
@@ -136,14 +140,20 @@ mod tests {
         let mut c = FrameCounters::default();
         assert_eq!(c.check(&measurement(0)), Ok(SequenceCheck::First));
         assert_eq!(c.check(&measurement(1)), Ok(SequenceCheck::Next));
-        assert_eq!(c.check(&measurement(4)), Ok(SequenceCheck::Gap { missing: 2 }));
+        assert_eq!(
+            c.check(&measurement(4)),
+            Ok(SequenceCheck::Gap { missing: 2 })
+        );
         assert_eq!((c.received, c.accepted, c.missing, c.gaps), (3, 3, 2, 1));
     }
 
     #[test]
     fn every_corruption_is_rejected_and_counted() {
         let mut c = FrameCounters::default();
-        assert_eq!(c.check(&measurement(5)), Ok(SequenceCheck::Gap { missing: 5 }));
+        assert_eq!(
+            c.check(&measurement(5)),
+            Ok(SequenceCheck::Gap { missing: 5 })
+        );
         let mut f = measurement(6);
         f.position[1] = f64::NAN;
         assert_eq!(c.check(&f), Err(Rejection::NonFinite));

@@ -9,6 +9,7 @@
 
 pub mod model;
 mod noise;
+pub mod process;
 
 use quadloop_core::field::FieldErrors;
 use quadloop_core::integrate::rk4_step;
@@ -171,7 +172,13 @@ impl Plant {
     /// command's thrust profile, with sub-steps no longer than `max_substep_s`. The
     /// real-time plant uses this to integrate exactly the time that passed, switching
     /// commands at the moment they arrive.
-    pub fn advance(&mut self, command: &ActuatorCommand, offset_s: f64, dt: f64, max_substep_s: f64) {
+    pub fn advance(
+        &mut self,
+        command: &ActuatorCommand,
+        offset_s: f64,
+        dt: f64,
+        max_substep_s: f64,
+    ) {
         if !(dt > 0.0) {
             return;
         }
@@ -190,7 +197,11 @@ impl Plant {
                 } else {
                     command.tau1
                 };
-                model::derivative(x, &[tau1, command.tau2, command.tau3, yaw_hold.torque(x)], &params)
+                model::derivative(
+                    x,
+                    &[tau1, command.tau2, command.tau3, yaw_hold.torque(x)],
+                    &params,
+                )
             });
         }
         self.time_s += dt;

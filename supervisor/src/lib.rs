@@ -1,8 +1,9 @@
 //! The quadloop supervisor's library: configuration and presets, validation, the
 //! in-process simulation, and the run's outputs (summary, CSV, plots).
 //!
-//! The binary (`src/main.rs`) is a thin command line over these modules.
+//! The command line ([`cli`]) is a thin layer over these modules.
 
+pub mod cli;
 pub mod config;
 pub mod exit;
 pub mod multiprocess;

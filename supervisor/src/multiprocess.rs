@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 
 use bus::node::{apply_scheduling, Mode, Scheduling};
 use bus::{Bus, Connections, Input, RunId, ServiceSet, Topic, MAX_SUBSCRIBER_BUFFER};
-use frames::{CommandFrame, ControlFrame, EstimateFrame, RunCommand, TruthFrame, COMMAND_INFEASIBLE};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, RunCommand, TruthFrame, COMMAND_INFEASIBLE,
+};
 use quadloop_core::clock::ns_to_s;
 use quadloop_core::{ActuatorCommand, FlatState, RigidBodyState};
 use serde::Serialize;
@@ -93,7 +95,10 @@ pub enum RunError {
     #[error("{0}")]
     NotReady(String),
     #[error("cannot write {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
 }
 
 /// How one child ended.
@@ -194,25 +199,98 @@ fn new_run_id() -> String {
     format!("r{}-{millis}", std::process::id())
 }
 
+/// A port count the handshake waits for: on `topic`, at least `expected` ports of
+/// kind `port`, which `from` opens.
+struct ExpectedPorts {
+    topic: Topic,
+    port: &'static str,
+    count: fn(&Connections) -> usize,
+    expected: usize,
+    from: &'static str,
+}
+
+const EXPECTED_PORTS: [ExpectedPorts; 9] = [
+    ExpectedPorts {
+        topic: Topic::Measurement,
+        port: "publisher",
+        count: |c| c.publishers,
+        expected: 1,
+        from: "plant",
+    },
+    ExpectedPorts {
+        topic: Topic::Truth,
+        port: "publisher",
+        count: |c| c.publishers,
+        expected: 1,
+        from: "plant",
+    },
+    ExpectedPorts {
+        topic: Topic::Estimate,
+        port: "publisher",
+        count: |c| c.publishers,
+        expected: 1,
+        from: "estimator",
+    },
+    ExpectedPorts {
+        topic: Topic::Command,
+        port: "publisher",
+        count: |c| c.publishers,
+        expected: 1,
+        from: "controller",
+    },
+    ExpectedPorts {
+        topic: Topic::Measurement,
+        port: "subscriber",
+        count: |c| c.subscribers,
+        expected: 1,
+        from: "estimator",
+    },
+    // The supervisor's own subscriptions count here too.
+    ExpectedPorts {
+        topic: Topic::Estimate,
+        port: "subscriber",
+        count: |c| c.subscribers,
+        expected: 2,
+        from: "controller",
+    },
+    ExpectedPorts {
+        topic: Topic::Command,
+        port: "subscriber",
+        count: |c| c.subscribers,
+        expected: 3,
+        from: "plant and estimator",
+    },
+    ExpectedPorts {
+        topic: Topic::Control,
+        port: "subscriber",
+        count: |c| c.subscribers,
+        expected: 3,
+        from: "plant, estimator and controller",
+    },
+    ExpectedPorts {
+        topic: Topic::Command,
+        port: "listener",
+        count: |c| c.listeners,
+        expected: 3,
+        from: "plant and estimator",
+    },
+];
+
 /// Checks that every port of the run is connected; otherwise says who is missing.
 fn readiness(services: &ServiceSet, external: &[String]) -> Result<(), String> {
-    let c = |t: Topic| services.connections(t);
-    let want: [(Topic, &str, fn(&Connections) -> usize, usize, &str); 9] = [
-        (Topic::Measurement, "publisher", |c| c.publishers, 1, "plant"),
-        (Topic::Truth, "publisher", |c| c.publishers, 1, "plant"),
-        (Topic::Estimate, "publisher", |c| c.publishers, 1, "estimator"),
-        (Topic::Command, "publisher", |c| c.publishers, 1, "controller"),
-        (Topic::Measurement, "subscriber", |c| c.subscribers, 1, "estimator"),
-        (Topic::Estimate, "subscriber", |c| c.subscribers, 2, "controller"),
-        (Topic::Command, "subscriber", |c| c.subscribers, 3, "plant and estimator"),
-        (Topic::Control, "subscriber", |c| c.subscribers, 3, "plant, estimator and controller"),
-        (Topic::Command, "listener", |c| c.listeners, 3, "plant and estimator"),
-    ];
-    let missing: Vec<String> = want
+    let missing: Vec<String> = EXPECTED_PORTS
         .iter()
-        .filter(|(topic, _, count, expected, _)| count(&c(*topic)) < *expected)
-        .map(|(topic, port, count, expected, who)| {
-            format!("{} has {} of {expected} {port}s (from {who})", topic.short_name(), count(&c(*topic)))
+        .filter_map(|e| {
+            let have = (e.count)(&services.connections(e.topic));
+            (have < e.expected).then(|| {
+                format!(
+                    "{} has {have} of {} {}s (from {})",
+                    e.topic.short_name(),
+                    e.expected,
+                    e.port,
+                    e.from
+                )
+            })
         })
         .collect();
     if missing.is_empty() {
@@ -288,10 +366,7 @@ fn spawn_role(
         .arg("--scenario")
         .arg(scenario_path)
         .arg("--mode")
-        .arg(match options.mode {
-            Mode::Realtime => "realtime",
-            Mode::Lockstep => "lockstep",
-        })
+        .arg(options.mode.as_str())
         .arg("--report")
         .arg(out_dir.join(format!("{role}.json")));
     if let Some(core) = options.cores[index] {
@@ -301,7 +376,8 @@ fn spawn_role(
         cmd.arg("--rt-priority").arg(p.to_string());
     }
     if role == "controller" {
-        cmd.arg("--initial-thrust-n").arg(initial_thrust_n.to_string());
+        cmd.arg("--initial-thrust-n")
+            .arg(initial_thrust_n.to_string());
     }
     let log_path = out_dir.join(format!("{role}.log"));
     let log = std::fs::File::create(&log_path).map_err(|source| RunError::Io {
@@ -317,7 +393,11 @@ fn spawn_role(
 }
 
 /// Runs `scenario` as three processes; every file of the run goes into `out_dir`.
-pub fn run(scenario: &Scenario, options: &RunOptions, out_dir: &Path) -> Result<MultiProcessResult, RunError> {
+pub fn run(
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+) -> Result<MultiProcessResult, RunError> {
     let io = |path: &Path| {
         let path = path.display().to_string();
         move |source| RunError::Io { path, source }
@@ -339,7 +419,14 @@ pub fn run(scenario: &Scenario, options: &RunOptions, out_dir: &Path) -> Result<
     let scenario_path = out_dir.join("scenario.toml");
     std::fs::write(&scenario_path, crate::config::to_toml(&config)).map_err(io(&scenario_path))?;
 
-    let result = run_with_bus(scenario, options, out_dir, &run, &scenario_path, stale_removed);
+    let result = run_with_bus(
+        scenario,
+        options,
+        out_dir,
+        &run,
+        &scenario_path,
+        stale_removed,
+    );
     // Whatever happened, nothing of this run stays behind.
     let _ = bus::remove_run_resources(&run);
     result.map(|mut r| {
@@ -374,7 +461,14 @@ fn run_with_bus(
         if options.external.iter().any(|e| e == role) {
             continue;
         }
-        match spawn_role(role, options, run, scenario_path, out_dir, scenario.initial_thrust_n) {
+        match spawn_role(
+            role,
+            options,
+            run,
+            scenario_path,
+            out_dir,
+            scenario.initial_thrust_n,
+        ) {
             Ok(child) => children.running.push((role.to_owned(), child)),
             Err(e) => {
                 children.finish(Duration::from_millis(500));
@@ -390,10 +484,15 @@ fn run_with_bus(
     );
     for role in &options.external {
         eprintln!(
-            "waiting for external {role}: start it with --run-id {} --scenario {} --mode {:?}",
+            "waiting for external {role}: start it with --run-id {} --scenario {} --mode {}{}",
             run.as_str(),
             scenario_path.display(),
-            options.mode
+            options.mode.as_str(),
+            if role == "controller" {
+                format!(" --initial-thrust-n {}", scenario.initial_thrust_n)
+            } else {
+                String::new()
+            }
         );
     }
 
@@ -503,7 +602,10 @@ fn run_with_bus(
     }
     let observed = [
         ("truth", bus::node::InputReport::from(&truth.counters)),
-        ("estimate", bus::node::InputReport::from(&estimates.counters)),
+        (
+            "estimate",
+            bus::node::InputReport::from(&estimates.counters),
+        ),
         ("command", bus::node::InputReport::from(&commands.counters)),
     ]
     .into_iter()

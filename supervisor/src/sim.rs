@@ -13,8 +13,8 @@ use controller::flatness::FeasibleSet;
 use controller::{ControlError, FlatnessController};
 use estimator::{HighGainObserver, ObserverError};
 use plant::Plant;
-use quadloop_core::field::FieldErrors;
 use quadloop_core::clock::ns_to_s;
+use quadloop_core::field::FieldErrors;
 use quadloop_core::{ActuatorCommand, FlatReference, FlatState, RigidBodyState, VehicleParams};
 
 use crate::record::TrajectoryRow;
@@ -64,7 +64,11 @@ impl<'a> InProcessLoop<'a> {
             context: RecordContext::new(scenario, plant.params()),
             plant,
             observer: HighGainObserver::new(&c.observer, scenario.period_s)?,
-            controller: FlatnessController::new(&c.controller, &c.vehicle, scenario.initial_thrust_n)?,
+            controller: FlatnessController::new(
+                &c.controller,
+                &c.vehicle,
+                scenario.initial_thrust_n,
+            )?,
             scenario,
             v_prev: [0.0; 3],
         })
@@ -90,7 +94,12 @@ impl<'a> InProcessLoop<'a> {
             tau4,
             estimate,
             command: out.command,
-            attitude_hat: [out.attitude.theta, out.attitude.phi, out.attitude.theta_dot, out.attitude.phi_dot],
+            attitude_hat: [
+                out.attitude.theta,
+                out.attitude.phi,
+                out.attitude.theta_dot,
+                out.attitude.phi_dot,
+            ],
             saturated: out.saturated.any(),
         }
         .record(&self.context)
@@ -137,10 +146,15 @@ impl ObservedCycle {
         let t = ns_to_s(self.t_ns);
         let truth = &self.truth;
         let reference = ctx.scenario.trajectory.sample(t);
-        let truth_chain =
-            plant::model::flat_truth(&truth.to_array(), self.command.tau1, self.command.tau1_dot, &ctx.true_params);
+        let truth_chain = plant::model::flat_truth(
+            &truth.to_array(),
+            self.command.tau1,
+            self.command.tau1_dot,
+            &ctx.true_params,
+        );
         let gravity = ctx.scenario.config.vehicle.gravity_mps2;
-        let (attitude_ref, attitude_rate_ref) = reference_attitude(&reference, gravity, &ctx.feasible);
+        let (attitude_ref, attitude_rate_ref) =
+            reference_attitude(&reference, gravity, &ctx.feasible);
         let row = TrajectoryRow {
             t,
             position: truth.position,
@@ -155,7 +169,12 @@ impl ObservedCycle {
             velocity_hat: self.estimate.derivative(1),
             attitude_hat: [self.attitude_hat[0], self.attitude_hat[1]],
             attitude_rate_hat: [self.attitude_hat[2], self.attitude_hat[3]],
-            inputs: [self.command.tau1, self.command.tau2, self.command.tau3, self.tau4],
+            inputs: [
+                self.command.tau1,
+                self.command.tau2,
+                self.command.tau3,
+                self.tau4,
+            ],
         };
         if !truth.is_finite() {
             return Err(Divergence::NonFiniteState);
@@ -179,9 +198,17 @@ impl ObservedCycle {
 
 /// Pitch and roll with their rates from the reference's acceleration and jerk; NaN
 /// where the reference leaves the feasible set (only a forced run gets there).
-fn reference_attitude(reference: &FlatReference, gravity: f64, feasible: &FeasibleSet) -> ([f64; 2], [f64; 2]) {
-    match controller::flatness::attitude_from_flat(reference.derivative(2), reference.derivative(3), gravity, feasible)
-    {
+fn reference_attitude(
+    reference: &FlatReference,
+    gravity: f64,
+    feasible: &FeasibleSet,
+) -> ([f64; 2], [f64; 2]) {
+    match controller::flatness::attitude_from_flat(
+        reference.derivative(2),
+        reference.derivative(3),
+        gravity,
+        feasible,
+    ) {
         Ok(a) => ([a.theta, a.phi], [a.theta_dot, a.phi_dot]),
         Err(_) => ([f64::NAN; 2], [f64::NAN; 2]),
     }
@@ -191,9 +218,14 @@ fn reference_attitude(reference: &FlatReference, gravity: f64, feasible: &Feasib
 #[derive(Debug, Clone, PartialEq)]
 pub enum RunEnd {
     Completed,
-    Diverged { reason: String, t_s: f64 },
+    Diverged {
+        reason: String,
+        t_s: f64,
+    },
     /// The loop broke (a process died, frames stopped): multi-process runs only.
-    Failed { reason: String },
+    Failed {
+        reason: String,
+    },
 }
 
 /// A finished in-process run.

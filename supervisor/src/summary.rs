@@ -2,8 +2,8 @@
 
 use serde::Serialize;
 
-use crate::sim::{CycleRecord, RunEnd, SimResult};
 use crate::multiprocess::MultiProcessResult;
+use crate::sim::{CycleRecord, RunEnd, SimResult};
 use crate::validate::Scenario;
 
 /// Running statistics of a run, updated once per cycle without allocating.
@@ -149,16 +149,27 @@ pub struct Performance {
 
 impl Summary {
     pub fn of_sim(scenario: &Scenario, result: &SimResult) -> Self {
-        Self::new(scenario, &result.end, &result.statistics, result.wall_time_s, "in-process", None)
+        Self::new(
+            scenario,
+            &result.end,
+            &result.statistics,
+            result.wall_time_s,
+            "in-process",
+            None,
+        )
     }
 
     pub fn of_run(scenario: &Scenario, result: &MultiProcessResult) -> Self {
-        let mode = match result.report.mode {
-            bus::node::Mode::Lockstep => "lockstep",
-            bus::node::Mode::Realtime => "realtime",
-        };
+        let mode = result.report.mode.as_str();
         let report = serde_json::to_value(&result.report).ok();
-        Self::new(scenario, &result.end, &result.statistics, result.wall_time_s, mode, report)
+        Self::new(
+            scenario,
+            &result.end,
+            &result.statistics,
+            result.wall_time_s,
+            mode,
+            report,
+        )
     }
 
     fn new(

@@ -7,19 +7,25 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
+use crate::{ControllerConfig, FlatnessController};
 use anyhow::Context;
-use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, Scheduling};
+use bus::node::{apply_scheduling, AllocationWindow, InputReport, Mode, NodeArgs, Scheduling};
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
-use controller::{ControllerConfig, FlatnessController};
-use frames::{CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, RunCommand, COMMAND_INFEASIBLE, COMMAND_OK};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, RunCommand,
+    COMMAND_INFEASIBLE, COMMAND_OK,
+};
 use quadloop_core::clock::ns_to_s;
 use quadloop_core::config_file::ScenarioFile;
 use quadloop_core::{FlatState, TrajectorySpec, VehicleParams};
 use serde::Serialize;
 
 #[derive(Parser)]
-#[command(name = "controller", about = "The tracking-controller process of a quadloop run.")]
+#[command(
+    name = "controller",
+    about = "The tracking-controller process of a quadloop run."
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -38,6 +44,8 @@ struct Report {
     estimate_input: InputReport,
     control_input: InputReport,
     end: &'static str,
+    /// Heap allocations from the go to the end (null when the allocator does not count).
+    loop_allocations: Option<u64>,
     scheduling: Scheduling,
 }
 
@@ -54,8 +62,11 @@ fn run() -> anyhow::Result<ExitCode> {
         .section::<TrajectorySpec>("trajectory")?
         .build("trajectory")
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let initial = args.initial_thrust_n.unwrap_or_else(|| vehicle.hover_thrust_n());
-    let mut controller = FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let initial = args
+        .initial_thrust_n
+        .unwrap_or_else(|| vehicle.hover_thrust_n());
+    let mut controller =
+        FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "controller")?;
@@ -67,10 +78,14 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut infeasible: Option<String> = None;
     let mut published = 0u64;
     let mut running = false;
+    let mut window: Option<AllocationWindow> = None;
     let end = 'run: loop {
         while let Some(f) = control.receive()? {
             match RunCommand::from_u32(f.command) {
-                Some(RunCommand::Run) => running = true,
+                Some(RunCommand::Run) => {
+                    running = true;
+                    window.get_or_insert_with(AllocationWindow::open);
+                }
                 Some(RunCommand::Stop) => break 'run "stopped",
                 Some(RunCommand::Failsafe) => break 'run "failsafe",
                 _ => {}
@@ -86,42 +101,56 @@ fn run() -> anyhow::Result<ExitCode> {
                 continue;
             }
             let reference = trajectory.sample(ns_to_s(e.header.sample_time_ns));
-            let header = FrameHeader::new(FrameKind::Command, e.header.sequence, e.header.sample_time_ns, e.header.flags);
-            let mut frame = match controller.step(&reference, &FlatState { axes: e.chains }, e.interval_s) {
-                Ok(out) => CommandFrame {
-                    header,
-                    tau1: out.command.tau1,
-                    tau1_dot: out.command.tau1_dot,
-                    tau1_ddot: out.command.tau1_ddot,
-                    tau2: out.command.tau2,
-                    tau3: out.command.tau3,
-                    snap_command: out.snap_command,
-                    attitude_estimate: [out.attitude.theta, out.attitude.phi, out.attitude.theta_dot, out.attitude.phi_dot],
-                    estimate_sequence: e.header.sequence,
-                    saturation: out.saturated.0,
-                    status: COMMAND_OK,
-                },
-                Err(err) => {
-                    infeasible = Some(format!("t = {:.4} s: {err}", ns_to_s(e.header.sample_time_ns)));
-                    let mut hold = last_good.unwrap_or(CommandFrame {
+            let header = FrameHeader::new(
+                FrameKind::Command,
+                e.header.sequence,
+                e.header.sample_time_ns,
+                e.header.flags,
+            );
+            let mut frame =
+                match controller.step(&reference, &FlatState { axes: e.chains }, e.interval_s) {
+                    Ok(out) => CommandFrame {
                         header,
-                        tau1: initial,
-                        tau1_dot: 0.0,
-                        tau1_ddot: 0.0,
-                        tau2: 0.0,
-                        tau3: 0.0,
-                        snap_command: [0.0; 3],
-                        attitude_estimate: [0.0; 4],
+                        tau1: out.command.tau1,
+                        tau1_dot: out.command.tau1_dot,
+                        tau1_ddot: out.command.tau1_ddot,
+                        tau2: out.command.tau2,
+                        tau3: out.command.tau3,
+                        snap_command: out.snap_command,
+                        attitude_estimate: [
+                            out.attitude.theta,
+                            out.attitude.phi,
+                            out.attitude.theta_dot,
+                            out.attitude.phi_dot,
+                        ],
                         estimate_sequence: e.header.sequence,
-                        saturation: 0,
+                        saturation: out.saturated.0,
                         status: COMMAND_OK,
-                    });
-                    hold.header = header;
-                    hold.estimate_sequence = e.header.sequence;
-                    hold.status = COMMAND_INFEASIBLE;
-                    hold
-                }
-            };
+                    },
+                    Err(err) => {
+                        infeasible = Some(format!(
+                            "t = {:.4} s: {err}",
+                            ns_to_s(e.header.sample_time_ns)
+                        ));
+                        let mut hold = last_good.unwrap_or(CommandFrame {
+                            header,
+                            tau1: initial,
+                            tau1_dot: 0.0,
+                            tau1_ddot: 0.0,
+                            tau2: 0.0,
+                            tau3: 0.0,
+                            snap_command: [0.0; 3],
+                            attitude_estimate: [0.0; 4],
+                            estimate_sequence: e.header.sequence,
+                            saturation: 0,
+                            status: COMMAND_OK,
+                        });
+                        hold.header = header;
+                        hold.estimate_sequence = e.header.sequence;
+                        hold.status = COMMAND_INFEASIBLE;
+                        hold
+                    }
+                };
             commands.publish(&mut frame)?;
             published += 1;
             if frame.status == COMMAND_OK {
@@ -140,15 +169,18 @@ fn run() -> anyhow::Result<ExitCode> {
         estimate_input: InputReport::from(&estimates.counters),
         control_input: InputReport::from(&control.counters),
         end,
+        loop_allocations: window.as_ref().and_then(AllocationWindow::close),
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_report(path, &report).with_context(|| format!("cannot write {}", path.display()))?;
+        bus::node::write_report(path, &report)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
-fn main() -> ExitCode {
+/// The process's entry point (the `controller` executable is this function).
+pub fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {

@@ -1,17 +1,17 @@
-//! `supervisor`: the quadloop command line.
+//! `supervisor`: the quadloop command line (the `supervisor` executable is [`main`]).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Args, Parser, Subcommand};
-use supervisor::config::{self, ScenarioConfig};
-use supervisor::exit;
-use supervisor::output;
-use supervisor::sim::{self, RunEnd};
-use supervisor::summary::Summary;
-use supervisor::multiprocess::{self, RunOptions};
-use supervisor::validate::{self, Scenario};
+use crate::config::{self, ScenarioConfig};
+use crate::exit;
+use crate::multiprocess::{self, RunOptions};
+use crate::output;
+use crate::sim::{self, RunEnd};
+use crate::summary::Summary;
+use crate::validate::{self, Scenario};
 use bus::node::Mode;
+use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -204,7 +204,12 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
                 "`--cores` = {cores:?}: give four cores, for plant,estimator,controller,supervisor"
             )));
         }
-        options.cores = [Some(cores[0]), Some(cores[1]), Some(cores[2]), Some(cores[3])];
+        options.cores = [
+            Some(cores[0]),
+            Some(cores[1]),
+            Some(cores[2]),
+            Some(cores[3]),
+        ];
     }
     if args.no_rt {
         options.rt_priority = None;
@@ -239,11 +244,20 @@ fn print_loop(r: &multiprocess::LoopReport) {
         );
     }
     for (role, report) in &r.processes {
-        if let Some(policy) = report.pointer("/scheduling/policy").and_then(|v| v.as_str()) {
-            let cores = report.pointer("/scheduling/cores_allowed").map(|v| v.to_string()).unwrap_or_default();
+        if let Some(policy) = report
+            .pointer("/scheduling/policy")
+            .and_then(|v| v.as_str())
+        {
+            let cores = report
+                .pointer("/scheduling/cores_allowed")
+                .map(|v| v.to_string())
+                .unwrap_or_default();
             println!("  {role}: {policy} on cores {cores}");
         }
-        if let Some(fallbacks) = report.pointer("/scheduling/fallbacks").and_then(|v| v.as_array()) {
+        if let Some(fallbacks) = report
+            .pointer("/scheduling/fallbacks")
+            .and_then(|v| v.as_array())
+        {
             for f in fallbacks {
                 println!("  {role}: fell back: {}", f.as_str().unwrap_or_default());
             }
@@ -325,7 +339,8 @@ fn run(cli: Cli) -> Result<u8, Failure> {
     }
 }
 
-fn main() -> ExitCode {
+/// The supervisor's entry point.
+pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => ExitCode::from(code),

@@ -10,22 +10,28 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
+use crate::{Plant, PlantConfig};
 use anyhow::Context;
-use bus::node::{apply_scheduling, sleep_until_ns, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles, Scheduling};
+use bus::node::{
+    apply_scheduling, sleep_until_ns, AllocationWindow, InputReport, LatencyHistogram, Mode,
+    NodeArgs, Percentiles, Scheduling,
+};
 use bus::{now_ns, Bus, Input, Output, RunId, Topic};
 use clap::Parser;
 use frames::{
-    CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame, COMMAND_INFEASIBLE,
-    FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
+    CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame,
+    COMMAND_INFEASIBLE, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
 };
-use plant::{Plant, PlantConfig};
 use quadloop_core::clock::{cycles, ns_to_s, period_ns};
 use quadloop_core::config_file::ScenarioFile;
 use quadloop_core::{ActuatorCommand, RigidBodyState, TrajectorySpec, VehicleParams};
 use serde::Serialize;
 
 #[derive(Parser)]
-#[command(name = "plant", about = "The simulated quadrotor process of a quadloop run.")]
+#[command(
+    name = "plant",
+    about = "The simulated quadrotor process of a quadloop run."
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -55,6 +61,8 @@ struct Report {
     tick_jitter: Percentiles,
     /// Ticks at which the command answering the previous measurement had not arrived.
     commands_late: u64,
+    /// Heap allocations inside the loop (null when the allocator does not count).
+    loop_allocations: Option<u64>,
     command_input: InputReport,
     control_input: InputReport,
     scheduling: Scheduling,
@@ -181,8 +189,12 @@ impl Loop {
                     // Apply it from its arrival: first integrate up to now with the old one.
                     let arrival = now_ns().saturating_sub(start).max(integrated_ns);
                     let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
-                    self.plant
-                        .advance(&current, offset, ns_to_s(arrival - integrated_ns), max_substep);
+                    self.plant.advance(
+                        &current,
+                        offset,
+                        ns_to_s(arrival - integrated_ns),
+                        max_substep,
+                    );
                     integrated_ns = arrival;
                     current = actuator(&c);
                     current_origin_ns = c.header.sample_time_ns;
@@ -204,7 +216,9 @@ impl Loop {
                 if self.ports.command.producer_gone() {
                     return Ok(End::ControllerGone);
                 }
-                self.ports.command.wait(Duration::from_nanos(next_tick - now))?;
+                self.ports
+                    .command
+                    .wait(Duration::from_nanos(next_tick - now))?;
             }
             if !answered {
                 self.commands_late += 1;
@@ -234,9 +248,13 @@ fn run() -> anyhow::Result<ExitCode> {
         .ok()
         .flatten()
         .unwrap_or_else(|| trajectory.duration_s());
-    anyhow::ensure!(rate_hz.is_finite() && rate_hz > 0.0, "loop.rate_hz = {rate_hz}: must be > 0");
+    anyhow::ensure!(
+        rate_hz.is_finite() && rate_hz > 0.0,
+        "loop.rate_hz = {rate_hz}: must be > 0"
+    );
     let start = trajectory.sample(0.0).derivative(0);
-    let plant = Plant::new(&config, &vehicle, RigidBodyState::at_rest(start)).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let plant = Plant::new(&config, &vehicle, RigidBodyState::at_rest(start))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let hover = plant.params().hover_thrust_n();
 
     let run = RunId::new(&node.run_id)?;
@@ -252,7 +270,11 @@ fn run() -> anyhow::Result<ExitCode> {
         ports,
         cycles: cycles(duration_s, rate_hz) as u64,
         period_ns: period_ns(rate_hz),
-        flags: if node.mode == Mode::Lockstep { FLAG_LOCKSTEP } else { 0 },
+        flags: if node.mode == Mode::Lockstep {
+            FLAG_LOCKSTEP
+        } else {
+            0
+        },
         latency: LatencyHistogram::new(),
         jitter: LatencyHistogram::new(),
         commands_late: 0,
@@ -260,13 +282,17 @@ fn run() -> anyhow::Result<ExitCode> {
         last_command_sequence: NO_SEQUENCE,
     };
     // Wait for the supervisor's go.
+    let mut loop_allocations = None;
     let end = loop {
         match poll_control(&mut lp.ports.control)? {
             Some(RunCommand::Run) => {
-                break match node.mode {
+                let window = AllocationWindow::open();
+                let end = match node.mode {
                     Mode::Lockstep => lp.lockstep()?,
                     Mode::Realtime => lp.realtime(hover)?,
-                }
+                };
+                loop_allocations = window.close();
+                break end;
             }
             Some(RunCommand::Stop) => break End::Stopped,
             Some(RunCommand::Failsafe) => break End::Failsafe,
@@ -284,17 +310,20 @@ fn run() -> anyhow::Result<ExitCode> {
         loop_latency: lp.latency.percentiles_us(),
         tick_jitter: lp.jitter.percentiles_us(),
         commands_late: lp.commands_late,
+        loop_allocations,
         command_input: InputReport::from(&lp.ports.command.counters),
         control_input: InputReport::from(&lp.ports.control.counters),
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_report(path, &report).with_context(|| format!("cannot write {}", path.display()))?;
+        bus::node::write_report(path, &report)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
-fn main() -> ExitCode {
+/// The process's entry point (the `plant` executable is this function).
+pub fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {

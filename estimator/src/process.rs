@@ -7,18 +7,23 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
+use crate::{HighGainObserver, ObserverConfig};
 use anyhow::Context;
-use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, Scheduling};
+use bus::node::{apply_scheduling, AllocationWindow, InputReport, Mode, NodeArgs, Scheduling};
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
-use estimator::{HighGainObserver, ObserverConfig};
-use frames::{CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand,
+};
 use quadloop_core::clock::{ns_to_s, period_ns};
 use quadloop_core::config_file::ScenarioFile;
 use serde::Serialize;
 
 #[derive(Parser)]
-#[command(name = "estimator", about = "The high-gain observer process of a quadloop run.")]
+#[command(
+    name = "estimator",
+    about = "The high-gain observer process of a quadloop run."
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -42,7 +47,10 @@ impl CommandHistory {
         self.next = (self.next + 1) % self.entries.len();
     }
     fn find(&self, sequence: u64) -> Option<[f64; 3]> {
-        self.entries.iter().find(|(s, _)| *s == sequence).map(|(_, v)| *v)
+        self.entries
+            .iter()
+            .find(|(s, _)| *s == sequence)
+            .map(|(_, v)| *v)
     }
 }
 
@@ -59,6 +67,8 @@ struct Report {
     command_input: InputReport,
     control_input: InputReport,
     end: &'static str,
+    /// Heap allocations from the go to the end (null when the allocator does not count).
+    loop_allocations: Option<u64>,
     scheduling: Scheduling,
 }
 
@@ -71,8 +81,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let file = ScenarioFile::parse(&text, &node.scenario.display().to_string())?;
     let config: ObserverConfig = file.section("observer")?;
     let rate_hz: f64 = file.section("loop.rate_hz")?;
-    let mut observer =
-        HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz))).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut observer = HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz)))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "estimator")?;
@@ -85,10 +95,14 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut previous_ns: Option<u64> = None;
     let (mut published, mut unknown, mut refused) = (0u64, 0u64, 0u64);
     let mut running = false;
+    let mut window: Option<AllocationWindow> = None;
     let end = 'run: loop {
         while let Some(f) = control.receive()? {
             match RunCommand::from_u32(f.command) {
-                Some(RunCommand::Run) => running = true,
+                Some(RunCommand::Run) => {
+                    running = true;
+                    window.get_or_insert_with(AllocationWindow::open);
+                }
                 Some(RunCommand::Stop) => break 'run "stopped",
                 Some(RunCommand::Failsafe) => break 'run "failsafe",
                 _ => {}
@@ -105,7 +119,8 @@ fn run() -> anyhow::Result<ExitCode> {
             history.push(c.header.sequence, c.snap_command);
         }
         while let Some(m) = measurements.receive()? {
-            let interval = previous_ns.map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
+            let interval =
+                previous_ns.map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
             let v = match history.find(m.applied_command_sequence) {
                 Some(v) => v,
                 None => {
@@ -124,7 +139,12 @@ fn run() -> anyhow::Result<ExitCode> {
             };
             previous_ns = Some(m.header.sample_time_ns);
             let mut frame = EstimateFrame {
-                header: FrameHeader::new(FrameKind::Estimate, m.header.sequence, m.header.sample_time_ns, m.header.flags),
+                header: FrameHeader::new(
+                    FrameKind::Estimate,
+                    m.header.sequence,
+                    m.header.sample_time_ns,
+                    m.header.flags,
+                ),
                 chains: estimate.axes,
                 measurement_sequence: m.header.sequence,
                 interval_s: interval,
@@ -146,15 +166,18 @@ fn run() -> anyhow::Result<ExitCode> {
         command_input: InputReport::from(&commands.counters),
         control_input: InputReport::from(&control.counters),
         end,
+        loop_allocations: window.as_ref().and_then(AllocationWindow::close),
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_report(path, &report).with_context(|| format!("cannot write {}", path.display()))?;
+        bus::node::write_report(path, &report)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
-fn main() -> ExitCode {
+/// The process's entry point (the `estimator` executable is this function).
+pub fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {

@@ -1,0 +1,8 @@
+//! The `estimator` executable: see `estimator::process` for what it does.
+
+#[global_allocator]
+static ALLOCATOR: bus::node::CountingAllocator = bus::node::CountingAllocator;
+
+fn main() -> std::process::ExitCode {
+    estimator::process::main()
+}

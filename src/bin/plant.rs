@@ -1,0 +1,8 @@
+//! The `plant` executable: see `plant::process` for what it does.
+
+#[global_allocator]
+static ALLOCATOR: bus::node::CountingAllocator = bus::node::CountingAllocator;
+
+fn main() -> std::process::ExitCode {
+    plant::process::main()
+}

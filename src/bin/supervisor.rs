@@ -1,0 +1,8 @@
+//! The `supervisor` executable: see `supervisor::cli` for what it does.
+
+#[global_allocator]
+static ALLOCATOR: bus::node::CountingAllocator = bus::node::CountingAllocator;
+
+fn main() -> std::process::ExitCode {
+    supervisor::cli::main()
+}
