@@ -1,0 +1,222 @@
+//! End-to-end tests that start the real processes: plant, estimator and controller
+//! over iceoryx2, launched by the supervisor.
+//!
+//! They form one serial group (a process-wide lock): two loops on two cores would
+//! measure each other, not the code. Every run must leave no iceoryx2 file behind.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::Mutex;
+
+const SUPERVISOR: &str = env!("CARGO_BIN_EXE_supervisor");
+const CONTROLLER: &str = env!("CARGO_BIN_EXE_controller");
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// A scratch directory removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(label: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("quadloop-mp-{label}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        Self(dir)
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn supervisor(args: &[&str]) -> Output {
+    Command::new(SUPERVISOR).args(args).output().expect("supervisor runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&t).expect("JSON")
+}
+
+fn num(v: &serde_json::Value, pointer: &str) -> f64 {
+    v.pointer(pointer)
+        .and_then(|x| x.as_f64())
+        .unwrap_or_else(|| panic!("{pointer} missing in {v}"))
+}
+
+/// No file of the run is left in /dev/shm or under the run's iceoryx2 root.
+fn assert_no_resources_left(s: &serde_json::Value) {
+    let run_id = s["loop"]["run_id"].as_str().expect("run id");
+    let prefix = format!("ql_{run_id}_");
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
+    let root = Path::new("/tmp/quadloop-iox2").join(run_id);
+    assert!(!root.exists(), "left: {}", root.display());
+    assert_eq!(s["loop"]["resources_left"], 0);
+}
+
+/// Every process and the supervisor saw every frame, in order, and rejected none.
+fn assert_clean_frames(s: &serde_json::Value) {
+    let processes = &s["loop"]["processes"];
+    let inputs = [
+        ("plant", "command_input"),
+        ("plant", "control_input"),
+        ("estimator", "measurement_input"),
+        ("estimator", "command_input"),
+        ("controller", "estimate_input"),
+    ];
+    for (role, input) in inputs {
+        let i = &processes[role][input];
+        assert_eq!(i["rejected"], 0, "{role} {input}: {i}");
+        assert_eq!(i["missing"], 0, "{role} {input}: {i}");
+        assert_eq!(i["gaps"], 0, "{role} {input}: {i}");
+    }
+    assert_eq!(processes["estimator"]["unknown_commands"], 0);
+    for (topic, i) in s["loop"]["observed"].as_object().expect("observed") {
+        assert_eq!(i["rejected"], 0, "supervisor {topic}: {i}");
+        assert_eq!(i["missing"], 0, "supervisor {topic}: {i}");
+    }
+    for exit in s["loop"]["exits"].as_array().expect("exits") {
+        assert_eq!(exit["code"], 0, "{exit}");
+        assert_eq!(exit["killed_by_supervisor"], false, "{exit}");
+    }
+}
+
+/// The loop's own code allocates nothing per cycle: what each process allocated
+/// between go and end is iceoryx2's one block per published frame (see
+/// bus/tests/hot_path_allocations.rs) plus a fixed start-up and shutdown amount
+/// (measured: under 300), far less than one per cycle.
+fn assert_no_per_cycle_allocations(s: &serde_json::Value, cycles: f64) {
+    let p = &s["loop"]["processes"];
+    let published = [
+        ("plant", 2.0 * num(p, "/plant/cycles_completed")),
+        ("estimator", num(p, "/estimator/estimates_published")),
+        ("controller", num(p, "/controller/commands_published")),
+    ];
+    for (role, frames) in published {
+        let allocations = num(p, &format!("/{role}/loop_allocations"));
+        let extra = allocations - frames;
+        assert!(
+            (0.0..cycles / 10.0).contains(&extra),
+            "{role}: {allocations} allocations for {frames} published frames over {cycles} cycles"
+        );
+    }
+}
+
+#[test]
+fn lockstep_run_matches_the_in_process_simulation_byte_for_byte() {
+    let _serial = serial();
+    let scratch = Scratch::new("lockstep");
+    let (sim, run) = (scratch.path("sim"), scratch.path("run"));
+    let o = supervisor(&["sim", "--no-plots", "--out", sim.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let o = supervisor(&["run", "--mode", "lockstep", "--no-plots", "--out", run.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(0), "{}{}", text(&o.stdout), text(&o.stderr));
+    let a = std::fs::read(sim.join("trajectory.csv")).expect("sim csv");
+    let b = std::fs::read(run.join("trajectory.csv")).expect("run csv");
+    assert_eq!(a.len(), b.len());
+    assert!(a == b, "lockstep and in-process CSVs differ");
+    let s = summary(&run);
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["mode"], "lockstep");
+    assert_eq!(s["cycles"], 10_000);
+    assert_clean_frames(&s);
+    assert_no_per_cycle_allocations(&s, 10_000.0);
+    assert_no_resources_left(&s);
+}
+
+#[test]
+fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
+    let _serial = serial();
+    let scratch = Scratch::new("realtime");
+    let (sim, run) = (scratch.path("sim"), scratch.path("run"));
+    let o = supervisor(&["sim", "--no-plots", "--out", sim.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let o = supervisor(&["run", "--no-plots", "--out", run.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(0), "{}{}", text(&o.stdout), text(&o.stderr));
+    let (rt, reference) = (summary(&run), summary(&sim));
+    assert_eq!(rt["status"], "completed");
+    assert_eq!(rt["mode"], "realtime");
+    assert_eq!(rt["cycles"], 10_000);
+    // Real time adds jitter and the odd late command (both in the plant's report);
+    // with the measured interval in the observer they cost the tracking little.
+    for axis in 0..3 {
+        let ratio = num(&rt, &format!("/tracking/rms_m/{axis}")) / num(&reference, &format!("/tracking/rms_m/{axis}"));
+        assert!(ratio < 2.0, "axis {axis}: realtime RMS is {ratio} x the in-process one");
+    }
+    let plant = &rt["loop"]["processes"]["plant"];
+    assert!(num(plant, "/loop_latency/count") > 9_000.0, "{plant}");
+    assert!(num(plant, "/tick_jitter/count") > 9_000.0, "{plant}");
+    assert_no_resources_left(&rt);
+}
+
+#[test]
+fn a_process_started_by_hand_takes_the_place_of_the_supervisors_own() {
+    let _serial = serial();
+    let scratch = Scratch::new("external");
+    let (sim, run) = (scratch.path("sim"), scratch.path("run"));
+    let o = supervisor(&["sim", "--duration", "1", "--no-plots", "--out", sim.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let mut child = Command::new(SUPERVISOR)
+        .args(["run", "--mode", "lockstep", "--duration", "1", "--no-plots", "--external", "controller", "--out"])
+        .arg(&run)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts");
+    let stderr = child.stderr.take().expect("stderr");
+    // The supervisor says how to start the missing process; do exactly that.
+    let line = BufReader::new(stderr)
+        .lines()
+        .map_while(Result::ok)
+        .find(|l| l.contains("start it with"))
+        .expect("the supervisor names the flags");
+    let flags: Vec<&str> = line.split("start it with ").nth(1).expect("flags").split_whitespace().collect();
+    let controller = Command::new(CONTROLLER).args(&flags).status().expect("controller runs");
+    assert!(controller.success());
+    let status = child.wait().expect("supervisor exits");
+    assert_eq!(status.code(), Some(0));
+    let a = std::fs::read(sim.join("trajectory.csv")).expect("sim csv");
+    let b = std::fs::read(run.join("trajectory.csv")).expect("run csv");
+    assert!(a == b, "a hand-started controller changed the run");
+    assert_no_resources_left(&summary(&run));
+}
+
+#[test]
+fn missing_role_binaries_are_named_with_how_to_build_them() {
+    let _serial = serial();
+    let scratch = Scratch::new("nobin");
+    let o = supervisor(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--bin-dir",
+        scratch.path("empty").to_str().expect("utf8"),
+        "--out",
+        scratch.path("run").to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = text(&o.stderr);
+    assert!(err.contains("cannot start plant") && err.contains("cargo build --release"), "{err}");
+}
