@@ -4,77 +4,14 @@
 //! They form one serial group (a process-wide lock): two loops on two cores would
 //! measure each other, not the code. Every run must leave no iceoryx2 file behind.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::sync::Mutex;
+use std::process::{Command, Stdio};
 
-const SUPERVISOR: &str = env!("CARGO_BIN_EXE_supervisor");
+use common::*;
+
 const CONTROLLER: &str = env!("CARGO_BIN_EXE_controller");
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
-/// A scratch directory removed when dropped.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(label: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("quadloop-mp-{label}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("scratch dir");
-        Self(dir)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn supervisor(args: &[&str]) -> Output {
-    Command::new(SUPERVISOR).args(args).output().expect("supervisor runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
-fn summary(dir: &Path) -> serde_json::Value {
-    let t = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
-    serde_json::from_str(&t).expect("JSON")
-}
-
-fn num(v: &serde_json::Value, pointer: &str) -> f64 {
-    v.pointer(pointer)
-        .and_then(|x| x.as_f64())
-        .unwrap_or_else(|| panic!("{pointer} missing in {v}"))
-}
-
-/// No file of the run is left in /dev/shm or under the run's iceoryx2 root.
-fn assert_no_resources_left(s: &serde_json::Value) {
-    let run_id = s["loop"]["run_id"].as_str().expect("run id");
-    let prefix = format!("ql_{run_id}_");
-    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(&prefix))
-                .collect()
-        })
-        .unwrap_or_default();
-    assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
-    let root = Path::new("/tmp/quadloop-iox2").join(run_id);
-    assert!(!root.exists(), "left: {}", root.display());
-    assert_eq!(s["loop"]["resources_left"], 0);
-}
 
 /// Every process and the supervisor saw every frame, in order, and rejected none.
 fn assert_clean_frames(s: &serde_json::Value) {
@@ -131,8 +68,21 @@ fn lockstep_run_matches_the_in_process_simulation_byte_for_byte() {
     let (sim, run) = (scratch.path("sim"), scratch.path("run"));
     let o = supervisor(&["sim", "--no-plots", "--out", sim.to_str().expect("utf8")]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
-    let o = supervisor(&["run", "--mode", "lockstep", "--no-plots", "--out", run.to_str().expect("utf8")]);
-    assert_eq!(o.status.code(), Some(0), "{}{}", text(&o.stdout), text(&o.stderr));
+    let o = supervisor(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--no-plots",
+        "--out",
+        run.to_str().expect("utf8"),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
     let a = std::fs::read(sim.join("trajectory.csv")).expect("sim csv");
     let b = std::fs::read(run.join("trajectory.csv")).expect("run csv");
     assert_eq!(a.len(), b.len());
@@ -154,7 +104,13 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
     let o = supervisor(&["sim", "--no-plots", "--out", sim.to_str().expect("utf8")]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
     let o = supervisor(&["run", "--no-plots", "--out", run.to_str().expect("utf8")]);
-    assert_eq!(o.status.code(), Some(0), "{}{}", text(&o.stdout), text(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
     let (rt, reference) = (summary(&run), summary(&sim));
     assert_eq!(rt["status"], "completed");
     assert_eq!(rt["mode"], "realtime");
@@ -162,8 +118,12 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
     // Real time adds jitter and the odd late command (both in the plant's report);
     // with the measured interval in the observer they cost the tracking little.
     for axis in 0..3 {
-        let ratio = num(&rt, &format!("/tracking/rms_m/{axis}")) / num(&reference, &format!("/tracking/rms_m/{axis}"));
-        assert!(ratio < 2.0, "axis {axis}: realtime RMS is {ratio} x the in-process one");
+        let ratio = num(&rt, &format!("/tracking/rms_m/{axis}"))
+            / num(&reference, &format!("/tracking/rms_m/{axis}"));
+        assert!(
+            ratio < 2.0,
+            "axis {axis}: realtime RMS is {ratio} x the in-process one"
+        );
     }
     let plant = &rt["loop"]["processes"]["plant"];
     assert!(num(plant, "/loop_latency/count") > 9_000.0, "{plant}");
@@ -176,10 +136,27 @@ fn a_process_started_by_hand_takes_the_place_of_the_supervisors_own() {
     let _serial = serial();
     let scratch = Scratch::new("external");
     let (sim, run) = (scratch.path("sim"), scratch.path("run"));
-    let o = supervisor(&["sim", "--duration", "1", "--no-plots", "--out", sim.to_str().expect("utf8")]);
+    let o = supervisor(&[
+        "sim",
+        "--duration",
+        "1",
+        "--no-plots",
+        "--out",
+        sim.to_str().expect("utf8"),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
     let mut child = Command::new(SUPERVISOR)
-        .args(["run", "--mode", "lockstep", "--duration", "1", "--no-plots", "--external", "controller", "--out"])
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--no-plots",
+            "--external",
+            "controller",
+            "--out",
+        ])
         .arg(&run)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -192,8 +169,16 @@ fn a_process_started_by_hand_takes_the_place_of_the_supervisors_own() {
         .map_while(Result::ok)
         .find(|l| l.contains("start it with"))
         .expect("the supervisor names the flags");
-    let flags: Vec<&str> = line.split("start it with ").nth(1).expect("flags").split_whitespace().collect();
-    let controller = Command::new(CONTROLLER).args(&flags).status().expect("controller runs");
+    let flags: Vec<&str> = line
+        .split("start it with ")
+        .nth(1)
+        .expect("flags")
+        .split_whitespace()
+        .collect();
+    let controller = Command::new(CONTROLLER)
+        .args(&flags)
+        .status()
+        .expect("controller runs");
     assert!(controller.success());
     let status = child.wait().expect("supervisor exits");
     assert_eq!(status.code(), Some(0));
@@ -218,5 +203,8 @@ fn missing_role_binaries_are_named_with_how_to_build_them() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     let err = text(&o.stderr);
-    assert!(err.contains("cannot start plant") && err.contains("cargo build --release"), "{err}");
+    assert!(
+        err.contains("cannot start plant") && err.contains("cargo build --release"),
+        "{err}"
+    );
 }

@@ -11,6 +11,7 @@
 //!   starts, with the event deadline and the notifier-created, -dropped and -dead events
 //!   set at creation; the processes only open what exists.
 
+pub mod fault;
 pub mod node;
 
 use std::path::PathBuf;
@@ -467,25 +468,27 @@ impl<F: Frame> Input<F> {
 
     /// Sleeps until a notification arrives or `timeout` passes, then drains the
     /// notifications (frames are then read with [`Input::receive`]).
+    ///
+    /// Sleeps in `ppoll` on the listener's descriptor rather than in iceoryx2's
+    /// `Listener::timed_wait`, whose socket timeout is rounded to the kernel's tick
+    /// (measured here: 7-12 ms for a 0.2-5 ms timeout), far too coarse for a 1 kHz loop.
     pub fn wait(&mut self, timeout: Duration) -> Result<Wake, BusError> {
-        let mut ids = [0usize; 8];
-        let mut n = 0;
-        self.listener
-            .timed_wait(
-                |e| {
-                    if n < ids.len() {
-                        ids[n] = e.id.as_value();
-                        n += 1;
-                    }
-                },
-                timeout,
-            )
-            .map_err(iox("wait"))?;
-        let mut wake = Wake::default();
-        for &id in &ids[..n] {
-            self.on_event(&mut wake, id);
-        }
-        Ok(wake)
+        use iceoryx2::prelude::FileDescriptorBased;
+        // SAFETY: the descriptor belongs to our listener, which outlives this call; we
+        // only poll it.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        self.poll()
     }
 
     /// Drains notifications without sleeping.
@@ -533,4 +536,36 @@ impl<F: Frame> Input<F> {
     pub fn producer_dead(&self) -> bool {
         self.upstream_dead
     }
+}
+
+/// A node of the run that iceoryx2 found dead.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DeadNode {
+    pub name: String,
+    pub pid: u32,
+    /// Whether its stale resources were removed.
+    pub cleaned: bool,
+}
+
+/// Finds the run's dead nodes (iceoryx2's own liveness: a process that died holds no
+/// lock on its node file any more) and removes their stale resources, which also sends
+/// their notifier-dead events to the listeners.
+pub fn cleanup_dead_nodes(run: &RunId) -> Result<Vec<DeadNode>, BusError> {
+    use iceoryx2::node::NodeView;
+    let config = run.iceoryx_config()?;
+    let mut dead = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            let (name, pid) = view
+                .details()
+                .as_ref()
+                .map(|d| (d.name().to_string(), d.process_id().value() as u32))
+                .unwrap_or_default();
+            let cleaned = view.try_remove_stale_resources().is_ok();
+            dead.push(DeadNode { name, pid, cleaned });
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(iox("list nodes"))?;
+    Ok(dead)
 }

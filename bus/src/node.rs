@@ -200,9 +200,14 @@ pub struct NodeArgs {
     /// Ask for SCHED_FIFO at this priority (and mlockall); falls back with a warning.
     #[arg(long)]
     pub rt_priority: Option<i32>,
-    /// Where to write this process's JSON report at exit.
+    /// Where to write this process's JSON report at exit (its histograms go beside it
+    /// as `<stem>_<name>.hgrm`).
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
+    /// Inject a fault (repeatable); see `bus::fault` for the forms, e.g.
+    /// `delay:estimator:3:every=100`. Faults for other roles are ignored.
+    #[arg(long)]
+    pub fault: Vec<String>,
 }
 
 /// A latency histogram in nanoseconds (1 ns to 60 s, 3 significant digits), allocated
@@ -309,5 +314,131 @@ impl AllocationWindow {
     /// Allocations since [`AllocationWindow::open`]; `None` when not counted.
     pub fn close(&self) -> Option<u64> {
         Some(allocations()? - self.0?)
+    }
+}
+
+/// Writes `hist` as `<report stem>_<name>.hgrm` beside `report` (values in us).
+pub fn write_hgrm(report: &Path, name: &str, hist: &LatencyHistogram) -> std::io::Result<()> {
+    let stem = report
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let path = report.with_file_name(format!("{stem}_{name}.hgrm"));
+    std::fs::write(path, hgrm_text(hist.inner(), 1000.0))
+}
+
+/// HdrHistogram's percentile-distribution text format (the `.hgrm` files
+/// HdrHistogram's `outputPercentileDistribution` writes and its plotter reads), which
+/// the Rust crate does not produce. Values are divided by `unit_ratio` (1000: ns
+/// recorded, us written); 5 percentile ticks per half distance, as HdrHistogram's
+/// default.
+pub fn hgrm_text(h: &hdrhistogram::Histogram<u64>, unit_ratio: f64) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = write!(
+        out,
+        "{:>12} {:>14} {:>10} {:>14}\n\n",
+        "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+    );
+    let mut total = 0u64;
+    if !h.is_empty() {
+        for v in h.iter_quantiles(5) {
+            total += v.count_since_last_iteration();
+            let value = v.value_iterated_to() as f64 / unit_ratio;
+            let q = v.quantile_iterated_to();
+            if q < 1.0 {
+                let _ = writeln!(
+                    out,
+                    "{value:12.3} {q:2.12} {total:10} {:14.2}",
+                    1.0 / (1.0 - q)
+                );
+            } else {
+                let _ = writeln!(out, "{value:12.3} {q:2.12} {total:10}");
+            }
+        }
+    }
+    let sub_buckets = 2u64.pow((2.0 * 10f64.powi(i32::from(h.sigfig()))).log2().ceil() as u32);
+    let (mean, stdev, max) = if h.is_empty() {
+        (0.0, 0.0, 0.0)
+    } else {
+        (
+            h.mean() / unit_ratio,
+            h.stdev() / unit_ratio,
+            h.max() as f64 / unit_ratio,
+        )
+    };
+    let _ = writeln!(
+        out,
+        "#[Mean    = {mean:12.3}, StdDeviation   = {stdev:12.3}]"
+    );
+    let _ = writeln!(
+        out,
+        "#[Max     = {max:12.3}, Total count    = {:12}]",
+        h.len()
+    );
+    let _ = writeln!(
+        out,
+        "#[Buckets = {:12}, SubBuckets     = {sub_buckets:12}]",
+        h.buckets()
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hgrm_follows_hdrhistograms_layout() {
+        let mut h = LatencyHistogram::new();
+        for i in 1..=10_000u64 {
+            h.record_ns(i * 1000); // 1 us .. 10 ms
+        }
+        let text = hgrm_text(h.inner(), 1000.0);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(
+            lines[0],
+            "       Value     Percentile TotalCount 1/(1-Percentile)"
+        );
+        assert_eq!(lines[1], "");
+        // Rows: value, percentile, cumulative count, 1/(1-p); percentiles rise to 1.
+        let rows: Vec<Vec<&str>> = lines[2..]
+            .iter()
+            .take_while(|l| !l.starts_with('#'))
+            .map(|l| l.split_whitespace().collect())
+            .collect();
+        assert!(rows.len() > 20);
+        let first: f64 = rows[0][0].parse().expect("value");
+        assert!((first - 1.0).abs() < 0.01, "first value {first}");
+        let last = rows.last().expect("rows");
+        assert_eq!(
+            last.len(),
+            3,
+            "the 100% row has no 1/(1-p) column: {last:?}"
+        );
+        assert_eq!(last[1], "1.000000000000");
+        assert_eq!(last[2], "10000");
+        let mut previous = -1.0;
+        for r in &rows {
+            let q: f64 = r[1].parse().expect("percentile");
+            assert!(q >= previous);
+            previous = q;
+        }
+        let footer: Vec<&str> = lines
+            .iter()
+            .filter(|l| l.starts_with("#["))
+            .copied()
+            .collect();
+        assert_eq!(footer.len(), 3);
+        assert!(
+            footer[1].contains("Total count    =        10000"),
+            "{}",
+            footer[1]
+        );
+        assert!(
+            footer[2].ends_with("SubBuckets     =         2048]"),
+            "{}",
+            footer[2]
+        );
     }
 }

@@ -9,7 +9,11 @@ use std::time::Duration;
 
 use crate::{ControllerConfig, FlatnessController};
 use anyhow::Context;
-use bus::node::{apply_scheduling, AllocationWindow, InputReport, Mode, NodeArgs, Scheduling};
+use bus::fault::{corrupted, FaultPlan};
+use bus::node::{
+    apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
+    Percentiles, Scheduling,
+};
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
 use frames::{
@@ -41,6 +45,9 @@ struct Report {
     commands_published: u64,
     /// Why the controller stopped computing, if it did.
     infeasible: Option<String>,
+    /// Time of one controller step (reference, law, inversion).
+    compute: Percentiles,
+    faults_applied: Vec<(String, u64)>,
     estimate_input: InputReport,
     control_input: InputReport,
     end: &'static str,
@@ -68,6 +75,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut controller =
         FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
 
+    let mut faults = FaultPlan::for_role(&node.fault, "controller")?;
+    let mut compute = LatencyHistogram::new();
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "controller")?;
     let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
@@ -100,6 +109,7 @@ fn run() -> anyhow::Result<ExitCode> {
             if infeasible.is_some() {
                 continue;
             }
+            let begun = bus::now_ns();
             let reference = trajectory.sample(ns_to_s(e.header.sample_time_ns));
             let header = FrameHeader::new(
                 FrameKind::Command,
@@ -151,6 +161,17 @@ fn run() -> anyhow::Result<ExitCode> {
                         hold
                     }
                 };
+            compute.record_ns(bus::now_ns() - begun);
+            let k = e.header.sequence;
+            if let Some(delay) = faults.delay(k) {
+                std::thread::sleep(delay);
+            }
+            if faults.drop(k) {
+                continue;
+            }
+            if let Some(kind) = faults.corrupt(k) {
+                commands.publish(&mut corrupted(&frame, kind, |f| f.tau1 = f64::NAN))?;
+            }
             commands.publish(&mut frame)?;
             published += 1;
             if frame.status == COMMAND_OK {
@@ -166,6 +187,8 @@ fn run() -> anyhow::Result<ExitCode> {
         mode: node.mode,
         commands_published: published,
         infeasible,
+        compute: compute.percentiles_us(),
+        faults_applied: faults.report(),
         estimate_input: InputReport::from(&estimates.counters),
         control_input: InputReport::from(&control.counters),
         end,
@@ -175,6 +198,7 @@ fn run() -> anyhow::Result<ExitCode> {
     if let Some(path) = &node.report {
         bus::node::write_report(path, &report)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        write_hgrm(path, "compute", &compute)?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -9,7 +9,11 @@ use std::time::Duration;
 
 use crate::{HighGainObserver, ObserverConfig};
 use anyhow::Context;
-use bus::node::{apply_scheduling, AllocationWindow, InputReport, Mode, NodeArgs, Scheduling};
+use bus::fault::{corrupted, FaultPlan};
+use bus::node::{
+    apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
+    Percentiles, Scheduling,
+};
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
 use frames::{
@@ -63,6 +67,9 @@ struct Report {
     unknown_commands: u64,
     /// Measurements the observer refused (non-increasing sample time).
     refused_samples: u64,
+    /// Time of one observer step.
+    compute: Percentiles,
+    faults_applied: Vec<(String, u64)>,
     measurement_input: InputReport,
     command_input: InputReport,
     control_input: InputReport,
@@ -84,6 +91,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut observer = HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz)))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
 
+    let mut faults = FaultPlan::for_role(&node.fault, "estimator")?;
+    let mut compute = LatencyHistogram::new();
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "estimator")?;
     let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
@@ -130,7 +139,10 @@ fn run() -> anyhow::Result<ExitCode> {
                     [0.0; 3]
                 }
             };
-            let estimate = match observer.step(m.position, interval, v) {
+            let begun = bus::now_ns();
+            let stepped = observer.step(m.position, interval, v);
+            compute.record_ns(bus::now_ns() - begun);
+            let estimate = match stepped {
                 Ok(e) => e,
                 Err(_) => {
                     refused += 1;
@@ -149,6 +161,16 @@ fn run() -> anyhow::Result<ExitCode> {
                 measurement_sequence: m.header.sequence,
                 interval_s: interval,
             };
+            let k = m.header.sequence;
+            if let Some(delay) = faults.delay(k) {
+                std::thread::sleep(delay);
+            }
+            if faults.drop(k) {
+                continue;
+            }
+            if let Some(kind) = faults.corrupt(k) {
+                estimates.publish(&mut corrupted(&frame, kind, |f| f.chains[0][1] = f64::NAN))?;
+            }
             estimates.publish(&mut frame)?;
             published += 1;
         }
@@ -162,6 +184,8 @@ fn run() -> anyhow::Result<ExitCode> {
         estimates_published: published,
         unknown_commands: unknown,
         refused_samples: refused,
+        compute: compute.percentiles_us(),
+        faults_applied: faults.report(),
         measurement_input: InputReport::from(&measurements.counters),
         command_input: InputReport::from(&commands.counters),
         control_input: InputReport::from(&control.counters),
@@ -172,6 +196,7 @@ fn run() -> anyhow::Result<ExitCode> {
     if let Some(path) = &node.report {
         bus::node::write_report(path, &report)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        write_hgrm(path, "compute", &compute)?;
     }
     Ok(ExitCode::SUCCESS)
 }

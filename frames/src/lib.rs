@@ -40,6 +40,11 @@ pub enum FrameKind {
 pub const FLAG_FINAL: u32 = 1 << 0;
 /// Header flag: the frame was produced in lockstep mode.
 pub const FLAG_LOCKSTEP: u32 = 1 << 1;
+/// Measurement flag: the command answering the previous measurement had not arrived by
+/// this tick, so the plant held the last one over the interval (a deadline miss).
+pub const FLAG_COMMAND_LATE: u32 = 1 << 2;
+/// Measurement flag: the plant is in its failsafe behaviour.
+pub const FLAG_FAILSAFE: u32 = 1 << 3;
 
 /// The header every frame starts with (40 bytes).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -162,6 +167,11 @@ pub struct TruthFrame {
     pub state: [f64; 12],
     /// The yaw hold's torque at the sample, N m.
     pub tau4: f64,
+    /// How late the plant woke for this tick, ns (0 in lockstep).
+    pub tick_lateness_ns: u64,
+    /// CLOCK_MONOTONIC when the command answering the previous measurement reached the
+    /// plant, ns; 0 if it had not by this tick.
+    pub previous_command_received_ns: u64,
 }
 
 /// Run-control commands.
@@ -227,9 +237,11 @@ const _: () = {
     assert!(offset_of!(CommandFrame, saturation) == 144);
     assert!(offset_of!(CommandFrame, status) == 148);
 
-    assert!(size_of::<TruthFrame>() == 144);
+    assert!(size_of::<TruthFrame>() == 160);
     assert!(offset_of!(TruthFrame, state) == 40);
     assert!(offset_of!(TruthFrame, tau4) == 136);
+    assert!(offset_of!(TruthFrame, tick_lateness_ns) == 144);
+    assert!(offset_of!(TruthFrame, previous_command_received_ns) == 152);
 
     assert!(size_of::<ControlFrame>() == 48);
     assert!(offset_of!(ControlFrame, command) == 40);

@@ -7,6 +7,7 @@
 //! calls: evaluation reads [`Plant::truth`], the estimator only ever sees
 //! [`Plant::measure`].
 
+pub mod failsafe;
 pub mod model;
 mod noise;
 pub mod process;

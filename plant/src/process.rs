@@ -5,27 +5,32 @@
 //! the last measurement arrives; `--mode realtime` ticks on an absolute clock, applies
 //! each command from the moment it arrives, holds the last one otherwise, and
 //! integrates exactly the time that really passed, so a host stall reaches the physics
-//! as it would reach a real vehicle.
+//! as it would reach a real vehicle. On `failsafe`, or when its controller goes away,
+//! it levels itself at hover thrust ([`crate::failsafe::LevelHold`]) for
+//! `--failsafe-hold-s` and ends.
 
 use std::process::ExitCode;
 use std::time::Duration;
 
-use crate::{Plant, PlantConfig};
 use anyhow::Context;
+use bus::fault::{corrupted, FaultPlan};
 use bus::node::{
-    apply_scheduling, sleep_until_ns, AllocationWindow, InputReport, LatencyHistogram, Mode,
-    NodeArgs, Percentiles, Scheduling,
+    apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
+    Percentiles, Scheduling,
 };
 use bus::{now_ns, Bus, Input, Output, RunId, Topic};
 use clap::Parser;
 use frames::{
     CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame,
-    COMMAND_INFEASIBLE, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
+    COMMAND_INFEASIBLE, FLAG_COMMAND_LATE, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
 };
 use quadloop_core::clock::{cycles, ns_to_s, period_ns};
 use quadloop_core::config_file::ScenarioFile;
 use quadloop_core::{ActuatorCommand, RigidBodyState, TrajectorySpec, VehicleParams};
 use serde::Serialize;
+
+use crate::failsafe::LevelHold;
+use crate::{Plant, PlantConfig};
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +40,9 @@ use serde::Serialize;
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
+    /// How long the vehicle levels itself after a failsafe before the process ends, s.
+    #[arg(long, default_value = "0.5")]
+    failsafe_hold_s: f64,
 }
 
 /// How the plant's loop ended.
@@ -49,6 +57,15 @@ enum End {
 }
 
 #[derive(Serialize)]
+struct FailsafeReport {
+    held_s: f64,
+    /// `[theta, phi]` at the end of the hold, rad.
+    final_attitude: [f64; 2],
+    /// Velocity at the end of the hold, m/s.
+    final_velocity: [f64; 3],
+}
+
+#[derive(Serialize)]
 struct Report {
     role: &'static str,
     mode: Mode,
@@ -59,10 +76,14 @@ struct Report {
     loop_latency: Percentiles,
     /// Actual minus intended wake-up of each tick (realtime only).
     tick_jitter: Percentiles,
+    /// Time to integrate one period.
+    compute: Percentiles,
     /// Ticks at which the command answering the previous measurement had not arrived.
     commands_late: u64,
     /// Heap allocations inside the loop (null when the allocator does not count).
     loop_allocations: Option<u64>,
+    failsafe: Option<FailsafeReport>,
+    faults_applied: Vec<(String, u64)>,
     command_input: InputReport,
     control_input: InputReport,
     scheduling: Scheduling,
@@ -94,44 +115,72 @@ fn poll_control(control: &mut Input<ControlFrame>) -> anyhow::Result<Option<RunC
     Ok(last)
 }
 
+/// In lockstep, the longest the plant waits for a command before holding the last one
+/// (so that a dropped frame does not stop the run).
+const LOCKSTEP_COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
+
 struct Loop {
     plant: Plant,
     ports: Ports,
+    faults: FaultPlan,
     cycles: u64,
     period_ns: u64,
     flags: u32,
     latency: LatencyHistogram,
     jitter: LatencyHistogram,
+    compute: LatencyHistogram,
     commands_late: u64,
     completed: u64,
     last_command_sequence: u64,
+    /// When the command answering the previous measurement arrived (0: not yet).
+    previous_command_received_ns: u64,
 }
 
 impl Loop {
     /// Publishes truth and measurement for cycle `k` at physical time `t_ns`; returns
     /// the measurement's publish time.
-    fn publish_sample(&mut self, k: u64, t_ns: u64) -> anyhow::Result<u64> {
-        let flags = self.flags | if k + 1 == self.cycles { FLAG_FINAL } else { 0 };
+    fn publish_sample(&mut self, k: u64, t_ns: u64, tick_lateness_ns: u64) -> anyhow::Result<u64> {
+        let late = if k > 0 && self.previous_command_received_ns == 0 {
+            FLAG_COMMAND_LATE
+        } else {
+            0
+        };
+        let flags = self.flags | late | if k + 1 == self.cycles { FLAG_FINAL } else { 0 };
         let mut truth = TruthFrame {
             header: FrameHeader::new(FrameKind::Truth, k, t_ns, flags),
             state: self.plant.truth().to_array(),
             tau4: self.plant.yaw_hold_torque(),
+            tick_lateness_ns,
+            previous_command_received_ns: self.previous_command_received_ns,
         };
         self.ports.truth.publish(&mut truth)?;
+        self.previous_command_received_ns = 0;
         let y = self.plant.measure();
         let mut m = MeasurementFrame::new(k, t_ns, y, self.last_command_sequence, flags);
+        if let Some(delay) = self.faults.delay(k) {
+            std::thread::sleep(delay);
+        }
+        if self.faults.drop(k) {
+            return Ok(now_ns());
+        }
+        if let Some(kind) = self.faults.corrupt(k) {
+            let mut bad = corrupted(&m, kind, |f| f.position[0] = f64::NAN);
+            self.ports.measurement.publish(&mut bad)?;
+        }
         self.ports.measurement.publish(&mut m)?;
         Ok(m.header.publish_time_ns)
     }
 
     fn lockstep(&mut self) -> anyhow::Result<End> {
         let dt = ns_to_s(self.period_ns);
+        let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
         for k in 0..self.cycles {
-            let published = self.publish_sample(k, k * self.period_ns)?;
+            let published = self.publish_sample(k, k * self.period_ns, 0)?;
+            let waited = std::time::Instant::now();
             let command = loop {
                 if let Some(c) = self.ports.command.receive()? {
                     if c.estimate_sequence == k {
-                        break c;
+                        break Some(c);
                     }
                     continue;
                 }
@@ -143,42 +192,58 @@ impl Loop {
                 if self.ports.command.producer_gone() {
                     return Ok(End::ControllerGone);
                 }
+                if waited.elapsed() > LOCKSTEP_COMMAND_TIMEOUT {
+                    break None;
+                }
                 self.ports.command.wait(Duration::from_millis(50))?;
             };
-            self.latency.record_ns(now_ns().saturating_sub(published));
-            if command.status == COMMAND_INFEASIBLE {
-                return Ok(End::ControllerInfeasible);
+            match command {
+                Some(c) => {
+                    self.previous_command_received_ns = now_ns();
+                    self.latency
+                        .record_ns(self.previous_command_received_ns.saturating_sub(published));
+                    if c.status == COMMAND_INFEASIBLE {
+                        return Ok(End::ControllerInfeasible);
+                    }
+                    current = actuator(&c);
+                    self.last_command_sequence = c.header.sequence;
+                }
+                None => self.commands_late += 1,
             }
-            self.plant.step(&actuator(&command), dt);
-            self.last_command_sequence = command.header.sequence;
+            let started = now_ns();
+            self.plant.step(&current, dt);
+            self.compute.record_ns(now_ns() - started);
             self.completed = k + 1;
         }
         Ok(End::Completed)
     }
 
-    fn realtime(&mut self, hover_thrust_n: f64) -> anyhow::Result<End> {
+    fn realtime(&mut self) -> anyhow::Result<End> {
         let max_substep = ns_to_s(self.period_ns) / f64::from(self.plant.substeps());
         // Until the first command arrives the vehicle hovers, as the scenario starts.
-        let mut current = ActuatorCommand::hover(hover_thrust_n);
+        let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
         let mut current_origin_ns = 0u64;
         let mut integrated_ns = 0u64;
         let start = now_ns();
         for k in 0..self.cycles {
             let tick = start + k * self.period_ns;
-            let t_ns = if k == 0 {
-                0
+            let (t_ns, lateness) = if k == 0 {
+                (0, 0)
             } else {
-                sleep_until_ns(tick);
+                bus::node::sleep_until_ns(tick);
                 let woke = now_ns();
-                self.jitter.record_ns(woke.saturating_sub(tick));
-                woke - start
+                let lateness = woke.saturating_sub(tick);
+                self.jitter.record_ns(lateness);
+                (woke - start, lateness)
             };
             // Integrate up to now with the command in effect.
+            let begun = now_ns();
             let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
             self.plant
                 .advance(&current, offset, ns_to_s(t_ns - integrated_ns), max_substep);
             integrated_ns = t_ns;
-            let published = self.publish_sample(k, t_ns)?;
+            self.compute.record_ns(now_ns() - begun);
+            let published = self.publish_sample(k, t_ns, lateness)?;
             let next_tick = start + (k + 1) * self.period_ns;
             let mut answered = false;
             loop {
@@ -187,7 +252,8 @@ impl Loop {
                         return Ok(End::ControllerInfeasible);
                     }
                     // Apply it from its arrival: first integrate up to now with the old one.
-                    let arrival = now_ns().saturating_sub(start).max(integrated_ns);
+                    let received = now_ns();
+                    let arrival = received.saturating_sub(start).max(integrated_ns);
                     let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
                     self.plant.advance(
                         &current,
@@ -201,7 +267,8 @@ impl Loop {
                     self.last_command_sequence = c.header.sequence;
                     if c.estimate_sequence == k {
                         answered = true;
-                        self.latency.record_ns(now_ns().saturating_sub(published));
+                        self.previous_command_received_ns = received;
+                        self.latency.record_ns(received.saturating_sub(published));
                     }
                 }
                 match poll_control(&mut self.ports.control)? {
@@ -226,6 +293,23 @@ impl Loop {
             self.completed = k + 1;
         }
         Ok(End::Completed)
+    }
+
+    /// The failsafe behaviour: level at hover thrust for `hold_s` of simulated time.
+    fn hold_level(&mut self, hold_s: f64) -> FailsafeReport {
+        let hold = LevelHold::new(self.plant.params());
+        let dt = ns_to_s(self.period_ns);
+        let steps = (hold_s / dt).round() as u64;
+        for _ in 0..steps {
+            let command = hold.command(&self.plant.truth().to_array());
+            self.plant.step(&command, dt);
+        }
+        let s = self.plant.truth();
+        FailsafeReport {
+            held_s: steps as f64 * dt,
+            final_attitude: [s.attitude[0], s.attitude[1]],
+            final_velocity: s.velocity,
+        }
     }
 }
 
@@ -252,10 +336,15 @@ fn run() -> anyhow::Result<ExitCode> {
         rate_hz.is_finite() && rate_hz > 0.0,
         "loop.rate_hz = {rate_hz}: must be > 0"
     );
+    anyhow::ensure!(
+        args.failsafe_hold_s.is_finite() && args.failsafe_hold_s >= 0.0,
+        "--failsafe-hold-s = {}: must be a number of seconds >= 0",
+        args.failsafe_hold_s
+    );
+    let faults = FaultPlan::for_role(&node.fault, "plant")?;
     let start = trajectory.sample(0.0).derivative(0);
     let plant = Plant::new(&config, &vehicle, RigidBodyState::at_rest(start))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let hover = plant.params().hover_thrust_n();
 
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "plant")?;
@@ -268,6 +357,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut lp = Loop {
         plant,
         ports,
+        faults,
         cycles: cycles(duration_s, rate_hz) as u64,
         period_ns: period_ns(rate_hz),
         flags: if node.mode == Mode::Lockstep {
@@ -277,9 +367,11 @@ fn run() -> anyhow::Result<ExitCode> {
         },
         latency: LatencyHistogram::new(),
         jitter: LatencyHistogram::new(),
+        compute: LatencyHistogram::new(),
         commands_late: 0,
         completed: 0,
         last_command_sequence: NO_SEQUENCE,
+        previous_command_received_ns: 0,
     };
     // Wait for the supervisor's go.
     let mut loop_allocations = None;
@@ -289,7 +381,7 @@ fn run() -> anyhow::Result<ExitCode> {
                 let window = AllocationWindow::open();
                 let end = match node.mode {
                     Mode::Lockstep => lp.lockstep()?,
-                    Mode::Realtime => lp.realtime(hover)?,
+                    Mode::Realtime => lp.realtime()?,
                 };
                 loop_allocations = window.close();
                 break end;
@@ -301,6 +393,10 @@ fn run() -> anyhow::Result<ExitCode> {
             }
         }
     };
+    // The supervisor's failsafe, or a controller that went away: either way the
+    // vehicle levels itself rather than fly on with the last command.
+    let failsafe = matches!(end, End::Failsafe | End::ControllerGone)
+        .then(|| lp.hold_level(args.failsafe_hold_s));
     let report = Report {
         role: "plant",
         mode: node.mode,
@@ -309,8 +405,11 @@ fn run() -> anyhow::Result<ExitCode> {
         cycles_completed: lp.completed,
         loop_latency: lp.latency.percentiles_us(),
         tick_jitter: lp.jitter.percentiles_us(),
+        compute: lp.compute.percentiles_us(),
         commands_late: lp.commands_late,
         loop_allocations,
+        failsafe,
+        faults_applied: lp.faults.report(),
         command_input: InputReport::from(&lp.ports.command.counters),
         control_input: InputReport::from(&lp.ports.control.counters),
         scheduling,
@@ -318,6 +417,8 @@ fn run() -> anyhow::Result<ExitCode> {
     if let Some(path) = &node.report {
         bus::node::write_report(path, &report)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        write_hgrm(path, "compute", &lp.compute)?;
+        write_hgrm(path, "tick_jitter", &lp.jitter)?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::bench;
 use crate::config::{self, ScenarioConfig};
 use crate::exit;
 use crate::multiprocess::{self, RunOptions};
@@ -38,6 +39,14 @@ enum Command {
     /// Show, list or check scenario configurations.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Measure the transport: a bare 3-process iceoryx2 ring (no mathematics) against
+    /// the real loop in lockstep and in realtime at 1 kHz; prints a table and writes
+    /// the numbers as JSON.
+    #[command(after_help = exit::HELP)]
+    Bench(bench::BenchArgs),
+    /// One node of `supervisor bench`'s bare ring (the bench starts it).
+    #[command(hide = true)]
+    RingNode(bench::RingNodeArgs),
 }
 
 #[derive(Args)]
@@ -103,6 +112,11 @@ struct RunArgs {
     /// Skip the figures.
     #[arg(long)]
     no_plots: bool,
+    /// Inject a fault (repeatable): delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>,
+    /// corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>,
+    /// freeze:<role>:t=<s>; <role> is plant, estimator or controller.
+    #[arg(long)]
+    fault: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -134,6 +148,12 @@ impl Failure {
     fn internal(e: impl std::fmt::Display) -> Self {
         Self {
             code: exit::INTERNAL_ERROR,
+            message: e.to_string(),
+        }
+    }
+    fn bench(e: bench::BenchError) -> Self {
+        Self {
+            code: e.exit_code(),
             message: e.to_string(),
         }
     }
@@ -174,11 +194,7 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
 }
 
 fn exit_code(end: &RunEnd) -> u8 {
-    match end {
-        RunEnd::Completed => exit::COMPLETED,
-        RunEnd::Diverged { .. } => exit::DIVERGED,
-        RunEnd::Failed { .. } => exit::INTERNAL_ERROR,
-    }
+    exit::of(end)
 }
 
 /// The fastest rate the real-time loop is run at: a period of at least 100 us, several
@@ -218,6 +234,11 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         options.bin_dir = dir.clone();
     }
     options.external = args.external.clone();
+    for spec in &args.fault {
+        bus::fault::Fault::parse(spec).map_err(Failure::config)?;
+    }
+    options.faults = args.fault.clone();
+    crate::signals::install();
     let dir = match &args.out {
         Some(dir) => dir.clone(),
         None => output::new_run_dir(std::path::Path::new("runs"), &scenario.config.name)
@@ -313,6 +334,8 @@ fn run(cli: Cli) -> Result<u8, Failure> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
         Command::Run(args) => run_processes(&args),
+        Command::Bench(args) => bench::run(&args).map_err(Failure::bench),
+        Command::RingNode(args) => bench::ring_node(&args).map_err(Failure::bench),
         Command::Config(ConfigCommand::Show { preset }) => {
             let c = config::load_preset(&preset).map_err(Failure::config)?;
             print!("{}", config::to_toml(&c));

@@ -23,6 +23,9 @@ pub struct ScenarioConfig {
     #[serde(rename = "loop")]
     pub run: LoopConfig,
     pub evaluation: EvaluationConfig,
+    /// Deadlines and the failsafe policy of the multi-process loop.
+    #[serde(default)]
+    pub deadlines: crate::deadline::DeadlineConfig,
 }
 
 /// The `[loop]` section.
@@ -128,6 +131,7 @@ fn paper() -> ScenarioConfig {
             settle_s: 1.0,
             divergence_m: 5.0,
         },
+        deadlines: crate::deadline::DeadlineConfig::default(),
     }
 }
 

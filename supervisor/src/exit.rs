@@ -10,7 +10,21 @@ pub const BAD_CONFIGURATION: u8 = 2;
 pub const DIVERGED: u8 = 3;
 /// The failsafe ended the run.
 pub const FAILSAFE: u8 = 4;
+/// SIGINT or SIGTERM stopped the run (its report is still written).
+pub const INTERRUPTED: u8 = 5;
+
+/// The exit code of a run that ended so.
+pub fn of(end: &crate::sim::RunEnd) -> u8 {
+    use crate::sim::RunEnd;
+    match end {
+        RunEnd::Completed => COMPLETED,
+        RunEnd::Diverged { .. } => DIVERGED,
+        RunEnd::Failed { .. } => INTERNAL_ERROR,
+        RunEnd::Failsafe { .. } => FAILSAFE,
+        RunEnd::Interrupted { .. } => INTERRUPTED,
+    }
+}
 
 /// The text `--help` shows.
 pub const HELP: &str =
-    "Exit codes: 0 completed, 1 internal error, 2 bad configuration, 3 diverged, 4 failsafe.";
+    "Exit codes: 0 completed, 1 internal error, 2 bad configuration, 3 diverged, 4 failsafe, 5 interrupted.";

@@ -3,13 +3,17 @@
 //!
 //! The command line ([`cli`]) is a thin layer over these modules.
 
+pub mod bench;
 pub mod cli;
 pub mod config;
+pub mod deadline;
 pub mod exit;
 pub mod multiprocess;
 pub mod output;
 pub mod plots;
 pub mod record;
+pub mod signals;
 pub mod sim;
 pub mod summary;
 pub mod validate;
+pub mod watch;

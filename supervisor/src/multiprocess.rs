@@ -12,19 +12,18 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use bus::fault::Fault;
 use bus::node::{apply_scheduling, Mode, Scheduling};
-use bus::{Bus, Connections, Input, RunId, ServiceSet, Topic, MAX_SUBSCRIBER_BUFFER};
-use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, RunCommand, TruthFrame, COMMAND_INFEASIBLE,
-};
+use bus::{Bus, Connections, RunId, ServiceSet, Topic, MAX_SUBSCRIBER_BUFFER};
+use frames::{CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, RunCommand, TruthFrame};
 use quadloop_core::clock::ns_to_s;
-use quadloop_core::{ActuatorCommand, FlatState, RigidBodyState};
 use serde::Serialize;
 
 use crate::record::TrajectoryRow;
-use crate::sim::{ObservedCycle, RecordContext, RunEnd};
+use crate::sim::{RecordContext, RunEnd};
 use crate::summary::RunStatistics;
 use crate::validate::Scenario;
+use crate::watch::{DeadlineReport, Watch};
 
 /// The three loop processes.
 pub const ROLES: [&str; 3] = ["plant", "estimator", "controller"];
@@ -45,6 +44,9 @@ pub struct RunOptions {
     pub external: Vec<String>,
     /// How long the processes have to connect.
     pub ready_timeout: Duration,
+    /// Faults to inject (`bus::fault` specs); the processes apply theirs, the
+    /// supervisor kill and freeze.
+    pub faults: Vec<String>,
 }
 
 impl RunOptions {
@@ -66,6 +68,7 @@ impl RunOptions {
             bin_dir: default_bin_dir(),
             external: Vec::new(),
             ready_timeout: Duration::from_secs(10),
+            faults: Vec::new(),
         }
     }
 }
@@ -130,6 +133,63 @@ pub struct LoopReport {
     pub supervisor_scheduling: Scheduling,
     /// iceoryx2 files of this run left after cleanup (0 on a clean run).
     pub resources_left: usize,
+    /// Deadline accounting (realtime runs).
+    pub deadlines: Option<DeadlineReport>,
+    /// Cycles with a dropped frame, which have no row in trajectory.csv.
+    pub cycles_without_record: u64,
+    /// Every fault asked for.
+    pub faults: Vec<String>,
+    /// The faults the supervisor applied itself (kill, freeze), with when.
+    pub faults_injected_by_supervisor: Vec<InjectedFault>,
+    /// Children that died during the run, and how fast the supervisor acted.
+    pub deaths: Vec<DeathReport>,
+}
+
+/// A fault the supervisor applied.
+#[derive(Debug, Clone, Serialize)]
+pub struct InjectedFault {
+    pub spec: String,
+    pub at_s: f64,
+    #[serde(skip)]
+    pub at_ns: u64,
+}
+
+/// A child that died during the run.
+#[derive(Debug, Clone, Serialize)]
+pub struct DeathReport {
+    pub exit: ChildExit,
+    /// The last cycle the supervisor saw a frame of it.
+    pub last_cycle_seen: Option<u64>,
+    /// From its death (the injected kill, else its last frame) to the supervisor's
+    /// failsafe.
+    pub detected_after_ms: f64,
+    pub detected_after_cycles: f64,
+    /// The nodes iceoryx2's own liveness check found dead (and cleaned up).
+    pub iceoryx_dead_nodes: Vec<String>,
+}
+
+/// Writes the supervisor's latency histograms as .hgrm files (values in us).
+fn write_histograms(out_dir: &Path, watch: &Watch<'_>) -> Result<(), RunError> {
+    let h = &watch.histograms;
+    let files = [
+        ("latency_plant_to_estimator.hgrm", &h.stages[0]),
+        ("latency_estimator_to_controller.hgrm", &h.stages[1]),
+        ("latency_controller_to_plant.hgrm", &h.stages[2]),
+        ("latency_end_to_end.hgrm", &h.end_to_end),
+    ];
+    for (name, hist) in files {
+        if hist.inner().is_empty() {
+            continue;
+        }
+        let path = out_dir.join(name);
+        std::fs::write(&path, bus::node::hgrm_text(hist.inner(), 1000.0)).map_err(|source| {
+            RunError::Io {
+                path: path.display().to_string(),
+                source,
+            }
+        })?;
+    }
+    Ok(())
 }
 
 /// A finished multi-process run.
@@ -163,6 +223,17 @@ impl Children {
             }
         }
         ended
+    }
+
+    fn pid_of(&self, role: &str) -> Option<u32> {
+        self.running
+            .iter()
+            .find(|(r, _)| r == role)
+            .map(|(_, c)| c.id())
+    }
+
+    fn pids(&self) -> Vec<u32> {
+        self.running.iter().map(|(_, c)| c.id()).collect()
     }
 
     /// Waits up to `grace` for all to exit, then kills and reaps the rest.
@@ -242,7 +313,7 @@ const EXPECTED_PORTS: [ExpectedPorts; 9] = [
         topic: Topic::Measurement,
         port: "subscriber",
         count: |c| c.subscribers,
-        expected: 1,
+        expected: 2,
         from: "estimator",
     },
     // The supervisor's own subscriptions count here too.
@@ -305,51 +376,6 @@ fn readiness(services: &ServiceSet, external: &[String]) -> Result<(), String> {
     }
 }
 
-/// One cycle's frames as they arrive.
-#[derive(Clone, Copy, Default)]
-struct Slot {
-    truth: Option<TruthFrame>,
-    estimate: Option<EstimateFrame>,
-    command: Option<CommandFrame>,
-}
-
-impl Slot {
-    fn observed(&self) -> Option<(ObservedCycle, bool)> {
-        let (t, e, c) = (self.truth?, self.estimate?, self.command?);
-        let observed = ObservedCycle {
-            t_ns: t.header.sample_time_ns,
-            truth: RigidBodyState::from_array(&t.state),
-            tau4: t.tau4,
-            estimate: FlatState { axes: e.chains },
-            command: ActuatorCommand {
-                tau1: c.tau1,
-                tau1_dot: c.tau1_dot,
-                tau1_ddot: c.tau1_ddot,
-                tau2: c.tau2,
-                tau3: c.tau3,
-            },
-            attitude_hat: c.attitude_estimate,
-            saturated: c.saturation != 0,
-        };
-        Some((observed, c.status == COMMAND_INFEASIBLE))
-    }
-}
-
-fn drain<F: frames::Frame>(
-    input: &mut Input<F>,
-    slots: &mut [Slot],
-    put: impl Fn(&mut Slot, F),
-) -> Result<bool, bus::BusError> {
-    let mut any = false;
-    while let Some(f) = input.receive()? {
-        if let Some(slot) = slots.get_mut(f.header().sequence as usize) {
-            put(slot, f);
-            any = true;
-        }
-    }
-    Ok(any)
-}
-
 fn spawn_role(
     role: &str,
     options: &RunOptions,
@@ -379,6 +405,12 @@ fn spawn_role(
         cmd.arg("--initial-thrust-n")
             .arg(initial_thrust_n.to_string());
     }
+    for fault in &options.faults {
+        cmd.arg("--fault").arg(fault);
+    }
+    // Its own process group: a Ctrl-C at the terminal reaches the supervisor only,
+    // which then stops the children in order.
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
     let log_path = out_dir.join(format!("{role}.log"));
     let log = std::fs::File::create(&log_path).map_err(|source| RunError::Io {
         path: log_path.display().to_string(),
@@ -447,6 +479,8 @@ fn run_with_bus(
     // Event deadline: the longest silence expected on a data service.
     let deadline = Duration::from_nanos((20 * scenario.period_ns).max(100_000_000));
     let services = bus.create_services(deadline)?;
+    let mut measurements =
+        bus.input::<MeasurementFrame>(Topic::Measurement, MAX_SUBSCRIBER_BUFFER)?;
     let mut truth = bus.input::<TruthFrame>(Topic::Truth, MAX_SUBSCRIBER_BUFFER)?;
     let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
     let mut commands = bus.input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
@@ -527,68 +561,150 @@ fn run_with_bus(
     control.publish(&mut ControlFrame::new(0, RunCommand::Run, 0))?;
 
     let cycles = scenario.cycles as usize;
-    let mut slots = vec![Slot::default(); cycles];
-    let mut rows = Vec::with_capacity(cycles);
-    let mut statistics = RunStatistics::new(scenario.config.evaluation.settle_s);
     let plant_params = scenario.config.plant.true_params(&scenario.config.vehicle);
-    let context = RecordContext::new(scenario, &plant_params);
+    let deadlines = scenario.config.deadlines;
+    let go_ns = bus::now_ns();
+    let mut watch = Watch::new(
+        RecordContext::new(scenario, &plant_params),
+        scenario.config.evaluation.settle_s,
+        cycles,
+        &deadlines,
+        scenario.period_ns,
+        options.mode == Mode::Realtime,
+        go_ns,
+    );
+    let mut pending_faults: Vec<Fault> = options
+        .faults
+        .iter()
+        .filter_map(|f| Fault::parse(f).ok())
+        .filter(|f| !f.applied_by_process())
+        .collect();
+    let mut injected: Vec<InjectedFault> = Vec::new();
+    let mut deaths: Vec<DeathReport> = Vec::new();
     let started = Instant::now();
-    let mut last_progress = Instant::now();
+    let tick_ns = 1_000_000u64.min(scenario.period_ns.max(100_000));
+    let mut next_tick = go_ns + tick_ns;
     let mut end = RunEnd::Completed;
-    'watch: while rows.len() < cycles {
-        truth.wait(Duration::from_millis(10))?;
-        let mut progressed = drain(&mut truth, &mut slots, |s, f| s.truth = Some(f))?;
-        progressed |= drain(&mut estimates, &mut slots, |s, f| s.estimate = Some(f))?;
-        progressed |= drain(&mut commands, &mut slots, |s, f| s.command = Some(f))?;
-        while let Some((observed, infeasible)) = slots.get(rows.len()).and_then(Slot::observed) {
-            let k = rows.len();
-            if infeasible {
-                end = RunEnd::Diverged {
-                    reason: "controller: the estimate left the feasible set (see the controller's report)".to_owned(),
-                    t_s: ns_to_s(observed.t_ns),
-                };
-                break 'watch;
-            }
-            match observed.record(&context) {
-                Ok(record) => {
-                    statistics.add(&record);
-                    rows.push(record.row);
+    loop {
+        // The supervisor's own clock: a late wake-up is a host stall.
+        bus::node::sleep_until_ns(next_tick);
+        let woke = bus::now_ns();
+        watch.monitor.observe_wakeup(next_tick, woke);
+        next_tick = (next_tick + tick_ns).max(woke + tick_ns / 2);
+
+        while let Some(f) = measurements.receive()? {
+            watch.put_measurement(f);
+        }
+        while let Some(f) = truth.receive()? {
+            watch.put_truth(f);
+        }
+        while let Some(f) = estimates.receive()? {
+            watch.put_estimate(f);
+        }
+        while let Some(f) = commands.receive()? {
+            watch.put_command(f);
+        }
+        let now = bus::now_ns();
+        if let Some(e) = watch.record_ready(now) {
+            end = e;
+            break;
+        }
+        watch.judge_deadlines();
+        if watch.done() {
+            break;
+        }
+        let t_s = ns_to_s(now.saturating_sub(go_ns));
+
+        // Faults the supervisor applies itself.
+        let mut i = 0;
+        while i < pending_faults.len() {
+            let (role, at_s, signal) = match &pending_faults[i] {
+                Fault::Kill { role, at_s } => (role.clone(), *at_s, libc::SIGKILL),
+                Fault::Freeze { role, at_s } => (role.clone(), *at_s, libc::SIGSTOP),
+                _ => (String::new(), f64::INFINITY, 0),
+            };
+            if t_s >= at_s {
+                if let Some(pid) = children.pid_of(&role) {
+                    // SAFETY: signalling our own child by pid.
+                    unsafe { libc::kill(pid as i32, signal) };
                 }
-                Err(divergence) => {
-                    end = RunEnd::Diverged {
-                        reason: divergence.to_string(),
-                        t_s: ns_to_s(slots[k].truth.map_or(0, |t| t.header.sample_time_ns)),
-                    };
-                    break 'watch;
-                }
+                injected.push(InjectedFault {
+                    spec: format!("{:?}", pending_faults[i]),
+                    at_s: t_s,
+                    at_ns: now,
+                });
+                pending_faults.remove(i);
+            } else {
+                i += 1;
             }
         }
-        if progressed {
-            last_progress = Instant::now();
-        }
+
+        // A dead child: waitpid says so; iceoryx2's dead-node scan cleans up after it.
         let ended = children.reap();
         if let Some(dead) = ended.iter().find(|e| e.code != Some(0)) {
-            end = RunEnd::Failed {
+            let index = ROLES.iter().position(|r| *r == dead.role).unwrap_or(0);
+            let dead_nodes = bus::cleanup_dead_nodes(run).unwrap_or_default();
+            let since = injected
+                .iter()
+                .rev()
+                .find(|f| f.spec.contains(&format!("\"{}\"", dead.role)))
+                .map_or(watch.last_seen[index], |f| f.at_ns);
+            deaths.push(DeathReport {
+                exit: dead.clone(),
+                last_cycle_seen: watch.last_cycle[index],
+                detected_after_ms: now.saturating_sub(since) as f64 / 1e6,
+                detected_after_cycles: now.saturating_sub(since) as f64 / scenario.period_ns as f64,
+                iceoryx_dead_nodes: dead_nodes
+                    .iter()
+                    .map(|d| format!("{} (pid {})", d.name, d.pid))
+                    .collect(),
+            });
+            end = RunEnd::Failsafe {
                 reason: format!(
-                    "{} ended (code {:?}, signal {:?}) at cycle {}",
+                    "{} died ({}) at about cycle {}",
                     dead.role,
-                    dead.code,
-                    dead.signal,
-                    rows.len()
+                    match (dead.code, dead.signal) {
+                        (_, Some(sig)) => format!("signal {sig}"),
+                        (Some(code), None) => format!("exit code {code}"),
+                        (None, None) => "unknown status".to_owned(),
+                    },
+                    watch.last_cycle[index].map_or(0, |c| c + 1)
                 ),
+                t_s,
             };
             break;
         }
-        if last_progress.elapsed() > Duration::from_secs(5) {
+        if let Some(reason) = watch.failsafe_due(now) {
+            end = RunEnd::Failsafe {
+                reason: reason.to_string(),
+                t_s,
+            };
+            break;
+        }
+        if let Some(signal) = crate::signals::received() {
+            end = RunEnd::Interrupted { signal };
+            break;
+        }
+        if now.saturating_sub(watch.last_seen.into_iter().max().unwrap_or(go_ns)) > 5_000_000_000 {
             end = RunEnd::Failed {
-                reason: format!("no frames for 5 s at cycle {}", rows.len()),
+                reason: format!("no frames for 5 s at cycle {}", watch.rows.len()),
             };
             break;
         }
     }
     let wall_time_s = started.elapsed().as_secs_f64();
-    let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+    let command = match end {
+        RunEnd::Failsafe { .. } => RunCommand::Failsafe,
+        _ => RunCommand::Stop,
+    };
+    let _ = control.publish(&mut ControlFrame::new(1, command, 0));
+    // A frozen child cannot stop: let it continue so that it can, or be killed.
+    for pid in children.pids() {
+        // SAFETY: signalling our own child by pid.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+    }
     children.finish(Duration::from_secs(5));
+    write_histograms(out_dir, &watch)?;
 
     let mut processes = BTreeMap::new();
     for role in ROLES {
@@ -601,6 +717,10 @@ fn run_with_bus(
         }
     }
     let observed = [
+        (
+            "measurement",
+            bus::node::InputReport::from(&measurements.counters),
+        ),
         ("truth", bus::node::InputReport::from(&truth.counters)),
         (
             "estimate",
@@ -611,6 +731,11 @@ fn run_with_bus(
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
+    let deadline_report = watch.deadline_report(&deadlines);
+    let cycles_without_record = watch.cycles_without_record;
+    let Watch {
+        rows, statistics, ..
+    } = watch;
     Ok(MultiProcessResult {
         end,
         rows,
@@ -626,6 +751,11 @@ fn run_with_bus(
             exits: children.exits,
             supervisor_scheduling,
             resources_left: 0,
+            deadlines: deadline_report,
+            cycles_without_record,
+            faults: options.faults.clone(),
+            faults_injected_by_supervisor: injected,
+            deaths,
         },
     })
 }

@@ -222,9 +222,18 @@ pub enum RunEnd {
         reason: String,
         t_s: f64,
     },
-    /// The loop broke (a process died, frames stopped): multi-process runs only.
+    /// The loop broke in a way the failsafe does not cover: multi-process runs only.
     Failed {
         reason: String,
+    },
+    /// The supervisor declared failsafe (misses, silence, a dead process).
+    Failsafe {
+        reason: String,
+        t_s: f64,
+    },
+    /// A signal asked the supervisor to stop.
+    Interrupted {
+        signal: i32,
     },
 }
 

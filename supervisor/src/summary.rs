@@ -65,7 +65,7 @@ impl RunStatistics {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
-    /// "completed", "diverged" or "failed".
+    /// "completed", "diverged", "failsafe", "interrupted" or "failed".
     pub status: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -185,6 +185,12 @@ impl Summary {
             RunEnd::Completed => ("completed", None, None),
             RunEnd::Diverged { reason, t_s } => ("diverged", Some(reason.clone()), Some(*t_s)),
             RunEnd::Failed { reason } => ("failed", Some(reason.clone()), None),
+            RunEnd::Failsafe { reason, t_s } => ("failsafe", Some(reason.clone()), Some(*t_s)),
+            RunEnd::Interrupted { signal } => (
+                "interrupted",
+                Some(format!("stopped by signal {signal}")),
+                None,
+            ),
         };
         Self {
             status,

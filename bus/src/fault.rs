@@ -1,0 +1,309 @@
+//! Fault injection, for tests and demonstrations. A process given `--fault SPEC`
+//! applies it at its publish point; the supervisor applies `kill` and `freeze` itself.
+//!
+//! Specs (`<role>` is plant, estimator or controller):
+//! - `delay:<role>:<ms>:every=<n>`: the role waits `<ms>` before publishing on cycles
+//!   that are multiples of `n` (not cycle 0);
+//! - `drop:<role>:every=<n>`: the role does not publish on those cycles;
+//! - `corrupt:<role>:<nan|version|sequence>:at=<k>`: at cycle k the role first
+//!   publishes a corrupt copy (a NaN field, a wrong layout version, or a stale
+//!   sequence), then the good frame;
+//! - `kill:<role>:t=<s>` / `freeze:<role>:t=<s>`: the supervisor sends SIGKILL /
+//!   SIGSTOP to the role `<s>` seconds into the run.
+
+use std::time::Duration;
+
+/// What a corrupt frame gets wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Corruption {
+    Nan,
+    Version,
+    Sequence,
+}
+
+/// One fault.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Fault {
+    Delay {
+        role: String,
+        delay: Duration,
+        every: u64,
+    },
+    Drop {
+        role: String,
+        every: u64,
+    },
+    Corrupt {
+        role: String,
+        kind: Corruption,
+        at: u64,
+    },
+    Kill {
+        role: String,
+        at_s: f64,
+    },
+    Freeze {
+        role: String,
+        at_s: f64,
+    },
+}
+
+const ROLES: [&str; 3] = ["plant", "estimator", "controller"];
+
+/// A spec that could not be read: names the spec, the part and what is accepted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("fault `{spec}`: {problem}; accepted: delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>, corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>, freeze:<role>:t=<s> with <role> plant, estimator or controller")]
+pub struct FaultSpecError {
+    pub spec: String,
+    pub problem: String,
+}
+
+impl Fault {
+    pub fn parse(spec: &str) -> Result<Self, FaultSpecError> {
+        let err = |problem: String| FaultSpecError {
+            spec: spec.to_owned(),
+            problem,
+        };
+        let parts: Vec<&str> = spec.split(':').collect();
+        let role = parts.get(1).copied().unwrap_or_default();
+        if !ROLES.contains(&role) {
+            return Err(err(format!(
+                "role `{role}` is not plant, estimator or controller"
+            )));
+        }
+        let keyed = |part: Option<&&str>, key: &str| -> Result<String, FaultSpecError> {
+            part.and_then(|p| p.strip_prefix(&format!("{key}=")))
+                .map(str::to_owned)
+                .ok_or_else(|| err(format!("expected `{key}=...`")))
+        };
+        let count = |text: String, key: &str| -> Result<u64, FaultSpecError> {
+            text.parse::<u64>()
+                .ok()
+                .filter(|&n| n > 0 || key == "at")
+                .ok_or_else(|| {
+                    err(format!(
+                        "`{key}={text}` must be a whole number{}",
+                        if key == "at" { "" } else { " > 0" }
+                    ))
+                })
+        };
+        let seconds = |text: String| -> Result<f64, FaultSpecError> {
+            text.parse::<f64>()
+                .ok()
+                .filter(|t| t.is_finite() && *t >= 0.0)
+                .ok_or_else(|| err(format!("`t={text}` must be a number of seconds >= 0")))
+        };
+        let role = role.to_owned();
+        match (parts.first().copied(), parts.len()) {
+            (Some("delay"), 4) => {
+                let ms = parts[2]
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|m| m.is_finite() && *m > 0.0)
+                    .ok_or_else(|| {
+                        err(format!("delay `{}` must be a number of ms > 0", parts[2]))
+                    })?;
+                Ok(Fault::Delay {
+                    role,
+                    delay: Duration::from_secs_f64(ms / 1e3),
+                    every: count(keyed(parts.get(3), "every")?, "every")?,
+                })
+            }
+            (Some("drop"), 3) => Ok(Fault::Drop {
+                role,
+                every: count(keyed(parts.get(2), "every")?, "every")?,
+            }),
+            (Some("corrupt"), 4) => {
+                let kind = match parts[2] {
+                    "nan" => Corruption::Nan,
+                    "version" => Corruption::Version,
+                    "sequence" => Corruption::Sequence,
+                    other => {
+                        return Err(err(format!(
+                            "corruption `{other}` is not nan, version or sequence"
+                        )))
+                    }
+                };
+                Ok(Fault::Corrupt {
+                    role,
+                    kind,
+                    at: count(keyed(parts.get(3), "at")?, "at")?,
+                })
+            }
+            (Some("kill"), 3) => Ok(Fault::Kill {
+                role,
+                at_s: seconds(keyed(parts.get(2), "t")?)?,
+            }),
+            (Some("freeze"), 3) => Ok(Fault::Freeze {
+                role,
+                at_s: seconds(keyed(parts.get(2), "t")?)?,
+            }),
+            _ => Err(err("unknown kind or wrong number of parts".to_owned())),
+        }
+    }
+
+    pub fn role(&self) -> &str {
+        match self {
+            Fault::Delay { role, .. }
+            | Fault::Drop { role, .. }
+            | Fault::Corrupt { role, .. }
+            | Fault::Kill { role, .. }
+            | Fault::Freeze { role, .. } => role,
+        }
+    }
+
+    /// Whether the role process applies it (the others the supervisor applies).
+    pub fn applied_by_process(&self) -> bool {
+        matches!(
+            self,
+            Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
+        )
+    }
+}
+
+/// The faults one process applies, checked per cycle without allocating.
+#[derive(Debug, Clone, Default)]
+pub struct FaultPlan {
+    faults: Vec<Fault>,
+    /// How many times each fault acted.
+    pub applied: Vec<u64>,
+}
+
+impl FaultPlan {
+    /// The process-side faults among `specs` that concern `role`.
+    pub fn for_role(specs: &[String], role: &str) -> Result<Self, FaultSpecError> {
+        let mut faults = Vec::new();
+        for spec in specs {
+            let f = Fault::parse(spec)?;
+            if f.role() == role && f.applied_by_process() {
+                faults.push(f);
+            }
+        }
+        let applied = vec![0; faults.len()];
+        Ok(Self { faults, applied })
+    }
+
+    /// The delay to wait before publishing cycle `k`'s frame.
+    pub fn delay(&mut self, k: u64) -> Option<Duration> {
+        let mut total = None;
+        for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
+            if let Fault::Delay { delay, every, .. } = f {
+                if k > 0 && k % every == 0 {
+                    *n += 1;
+                    total = Some(total.unwrap_or(Duration::ZERO) + *delay);
+                }
+            }
+        }
+        total
+    }
+
+    /// Whether cycle `k`'s frame is dropped.
+    pub fn drop(&mut self, k: u64) -> bool {
+        let mut dropped = false;
+        for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
+            if let Fault::Drop { every, .. } = f {
+                if k > 0 && k % every == 0 {
+                    *n += 1;
+                    dropped = true;
+                }
+            }
+        }
+        dropped
+    }
+
+    /// The corruption to publish before cycle `k`'s good frame.
+    pub fn corrupt(&mut self, k: u64) -> Option<Corruption> {
+        for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
+            if let Fault::Corrupt { kind, at, .. } = f {
+                if *at == k {
+                    *n += 1;
+                    return Some(*kind);
+                }
+            }
+        }
+        None
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.faults.is_empty()
+    }
+
+    /// `(spec as debug text, times applied)` for the report.
+    pub fn report(&self) -> Vec<(String, u64)> {
+        self.faults
+            .iter()
+            .zip(&self.applied)
+            .map(|(f, n)| (format!("{f:?}"), *n))
+            .collect()
+    }
+}
+
+/// Makes a corrupt copy of `frame`.
+pub fn corrupted<F: frames::Frame>(frame: &F, kind: Corruption, poison: impl FnOnce(&mut F)) -> F {
+    let mut bad = *frame;
+    match kind {
+        Corruption::Nan => poison(&mut bad),
+        Corruption::Version => {
+            bad.header_mut().layout_version = frames::LAYOUT_VERSION.wrapping_add(1)
+        }
+        Corruption::Sequence => {
+            let h = bad.header_mut();
+            h.sequence = h.sequence.saturating_sub(1);
+        }
+    }
+    bad
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_parse_and_bad_ones_name_the_problem() {
+        assert_eq!(
+            Fault::parse("delay:estimator:3:every=100"),
+            Ok(Fault::Delay {
+                role: "estimator".into(),
+                delay: Duration::from_millis(3),
+                every: 100
+            })
+        );
+        assert!(
+            matches!(Fault::parse("kill:plant:t=2.5"), Ok(Fault::Kill { at_s, .. }) if at_s == 2.5)
+        );
+        assert!(matches!(
+            Fault::parse("corrupt:controller:nan:at=0"),
+            Ok(Fault::Corrupt {
+                kind: Corruption::Nan,
+                at: 0,
+                ..
+            })
+        ));
+        for (bad, needle) in [
+            ("delay:pilot:3:every=100", "role `pilot`"),
+            ("delay:plant:-3:every=100", "delay `-3`"),
+            ("drop:plant:every=0", "every=0"),
+            ("corrupt:plant:garbage:at=3", "corruption `garbage`"),
+            ("explode:plant:t=1", "unknown kind"),
+        ] {
+            let e = Fault::parse(bad).expect_err(bad).to_string();
+            assert!(e.contains(needle) && e.contains("accepted:"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_plan_acts_on_the_right_cycles_only() {
+        let specs = vec![
+            "delay:estimator:3:every=100".to_owned(),
+            "drop:controller:every=50".to_owned(),
+            "kill:estimator:t=1".to_owned(),
+        ];
+        let mut p = FaultPlan::for_role(&specs, "estimator").expect("valid");
+        let delayed: Vec<u64> = (0..350).filter(|&k| p.delay(k).is_some()).collect();
+        assert_eq!(delayed, vec![100, 200, 300]);
+        assert!(!p.drop(50));
+        assert_eq!(p.applied, vec![3]);
+        let mut c = FaultPlan::for_role(&specs, "controller").expect("valid");
+        assert!(c.drop(100) && !c.drop(101));
+    }
+}

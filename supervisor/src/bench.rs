@@ -1,0 +1,1525 @@
+//! `supervisor bench`: what the transport costs, measured side by side in one run.
+//!
+//! 1. A bare ring of three processes on the project's own bus and frame types but no
+//!    mathematics: A publishes a measurement, B answers it with an estimate, C answers
+//!    that with a command, and A, woken by the command, starts the next round trip at
+//!    once. The nodes are this executable started as `supervisor ring-node`, on the
+//!    core layout and priority `supervisor run` uses ([`RunOptions::defaults`]).
+//! 2. The real loop (`paper` preset, 1 kHz) in lockstep: cycles per second.
+//! 3. The real loop in realtime at 1 kHz: loop latency, tick jitter, late commands.
+//!
+//! The bench prints a table and writes the same numbers as JSON. Every stage removes
+//! its iceoryx2 resources and its scratch files however it ends (a bench killed by a
+//! signal leaves them to the stale-run cleanup of the next run); a stage that fails is
+//! recorded with its error and the others still run (exit code 1 at the end).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use bus::node::{
+    apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, Percentiles,
+};
+use bus::{now_ns, Bus, BusError, Connections, Input, Output, RunId, ServiceSet, Topic};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
+    RunCommand, COMMAND_OK, FLAG_FINAL, NO_SEQUENCE,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::config;
+use crate::exit;
+use crate::multiprocess::{self, RunOptions};
+use crate::sim::RunEnd;
+use crate::validate::{self, Scenario, MAX_CYCLES};
+
+/// The loop's rate in both loop stages, Hz.
+pub const RATE_HZ: f64 = 1000.0;
+/// Round trips the ring runs before it starts measuring (page faults, first
+/// connections, caches).
+pub const RING_WARMUP_ROUND_TRIPS: u64 = 1000;
+/// The longest bare ring accepted, s.
+pub const MAX_RING_SECONDS: f64 = 3600.0;
+/// The longest loop run accepted, s: [`MAX_CYCLES`] at [`RATE_HZ`].
+pub const MAX_LOOP_SECONDS: f64 = MAX_CYCLES as f64 / RATE_HZ;
+/// The shortest loop run accepted, s: one cycle.
+pub const MIN_LOOP_SECONDS: f64 = 1.0 / RATE_HZ;
+/// The project's goal: the real loop in lockstep within 10% of the bare ring.
+pub const GOAL_RATIO: f64 = 0.9;
+/// The ring's event deadline: what `supervisor run` sets at 1 kHz (20 periods, at
+/// least 100 ms).
+const RING_EVENT_DEADLINE: Duration = Duration::from_millis(100);
+
+/// `supervisor bench`'s flags.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Measured length of the bare ring, s (after 1000 warm-up round trips).
+    #[arg(
+        long,
+        default_value_t = 5.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub ring_seconds: f64,
+    /// Simulated time of the lockstep run at 1 kHz, s (10 s = 10,000 cycles).
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub lockstep_duration: f64,
+    /// Length of the realtime run at 1 kHz, s.
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub realtime_duration: f64,
+    /// Skip the realtime run.
+    #[arg(long)]
+    pub skip_realtime: bool,
+    /// Do not ask for SCHED_FIFO and mlockall (ring nodes and loop processes).
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Where to write the JSON (default: runs/bench-<time>.json).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// A node of the bare ring.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RingRole {
+    /// Publishes measurements, waits for commands, times the round trip.
+    A,
+    /// Measurement in, estimate out.
+    B,
+    /// Estimate in, command out.
+    C,
+}
+
+impl RingRole {
+    pub const ALL: [RingRole; 3] = [RingRole::A, RingRole::B, RingRole::C];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RingRole::A => "a",
+            RingRole::B => "b",
+            RingRole::C => "c",
+        }
+    }
+
+    fn node_name(self) -> &'static str {
+        match self {
+            RingRole::A => "ring-a",
+            RingRole::B => "ring-b",
+            RingRole::C => "ring-c",
+        }
+    }
+}
+
+/// `supervisor ring-node`'s flags (the bench passes exactly these).
+#[derive(Debug, Clone, clap::Args)]
+pub struct RingNodeArgs {
+    #[arg(long, value_enum)]
+    pub role: RingRole,
+    /// The run's id (its iceoryx2 namespace, prefix and root).
+    #[arg(long)]
+    pub run_id: String,
+    /// Measured length of the ring after the warm-up, s (used by A).
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Round trips before measuring (used by A).
+    #[arg(long, default_value_t = RING_WARMUP_ROUND_TRIPS)]
+    pub warmup: u64,
+    /// Where to write this node's JSON report.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Pin this process to one core.
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Ask for SCHED_FIFO at this priority (and mlockall); falls back with a warning.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A flag's value was refused (exit code 2).
+    #[error("{0}")]
+    BadFlag(String),
+    /// The scenario the bench runs was refused (exit code 2).
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error("{0}")]
+    Failed(String),
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+impl BenchError {
+    /// The exit code this error maps to ([`crate::exit`]).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            BenchError::BadFlag(_) | BenchError::Config(_) => exit::BAD_CONFIGURATION,
+            _ => exit::INTERNAL_ERROR,
+        }
+    }
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> BenchError {
+    let path = path.display().to_string();
+    move |source| BenchError::Io { path, source }
+}
+
+fn check_seconds(
+    flag: &str,
+    value: f64,
+    min_exclusive: bool,
+    min: f64,
+    max: f64,
+) -> Result<(), BenchError> {
+    let above = if min_exclusive {
+        value > min
+    } else {
+        value >= min
+    };
+    if value.is_finite() && above && value <= max {
+        return Ok(());
+    }
+    let accepted = if min_exclusive {
+        format!("a number of seconds greater than {min} and at most {max}")
+    } else {
+        format!("a number of seconds from {min} to {max}")
+    };
+    Err(BenchError::BadFlag(format!(
+        "`--{flag}` = {value}: give {accepted}"
+    )))
+}
+
+/// Checks every flag before anything runs.
+pub fn check_args(args: &BenchArgs) -> Result<(), BenchError> {
+    check_seconds(
+        "ring-seconds",
+        args.ring_seconds,
+        true,
+        0.0,
+        MAX_RING_SECONDS,
+    )?;
+    check_seconds(
+        "lockstep-duration",
+        args.lockstep_duration,
+        false,
+        MIN_LOOP_SECONDS,
+        MAX_LOOP_SECONDS,
+    )?;
+    check_seconds(
+        "realtime-duration",
+        args.realtime_duration,
+        false,
+        MIN_LOOP_SECONDS,
+        MAX_LOOP_SECONDS,
+    )?;
+    Ok(())
+}
+
+/// The `paper` preset at [`RATE_HZ`] for `duration_s`, validated.
+fn paper_scenario(flag: &str, duration_s: f64) -> Result<Scenario, BenchError> {
+    let mut c = config::preset("paper")
+        .ok_or_else(|| BenchError::Config("the `paper` preset is missing".to_owned()))?;
+    c.run.rate_hz = RATE_HZ;
+    c.run.duration_s = Some(duration_s);
+    validate::validate(c, false).map_err(|e| {
+        BenchError::Config(format!(
+            "`--{flag}` = {duration_s}: the paper preset at {RATE_HZ} Hz for that long is refused: {e}"
+        ))
+    })
+}
+
+// ---------------------------------------------------------------------------------
+// The ring's nodes (`supervisor ring-node`).
+// ---------------------------------------------------------------------------------
+
+/// What a ring node writes at exit.
+#[derive(Debug, Serialize)]
+struct RingNodeReport {
+    role: RingRole,
+    /// "completed", "stopped", "upstream-gone".
+    end: &'static str,
+    /// Frames this node published.
+    published: u64,
+    /// A only: round trips before measuring.
+    warmup_round_trips: u64,
+    /// A only: measured round trips.
+    round_trips: u64,
+    /// A only: from the first measured publish to the last receive, s.
+    measured_s: f64,
+    /// A only: `round_trips / measured_s`.
+    round_trips_per_s: f64,
+    /// A only: measurement published -> command received, measured round trips.
+    rtt: Percentiles,
+    /// A only: measured round trips longer than 1 ms, and their total time, s.
+    stalls_over_1ms: u64,
+    stalled_s: f64,
+    input: InputReport,
+    /// Heap allocations inside the loop (null when the allocator does not count).
+    loop_allocations: Option<u64>,
+    scheduling: bus::node::Scheduling,
+}
+
+/// The part of A's report the bench reads back.
+#[derive(Debug, Deserialize)]
+struct RingMeasurement {
+    warmup_round_trips: u64,
+    round_trips: u64,
+    measured_s: f64,
+    round_trips_per_s: f64,
+    rtt: Percentiles,
+    stalls_over_1ms: u64,
+    stalled_s: f64,
+}
+
+/// How long a node waits for the go before it gives up.
+const NODE_GO_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long B and C wait for a frame once running before they give up.
+const NODE_IDLE_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long A waits for the command answering its measurement.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The run-control command received last, if any.
+fn poll_control(control: &mut Input<ControlFrame>) -> Result<Option<RunCommand>, BusError> {
+    let mut last = None;
+    while let Some(f) = control.receive()? {
+        last = RunCommand::from_u32(f.command);
+    }
+    Ok(last)
+}
+
+/// Waits for the go: `Ok(true)` on Run, `Ok(false)` on Stop or Failsafe.
+fn wait_for_run(control: &mut Input<ControlFrame>) -> Result<bool, BenchError> {
+    let since = Instant::now();
+    loop {
+        match poll_control(control)? {
+            Some(RunCommand::Run) => return Ok(true),
+            Some(RunCommand::Stop | RunCommand::Failsafe) => return Ok(false),
+            _ => {}
+        }
+        if since.elapsed() > NODE_GO_TIMEOUT {
+            return Err(BenchError::Failed(format!(
+                "no run command within {NODE_GO_TIMEOUT:?}"
+            )));
+        }
+        control.wait(Duration::from_millis(20))?;
+    }
+}
+
+fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
+    Ok(matches!(
+        poll_control(control)?,
+        Some(RunCommand::Stop | RunCommand::Failsafe)
+    ))
+}
+
+/// B and C: answer every input frame with one output frame until the final one.
+/// Returns how it ended and how many frames it published.
+fn forward<I: Frame, O: Frame>(
+    input: &mut Input<I>,
+    output: &Output<O>,
+    control: &mut Input<ControlFrame>,
+    answer: impl Fn(&I) -> O,
+) -> Result<(&'static str, u64), BenchError> {
+    let mut published = 0u64;
+    let mut idle_since: Option<Instant> = None;
+    loop {
+        let wake = input.wait(Duration::from_millis(100))?;
+        let mut last = false;
+        let mut any = false;
+        while let Some(frame) = input.receive()? {
+            output.publish(&mut answer(&frame))?;
+            published += 1;
+            any = true;
+            last |= frame.header().flags & FLAG_FINAL != 0;
+        }
+        if last {
+            return Ok(("completed", published));
+        }
+        if any {
+            idle_since = None;
+            continue;
+        }
+        // Nothing arrived: only now look at anything else.
+        if stop_requested(control)? {
+            return Ok(("stopped", published));
+        }
+        if wake.producer_gone && input.producer_gone() {
+            return Ok(("upstream-gone", published));
+        }
+        let since = *idle_since.get_or_insert_with(Instant::now);
+        if since.elapsed() > NODE_IDLE_TIMEOUT {
+            return Err(BenchError::Failed(format!(
+                "no frame for {NODE_IDLE_TIMEOUT:?} after {published} frames"
+            )));
+        }
+    }
+}
+
+/// A round trip longer than this counts as a stall (the host took the core away).
+pub const STALL_NS: u64 = 1_000_000;
+
+/// A's numbers.
+struct RingTiming {
+    end: &'static str,
+    published: u64,
+    round_trips: u64,
+    measured_s: f64,
+    rtt: LatencyHistogram,
+    /// Measured round trips longer than [`STALL_NS`], and their total time.
+    stalls: u64,
+    stalled_ns: u64,
+}
+
+/// Waits for the command answering measurement `sequence`.
+fn wait_for_answer(
+    commands: &mut Input<CommandFrame>,
+    control: &mut Input<ControlFrame>,
+    sequence: u64,
+    published_ns: u64,
+) -> Result<Option<CommandFrame>, BenchError> {
+    loop {
+        let wake = commands.wait(Duration::from_millis(100))?;
+        while let Some(c) = commands.receive()? {
+            if c.estimate_sequence == sequence {
+                return Ok(Some(c));
+            }
+        }
+        // Not answered yet (off the fast path from here on).
+        if now_ns().saturating_sub(published_ns) > ANSWER_TIMEOUT.as_nanos() as u64 {
+            return Err(BenchError::Failed(format!(
+                "no command answering measurement {sequence} within {ANSWER_TIMEOUT:?}"
+            )));
+        }
+        if wake.data {
+            continue;
+        }
+        if stop_requested(control)? {
+            return Ok(None);
+        }
+        if commands.producer_gone() {
+            return Err(BenchError::Failed(format!(
+                "C is gone before answering measurement {sequence}"
+            )));
+        }
+    }
+}
+
+/// A: the round trips, timed.
+fn originate(
+    measurements: &Output<MeasurementFrame>,
+    commands: &mut Input<CommandFrame>,
+    control: &mut Input<ControlFrame>,
+    seconds: f64,
+    warmup: u64,
+) -> Result<RingTiming, BenchError> {
+    let window_ns = (seconds * 1e9) as u64;
+    let mut rtt = LatencyHistogram::new();
+    let mut sequence = 0u64;
+    let mut applied = NO_SEQUENCE;
+    // Publish time of the first measured round trip; receive time of the last.
+    let mut first_ns: Option<u64> = None;
+    let mut last_received_ns = 0u64;
+    let (mut stalls, mut stalled_ns) = (0u64, 0u64);
+    loop {
+        let last = first_ns.is_some_and(|f| last_received_ns >= f.saturating_add(window_ns));
+        let flags = if last { FLAG_FINAL } else { 0 };
+        let mut m = MeasurementFrame::new(sequence, sequence, [0.0; 3], applied, flags);
+        measurements.publish(&mut m)?;
+        let sent = m.header.publish_time_ns;
+        let Some(command) = wait_for_answer(commands, control, sequence, sent)? else {
+            return Ok(RingTiming {
+                end: "stopped",
+                published: sequence + 1,
+                round_trips: sequence.saturating_sub(warmup),
+                measured_s: first_ns
+                    .map_or(0.0, |f| last_received_ns.saturating_sub(f) as f64 / 1e9),
+                rtt,
+                stalls,
+                stalled_ns,
+            });
+        };
+        let received = now_ns();
+        applied = command.header.sequence;
+        if sequence >= warmup {
+            let took = received.saturating_sub(sent);
+            rtt.record_ns(took);
+            if took > STALL_NS {
+                stalls += 1;
+                stalled_ns += took;
+            }
+            first_ns.get_or_insert(sent);
+            last_received_ns = received;
+        }
+        sequence += 1;
+        if last {
+            break;
+        }
+    }
+    let first = first_ns.unwrap_or(last_received_ns);
+    Ok(RingTiming {
+        end: "completed",
+        published: sequence,
+        round_trips: sequence.saturating_sub(warmup),
+        measured_s: last_received_ns.saturating_sub(first) as f64 / 1e9,
+        rtt,
+        stalls,
+        stalled_ns,
+    })
+}
+
+fn estimate_for(m: &MeasurementFrame) -> EstimateFrame {
+    EstimateFrame {
+        header: FrameHeader::new(
+            FrameKind::Estimate,
+            m.header.sequence,
+            m.header.sample_time_ns,
+            m.header.flags,
+        ),
+        chains: [[0.0; 4]; 3],
+        measurement_sequence: m.header.sequence,
+        interval_s: 0.0,
+    }
+}
+
+fn command_for(e: &EstimateFrame) -> CommandFrame {
+    CommandFrame {
+        header: FrameHeader::new(
+            FrameKind::Command,
+            e.header.sequence,
+            e.header.sample_time_ns,
+            e.header.flags,
+        ),
+        tau1: 0.0,
+        tau1_dot: 0.0,
+        tau1_ddot: 0.0,
+        tau2: 0.0,
+        tau3: 0.0,
+        snap_command: [0.0; 3],
+        attitude_estimate: [0.0; 4],
+        estimate_sequence: e.header.sequence,
+        saturation: 0,
+        status: COMMAND_OK,
+    }
+}
+
+/// `supervisor ring-node`: one node of the bare ring.
+pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
+    // A ring node is of no use without the bench that started it.
+    // SAFETY: prctl(PR_SET_PDEATHSIG, signal) takes plain integers.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) };
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        return Err(BenchError::BadFlag(format!(
+            "`--seconds` = {}: give a number of seconds greater than 0",
+            args.seconds
+        )));
+    }
+    let role = args.role;
+    let scheduling = apply_scheduling(role.node_name(), args.core, args.rt_priority);
+    let run = RunId::new(&args.run_id)?;
+    let bus = Bus::join(&run, role.node_name())?;
+    let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
+    let report = match role {
+        RingRole::A => {
+            let measurements = bus.output::<MeasurementFrame>(Topic::Measurement)?;
+            let mut commands = bus.input::<CommandFrame>(Topic::Command, 64)?;
+            let mut timing = RingTiming {
+                end: "stopped",
+                published: 0,
+                round_trips: 0,
+                measured_s: 0.0,
+                rtt: LatencyHistogram::new(),
+                stalls: 0,
+                stalled_ns: 0,
+            };
+            let mut allocations = None;
+            if wait_for_run(&mut control)? {
+                let window = AllocationWindow::open();
+                timing = originate(
+                    &measurements,
+                    &mut commands,
+                    &mut control,
+                    args.seconds,
+                    args.warmup,
+                )?;
+                allocations = window.close();
+            }
+            RingNodeReport {
+                role,
+                end: timing.end,
+                published: timing.published,
+                warmup_round_trips: args.warmup.min(timing.published),
+                round_trips: timing.round_trips,
+                measured_s: timing.measured_s,
+                round_trips_per_s: if timing.measured_s > 0.0 {
+                    timing.round_trips as f64 / timing.measured_s
+                } else {
+                    0.0
+                },
+                rtt: timing.rtt.percentiles_us(),
+                stalls_over_1ms: timing.stalls,
+                stalled_s: timing.stalled_ns as f64 / 1e9,
+                input: InputReport::from(&commands.counters),
+                loop_allocations: allocations,
+                scheduling,
+            }
+        }
+        RingRole::B | RingRole::C => {
+            let (end, published, input, allocations) = if role == RingRole::B {
+                let mut input = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
+                let output = bus.output::<EstimateFrame>(Topic::Estimate)?;
+                let (mut end, mut published, mut allocations) = ("stopped", 0, None);
+                if wait_for_run(&mut control)? {
+                    let window = AllocationWindow::open();
+                    (end, published) = forward(&mut input, &output, &mut control, estimate_for)?;
+                    allocations = window.close();
+                }
+                (
+                    end,
+                    published,
+                    InputReport::from(&input.counters),
+                    allocations,
+                )
+            } else {
+                let mut input = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
+                let output = bus.output::<CommandFrame>(Topic::Command)?;
+                let (mut end, mut published, mut allocations) = ("stopped", 0, None);
+                if wait_for_run(&mut control)? {
+                    let window = AllocationWindow::open();
+                    (end, published) = forward(&mut input, &output, &mut control, command_for)?;
+                    allocations = window.close();
+                }
+                (
+                    end,
+                    published,
+                    InputReport::from(&input.counters),
+                    allocations,
+                )
+            };
+            RingNodeReport {
+                role,
+                end,
+                published,
+                warmup_round_trips: 0,
+                round_trips: 0,
+                measured_s: 0.0,
+                round_trips_per_s: 0.0,
+                rtt: LatencyHistogram::new().percentiles_us(),
+                stalls_over_1ms: 0,
+                stalled_s: 0.0,
+                input,
+                loop_allocations: allocations,
+                scheduling,
+            }
+        }
+    };
+    if let Some(path) = &args.report {
+        bus::node::write_report(path, &report).map_err(io_error(path))?;
+    }
+    Ok(exit::COMPLETED)
+}
+
+// ---------------------------------------------------------------------------------
+// The ring's parent.
+// ---------------------------------------------------------------------------------
+
+/// The bare ring's numbers, as the JSON shows them.
+#[derive(Debug, Serialize)]
+pub struct RingNumbers {
+    pub run_id: String,
+    pub seconds_requested: f64,
+    pub warmup_round_trips: u64,
+    pub round_trips: u64,
+    pub measured_s: f64,
+    pub round_trips_per_s: f64,
+    /// A's measurement published -> A's command received.
+    pub rtt_us: Percentiles,
+    /// Measured round trips longer than 1 ms (the host took the core away), and the
+    /// time they took together, s: part of `measured_s`.
+    pub stalls_over_1ms: u64,
+    pub stalled_s: f64,
+    pub connect_time_s: f64,
+    /// Each node's report.
+    pub processes: BTreeMap<String, serde_json::Value>,
+    pub exits: Vec<NodeExit>,
+    /// iceoryx2 files of the ring left after cleanup (0 on a clean run).
+    pub resources_left: usize,
+}
+
+/// How one ring node ended.
+#[derive(Debug, Clone, Serialize)]
+pub struct NodeExit {
+    pub role: String,
+    pub pid: u32,
+    /// Exit code, when it exited.
+    pub code: Option<i32>,
+    /// Signal number, when a signal ended it.
+    pub signal: Option<i32>,
+    /// The bench had to kill it.
+    pub killed_by_bench: bool,
+}
+
+/// The bench's children, killed and reaped at the latest when this is dropped.
+struct Nodes {
+    running: Vec<(RingRole, Child)>,
+    exits: Vec<NodeExit>,
+}
+
+impl Nodes {
+    /// Reaps every child that has ended.
+    fn reap(&mut self) -> Vec<NodeExit> {
+        let mut ended = Vec::new();
+        let mut i = 0;
+        while i < self.running.len() {
+            match self.running[i].1.try_wait() {
+                Ok(Some(status)) => {
+                    let (role, child) = self.running.remove(i);
+                    let exit = child_exit(role, child.id(), status, false);
+                    ended.push(exit.clone());
+                    self.exits.push(exit);
+                }
+                _ => i += 1,
+            }
+        }
+        ended
+    }
+
+    /// Waits up to `grace` for every child to exit, then kills and reaps the rest.
+    fn finish(&mut self, grace: Duration) {
+        let until = Instant::now() + grace;
+        while !self.running.is_empty() && Instant::now() < until {
+            self.reap();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for (role, mut child) in self.running.drain(..) {
+            let _ = child.kill();
+            if let Ok(status) = child.wait() {
+                self.exits.push(child_exit(role, child.id(), status, true));
+            }
+        }
+    }
+}
+
+impl Drop for Nodes {
+    fn drop(&mut self) {
+        self.finish(Duration::from_millis(500));
+    }
+}
+
+fn child_exit(
+    role: RingRole,
+    pid: u32,
+    status: std::process::ExitStatus,
+    killed: bool,
+) -> NodeExit {
+    use std::os::unix::process::ExitStatusExt;
+    NodeExit {
+        role: role.node_name().to_owned(),
+        pid,
+        code: status.code(),
+        signal: status.signal(),
+        killed_by_bench: killed,
+    }
+}
+
+/// The last lines of a log, for an error message.
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    let tail = lines[lines.len().saturating_sub(5)..].join(" | ");
+    if tail.is_empty() {
+        "its log is empty".to_owned()
+    } else {
+        format!("its log ends: {tail}")
+    }
+}
+
+/// Ports the ring's handshake waits for: (topic, port kind, count, expected, from).
+type ExpectedPort = (
+    Topic,
+    &'static str,
+    fn(&Connections) -> usize,
+    usize,
+    &'static str,
+);
+
+const RING_PORTS: [ExpectedPort; 14] = [
+    (Topic::Measurement, "publisher", |c| c.publishers, 1, "a"),
+    (Topic::Measurement, "notifier", |c| c.notifiers, 1, "a"),
+    (Topic::Measurement, "subscriber", |c| c.subscribers, 1, "b"),
+    (Topic::Measurement, "listener", |c| c.listeners, 1, "b"),
+    (Topic::Estimate, "publisher", |c| c.publishers, 1, "b"),
+    (Topic::Estimate, "notifier", |c| c.notifiers, 1, "b"),
+    (Topic::Estimate, "subscriber", |c| c.subscribers, 1, "c"),
+    (Topic::Estimate, "listener", |c| c.listeners, 1, "c"),
+    (Topic::Command, "publisher", |c| c.publishers, 1, "c"),
+    (Topic::Command, "notifier", |c| c.notifiers, 1, "c"),
+    (Topic::Command, "subscriber", |c| c.subscribers, 1, "a"),
+    (Topic::Command, "listener", |c| c.listeners, 1, "a"),
+    (
+        Topic::Control,
+        "subscriber",
+        |c| c.subscribers,
+        3,
+        "a, b and c",
+    ),
+    (Topic::Control, "listener", |c| c.listeners, 3, "a, b and c"),
+];
+
+/// Every port of the ring connected, or who is missing.
+fn ring_readiness(services: &ServiceSet) -> Result<(), String> {
+    let missing: Vec<String> = RING_PORTS
+        .iter()
+        .filter_map(|(topic, port, count, expected, from)| {
+            let have = count(&services.connections(*topic));
+            (have < *expected).then(|| {
+                format!(
+                    "{} has {have} of {expected} {port}s (from {from})",
+                    topic.short_name()
+                )
+            })
+        })
+        .collect();
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(missing.join("; "))
+    }
+}
+
+fn new_id(tag: &str) -> String {
+    let millis = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() % 1_000_000_000);
+    format!("{tag}{}-{millis}", std::process::id())
+}
+
+/// Runs the bare ring for `seconds`, with the cores and priority of `options`; its
+/// logs and reports go into `scratch`.
+pub fn run_ring(
+    options: &RunOptions,
+    seconds: f64,
+    scratch: &Path,
+) -> Result<RingNumbers, BenchError> {
+    let exe = std::env::current_exe()
+        .map_err(|e| BenchError::Failed(format!("cannot find this executable: {e}")))?;
+    std::fs::create_dir_all(scratch).map_err(io_error(scratch))?;
+    let run = RunId::new(&new_id("bench"))?;
+    // The owner file first, so that no other supervisor takes the run for stale.
+    std::fs::create_dir_all(run.root_dir()).map_err(io_error(&run.root_dir()))?;
+    let owner = run.root_dir().join(bus::OWNER_FILE);
+    let result = std::fs::write(&owner, std::process::id().to_string())
+        .map_err(io_error(&owner))
+        .and_then(|()| ring_with_bus(options, seconds, scratch, &exe, &run));
+    // Every node is reaped by now: nothing of the ring stays behind.
+    let cleanup = bus::remove_run_resources(&run);
+    let left = bus::run_resources(&run).len();
+    let mut numbers = result?;
+    cleanup?;
+    numbers.resources_left = left;
+    Ok(numbers)
+}
+
+fn ring_with_bus(
+    options: &RunOptions,
+    seconds: f64,
+    scratch: &Path,
+    exe: &Path,
+    run: &RunId,
+) -> Result<RingNumbers, BenchError> {
+    let bus = Bus::join(run, "bench")?;
+    let services = bus.create_services(RING_EVENT_DEADLINE)?;
+    let control = bus.output::<ControlFrame>(Topic::Control)?;
+    // Declared after the services: dropped (children killed and reaped) before them.
+    let mut nodes = Nodes {
+        running: Vec::new(),
+        exits: Vec::new(),
+    };
+    let report_path = |role: RingRole| scratch.join(format!("ring-{}.json", role.as_str()));
+    let log_path = |role: RingRole| scratch.join(format!("ring-{}.log", role.as_str()));
+    let spawned = Instant::now();
+    for (i, role) in RingRole::ALL.into_iter().enumerate() {
+        let log_file = log_path(role);
+        let log = std::fs::File::create(&log_file).map_err(io_error(&log_file))?;
+        let mut cmd = Command::new(exe);
+        cmd.arg("ring-node")
+            .arg("--role")
+            .arg(role.as_str())
+            .arg("--run-id")
+            .arg(run.as_str())
+            .arg("--seconds")
+            .arg(seconds.to_string())
+            .arg("--warmup")
+            .arg(RING_WARMUP_ROUND_TRIPS.to_string())
+            .arg("--report")
+            .arg(report_path(role));
+        if let Some(core) = options.cores[i] {
+            cmd.arg("--core").arg(core.to_string());
+        }
+        if let Some(p) = options.rt_priority {
+            cmd.arg("--rt-priority").arg(p.to_string());
+        }
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
+        let child = cmd.spawn().map_err(|e| {
+            BenchError::Failed(format!(
+                "cannot start ring node {} ({}): {e}",
+                role.as_str(),
+                exe.display()
+            ))
+        })?;
+        nodes.running.push((role, child));
+    }
+    // The parent only watches: off the loop's core, without real-time priority.
+    apply_scheduling("bench", options.cores[3], None);
+
+    let failed = |exit: &NodeExit, when: &str| {
+        let role = RingRole::ALL
+            .into_iter()
+            .find(|r| r.node_name() == exit.role)
+            .unwrap_or(RingRole::A);
+        let how = match (exit.code, exit.signal) {
+            (Some(code), _) => format!("with exit code {code}"),
+            (None, Some(signal)) => format!("killed by signal {signal}"),
+            (None, None) => "for an unknown reason".to_owned(),
+        };
+        BenchError::Failed(format!(
+            "ring node {} {when} {how}; {}",
+            role.as_str(),
+            log_tail(&log_path(role))
+        ))
+    };
+
+    let ready_timeout = options.ready_timeout;
+    loop {
+        match ring_readiness(&services) {
+            Ok(()) => break,
+            Err(missing) => {
+                if let Some(dead) = nodes.reap().first() {
+                    return Err(failed(dead, "ended before connecting"));
+                }
+                if spawned.elapsed() > ready_timeout {
+                    return Err(BenchError::Failed(format!(
+                        "ring nodes did not connect within {ready_timeout:?}: {missing}"
+                    )));
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+    }
+    let connect_time_s = spawned.elapsed().as_secs_f64();
+    control.publish(&mut ControlFrame::new(0, RunCommand::Run, 0))?;
+
+    // Warm-up plus window, with a generous margin for a loaded machine.
+    let limit = Duration::from_secs_f64(seconds) + Duration::from_secs(30);
+    let started = Instant::now();
+    let mut stop_sent = false;
+    while !nodes.running.is_empty() {
+        let ended = nodes.reap();
+        if let Some(bad) = ended.iter().find(|e| e.code != Some(0)) {
+            let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+            nodes.finish(Duration::from_secs(2));
+            return Err(failed(bad, "ended"));
+        }
+        // A is done: B and C end on its final frame; the stop is for safety.
+        if !stop_sent && nodes.running.iter().all(|(r, _)| *r != RingRole::A) {
+            let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+            stop_sent = true;
+        }
+        if started.elapsed() > limit {
+            if !stop_sent {
+                let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+            }
+            nodes.finish(Duration::from_secs(2));
+            return Err(BenchError::Failed(format!(
+                "the ring did not finish within {limit:?} (nodes killed)"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+
+    let mut processes = BTreeMap::new();
+    for role in RingRole::ALL {
+        let path = report_path(role);
+        let value = std::fs::read_to_string(&path)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        if let Some(value) = value {
+            processes.insert(role.node_name().to_owned(), value);
+        }
+    }
+    let a = processes
+        .get(RingRole::A.node_name())
+        .ok_or_else(|| {
+            BenchError::Failed(format!(
+                "ring node a wrote no readable report at {}",
+                report_path(RingRole::A).display()
+            ))
+        })
+        .and_then(|v| {
+            serde_json::from_value::<RingMeasurement>(v.clone()).map_err(|e| {
+                BenchError::Failed(format!("ring node a's report is not as expected: {e}"))
+            })
+        })?;
+    if a.round_trips == 0 {
+        return Err(BenchError::Failed(
+            "the ring measured no round trip".to_owned(),
+        ));
+    }
+    let exits = std::mem::take(&mut nodes.exits);
+    Ok(RingNumbers {
+        run_id: run.as_str().to_owned(),
+        seconds_requested: seconds,
+        warmup_round_trips: a.warmup_round_trips,
+        round_trips: a.round_trips,
+        measured_s: a.measured_s,
+        round_trips_per_s: a.round_trips_per_s,
+        rtt_us: a.rtt,
+        stalls_over_1ms: a.stalls_over_1ms,
+        stalled_s: a.stalled_s,
+        connect_time_s,
+        processes,
+        exits,
+        resources_left: 0,
+    })
+}
+
+// ---------------------------------------------------------------------------------
+// The real loop.
+// ---------------------------------------------------------------------------------
+
+/// One run of the real loop, as the JSON shows it.
+#[derive(Debug, Serialize)]
+pub struct LoopNumbers {
+    pub mode: Mode,
+    pub rate_hz: f64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    pub cycles_planned: u64,
+    /// Rows the supervisor recorded.
+    pub cycles_completed: usize,
+    pub wall_time_s: f64,
+    /// `cycles_completed / wall_time_s`.
+    pub cycles_per_s: f64,
+    /// "completed", or why not.
+    pub end: String,
+    /// Measurement published -> command received, by the plant.
+    pub loop_latency_us: Option<Percentiles>,
+    /// Actual minus intended wake-up of the plant's ticks (realtime only).
+    pub tick_jitter_us: Option<Percentiles>,
+    /// Ticks at which the answer to the previous measurement had not arrived.
+    pub commands_late: Option<u64>,
+    pub connect_time_s: f64,
+    /// Frames the supervisor missed or rejected.
+    pub frames_lost_by_supervisor: u64,
+    /// Each process's scheduling as it reported it.
+    pub scheduling: BTreeMap<String, serde_json::Value>,
+    /// iceoryx2 files of the run left after cleanup (0 on a clean run).
+    pub resources_left: usize,
+}
+
+/// Runs `scenario` as three processes in `mode`, in a scratch directory removed after.
+pub fn run_loop(
+    scenario: &Scenario,
+    options: &RunOptions,
+    scratch: &Path,
+) -> Result<LoopNumbers, BenchError> {
+    let out_dir = scratch.join(options.mode.as_str());
+    let result = multiprocess::run(scenario, options, &out_dir);
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let result = result.map_err(|e| BenchError::Failed(e.to_string()))?;
+    let plant = result.report.processes.get("plant");
+    let percentiles = |key: &str| {
+        plant
+            .and_then(|p| p.get(key))
+            .and_then(|v| serde_json::from_value::<Percentiles>(v.clone()).ok())
+    };
+    let end = match &result.end {
+        RunEnd::Completed => "completed".to_owned(),
+        RunEnd::Diverged { reason, t_s } => format!("diverged at t = {t_s:.4} s: {reason}"),
+        RunEnd::Failed { reason } => format!("failed: {reason}"),
+        RunEnd::Failsafe { reason, t_s } => format!("failsafe at t = {t_s:.4} s: {reason}"),
+        RunEnd::Interrupted { signal } => format!("interrupted by signal {signal}"),
+    };
+    let cycles_completed = result.rows.len();
+    let scheduling = result
+        .report
+        .processes
+        .iter()
+        .filter_map(|(role, r)| Some((role.clone(), r.get("scheduling")?.clone())))
+        .collect();
+    Ok(LoopNumbers {
+        mode: options.mode,
+        rate_hz: scenario.rate_hz,
+        duration_s: scenario.duration_s,
+        cycles_planned: scenario.cycles,
+        cycles_completed,
+        wall_time_s: result.wall_time_s,
+        cycles_per_s: cycles_completed as f64 / result.wall_time_s.max(1e-12),
+        end,
+        loop_latency_us: percentiles("loop_latency"),
+        tick_jitter_us: (options.mode == Mode::Realtime)
+            .then(|| percentiles("tick_jitter"))
+            .flatten(),
+        commands_late: plant
+            .and_then(|p| p.get("commands_late"))
+            .and_then(|v| v.as_u64()),
+        connect_time_s: result.report.connect_time_s,
+        frames_lost_by_supervisor: result
+            .report
+            .observed
+            .values()
+            .map(|i| i.missing + i.rejected)
+            .sum(),
+        scheduling,
+        resources_left: result.report.resources_left,
+    })
+}
+
+// ---------------------------------------------------------------------------------
+// `supervisor bench`.
+// ---------------------------------------------------------------------------------
+
+/// /proc/loadavg's first three numbers.
+fn load_average() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = text.split_whitespace().map(|s| s.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
+}
+
+/// A scratch directory removed when dropped.
+struct Scratch(PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// One stage in the JSON: its numbers or its error, with the load it started under.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Stage<'a, T: Serialize> {
+    Done {
+        load_average_before: Option<[f64; 3]>,
+        #[serde(flatten)]
+        numbers: &'a T,
+    },
+    Failed {
+        load_average_before: Option<[f64; 3]>,
+        error: String,
+    },
+    Skipped {
+        skipped: bool,
+    },
+}
+
+fn stage<T: Serialize>(outcome: &Result<T, BenchError>, load: Option<[f64; 3]>) -> Stage<'_, T> {
+    match outcome {
+        Ok(numbers) => Stage::Done {
+            load_average_before: load,
+            numbers,
+        },
+        Err(e) => Stage::Failed {
+            load_average_before: load,
+            error: e.to_string(),
+        },
+    }
+}
+
+/// The options a bench ran with, for the JSON.
+#[derive(Serialize)]
+struct BenchOptions {
+    ring_seconds: f64,
+    ring_warmup_round_trips: u64,
+    lockstep_duration_s: f64,
+    realtime_duration_s: f64,
+    skip_realtime: bool,
+    preset: &'static str,
+    rate_hz: f64,
+    rt_priority: Option<i32>,
+    /// plant (ring A), estimator (B), controller (C), supervisor (the bench).
+    cores: [Option<usize>; 4],
+}
+
+/// The side-by-side numbers.
+#[derive(Serialize)]
+struct Comparison {
+    ring_round_trips_per_s: Option<f64>,
+    lockstep_cycles_per_s: Option<f64>,
+    /// `lockstep_cycles_per_s / ring_round_trips_per_s`.
+    lockstep_over_ring: Option<f64>,
+    goal: &'static str,
+    goal_met: Option<bool>,
+    ring_rtt_us: Option<Percentiles>,
+    lockstep_loop_latency_us: Option<Percentiles>,
+    realtime_loop_latency_us: Option<Percentiles>,
+    realtime_tick_jitter_us: Option<Percentiles>,
+    realtime_commands_late: Option<u64>,
+}
+
+/// What `--out` receives.
+#[derive(Serialize)]
+struct BenchReport<'a> {
+    bench: &'static str,
+    started: String,
+    cores: usize,
+    options: BenchOptions,
+    comparison: Comparison,
+    ring: Stage<'a, RingNumbers>,
+    lockstep: Stage<'a, LoopNumbers>,
+    realtime: Stage<'a, LoopNumbers>,
+}
+
+fn default_out() -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace(':', "-");
+    let base = Path::new("runs").join(format!("bench-{stamp}"));
+    let mut path = base.with_extension("json");
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = PathBuf::from(format!("{}-{n}.json", base.display()));
+    }
+    path
+}
+
+/// Groups digits by thousands: 62813 -> "62,813".
+fn thousands(v: f64) -> String {
+    if !v.is_finite() {
+        return v.to_string();
+    }
+    let digits = format!("{:.0}", v.abs());
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    if v < 0.0 {
+        format!("-{out}")
+    } else {
+        out
+    }
+}
+
+fn table_row(label: &str, rate: Option<f64>, p: Option<&Percentiles>) -> String {
+    let rate = rate.map_or_else(|| "-".to_owned(), thousands);
+    match p {
+        Some(p) => format!(
+            "  {label:<28} {rate:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10}",
+            p.p50_us,
+            p.p99_us,
+            p.p999_us,
+            p.max_us,
+            thousands(p.count as f64)
+        ),
+        None => format!(
+            "  {label:<28} {rate:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+            "-", "-", "-", "-", "-"
+        ),
+    }
+}
+
+fn failed_row(label: &str, e: &BenchError) -> String {
+    format!("  {label:<28} FAILED: {e}")
+}
+
+fn loop_label(mode: &str, n: &LoopNumbers) -> String {
+    format!("{mode} loop, {} s", n.duration_s)
+}
+
+fn load_text(load: Option<[f64; 3]>) -> String {
+    load.map_or_else(|| "?".to_owned(), |l| format!("{:.2}", l[0]))
+}
+
+/// `supervisor bench`.
+pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
+    check_args(args)?;
+    let lockstep_scenario = paper_scenario("lockstep-duration", args.lockstep_duration)?;
+    let realtime_scenario = if args.skip_realtime {
+        None
+    } else {
+        Some(paper_scenario("realtime-duration", args.realtime_duration)?)
+    };
+    let out = args.out.clone().unwrap_or_else(default_out);
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(io_error(parent))?;
+    }
+    // Before anything pins this process to one core.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let scratch = Scratch(std::env::temp_dir().join(format!("quadloop-{}", new_id("bench"))));
+
+    let mut ring_options = RunOptions::defaults(Mode::Lockstep);
+    if args.no_rt {
+        ring_options.rt_priority = None;
+    }
+    let options_for = |mode: Mode| RunOptions {
+        mode,
+        ..ring_options.clone()
+    };
+
+    let started = std::time::SystemTime::now();
+    let ring_load = load_average();
+    eprintln!("bench: bare ring, {} s ...", args.ring_seconds);
+    let ring = run_ring(&ring_options, args.ring_seconds, &scratch.0.join("ring"));
+    let lockstep_load = load_average();
+    eprintln!(
+        "bench: lockstep loop, {} s simulated ...",
+        args.lockstep_duration
+    );
+    let lockstep = run_loop(&lockstep_scenario, &options_for(Mode::Lockstep), &scratch.0);
+    let realtime_load = load_average();
+    let realtime = realtime_scenario.as_ref().map(|s| {
+        eprintln!("bench: realtime loop, {} s ...", args.realtime_duration);
+        run_loop(s, &options_for(Mode::Realtime), &scratch.0)
+    });
+    drop(scratch);
+
+    let ring_ok = ring.as_ref().ok();
+    let lockstep_ok = lockstep.as_ref().ok();
+    let realtime_ok = realtime.as_ref().and_then(|r| r.as_ref().ok());
+    let ring_rate = ring_ok.map(|r| r.round_trips_per_s);
+    let lockstep_rate = lockstep_ok.map(|l| l.cycles_per_s);
+    let ratio = ring_rate
+        .zip(lockstep_rate)
+        .filter(|(r, _)| *r > 0.0)
+        .map(|(r, l)| l / r);
+
+    // The table.
+    let rt_text = match ring_options.rt_priority {
+        Some(p) => format!("SCHED_FIFO {p} asked"),
+        None => "default scheduling (--no-rt)".to_owned(),
+    };
+    let core_text = |c: Option<usize>| c.map_or_else(|| "any".to_owned(), |c| c.to_string());
+    println!(
+        "quadloop bench: {cores} cores; loop on core {}, supervisor on core {}; {rt_text}",
+        core_text(ring_options.cores[0]),
+        core_text(ring_options.cores[3]),
+    );
+    println!(
+        "  load average before: ring {}, lockstep {}, realtime {}",
+        load_text(ring_load),
+        load_text(lockstep_load),
+        if realtime.is_some() {
+            load_text(realtime_load)
+        } else {
+            "-".to_owned()
+        }
+    );
+    println!(
+        "  latency: ring = A's measurement published -> A's command received; loops = measurement published -> command at the plant"
+    );
+    println!(
+        "  {:<28} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "", "per s", "p50 us", "p99 us", "p99.9 us", "max us", "samples"
+    );
+    match &ring {
+        Ok(r) => println!(
+            "{}",
+            table_row(
+                &format!("bare ring, {} s", args.ring_seconds),
+                Some(r.round_trips_per_s),
+                Some(&r.rtt_us)
+            )
+        ),
+        Err(e) => println!("{}", failed_row("bare ring", e)),
+    }
+    match &lockstep {
+        Ok(l) => println!(
+            "{}",
+            table_row(
+                &loop_label("lockstep", l),
+                Some(l.cycles_per_s),
+                l.loop_latency_us.as_ref()
+            )
+        ),
+        Err(e) => println!("{}", failed_row("lockstep loop", e)),
+    }
+    match &realtime {
+        Some(Ok(l)) => println!(
+            "{}",
+            table_row(
+                &format!("realtime loop, {} s @ 1 kHz", l.duration_s),
+                Some(l.cycles_per_s),
+                l.loop_latency_us.as_ref()
+            )
+        ),
+        Some(Err(e)) => println!("{}", failed_row("realtime loop", e)),
+        None => println!("  {:<28} skipped", "realtime loop"),
+    }
+    if let Some(ratio) = ratio {
+        println!(
+            "  lockstep cycles/s over ring round trips/s: {ratio:.3} (goal: within 10%, >= {GOAL_RATIO}): {}",
+            if ratio >= GOAL_RATIO { "met" } else { "NOT met" }
+        );
+    }
+    if let Some(r) = ring_ok {
+        println!(
+            "  ring: {} round trips in {:.3} s, {} of them over 1 ms ({:.1} ms together)",
+            thousands(r.round_trips as f64),
+            r.measured_s,
+            r.stalls_over_1ms,
+            r.stalled_s * 1e3
+        );
+    }
+    if let Some(l) = lockstep_ok {
+        println!(
+            "  lockstep: {} cycles in {:.3} s of wall time",
+            thousands(l.cycles_completed as f64),
+            l.wall_time_s
+        );
+    }
+    if let Some(l) = realtime_ok {
+        if let Some(j) = &l.tick_jitter_us {
+            println!(
+                "  realtime tick jitter: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us; commands late: {} of {} cycles",
+                j.p50_us,
+                j.p99_us,
+                j.p999_us,
+                j.max_us,
+                l.commands_late.map_or_else(|| "?".to_owned(), |n| n.to_string()),
+                l.cycles_completed
+            );
+        }
+    }
+    for (label, numbers) in [("lockstep", lockstep_ok), ("realtime", realtime_ok)] {
+        if let Some(l) = numbers.filter(|l| l.end != "completed") {
+            println!("  {label} loop did not complete: {}", l.end);
+        }
+    }
+
+    // The JSON.
+    let report = BenchReport {
+        bench: "bare iceoryx2 ring vs the real loop",
+        started: humantime::format_rfc3339_seconds(started).to_string(),
+        cores,
+        options: BenchOptions {
+            ring_seconds: args.ring_seconds,
+            ring_warmup_round_trips: RING_WARMUP_ROUND_TRIPS,
+            lockstep_duration_s: args.lockstep_duration,
+            realtime_duration_s: args.realtime_duration,
+            skip_realtime: args.skip_realtime,
+            preset: "paper",
+            rate_hz: RATE_HZ,
+            rt_priority: ring_options.rt_priority,
+            cores: ring_options.cores,
+        },
+        comparison: Comparison {
+            ring_round_trips_per_s: ring_rate,
+            lockstep_cycles_per_s: lockstep_rate,
+            lockstep_over_ring: ratio,
+            goal: "lockstep cycles/s within 10% of the bare ring's round trips/s (ratio >= 0.9)",
+            goal_met: ratio.map(|r| r >= GOAL_RATIO),
+            ring_rtt_us: ring_ok.map(|r| r.rtt_us),
+            lockstep_loop_latency_us: lockstep_ok.and_then(|l| l.loop_latency_us),
+            realtime_loop_latency_us: realtime_ok.and_then(|l| l.loop_latency_us),
+            realtime_tick_jitter_us: realtime_ok.and_then(|l| l.tick_jitter_us),
+            realtime_commands_late: realtime_ok.and_then(|l| l.commands_late),
+        },
+        ring: stage(&ring, ring_load),
+        lockstep: stage(&lockstep, lockstep_load),
+        realtime: match &realtime {
+            Some(outcome) => stage(outcome, realtime_load),
+            None => Stage::Skipped { skipped: true },
+        },
+    };
+    let text = serde_json::to_string_pretty(&report)
+        .map_err(|e| BenchError::Failed(format!("cannot serialize the results: {e}")))?;
+    std::fs::write(&out, text + "\n").map_err(io_error(&out))?;
+    println!("  wrote {}", out.display());
+
+    let completed = |l: Option<&LoopNumbers>| l.is_some_and(|l| l.end == "completed");
+    let all_ok =
+        ring.is_ok() && completed(lockstep_ok) && (realtime.is_none() || completed(realtime_ok));
+    Ok(if all_ok {
+        exit::COMPLETED
+    } else {
+        exit::INTERNAL_ERROR
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> BenchArgs {
+        BenchArgs {
+            ring_seconds: 5.0,
+            lockstep_duration: 10.0,
+            realtime_duration: 10.0,
+            skip_realtime: false,
+            no_rt: false,
+            out: None,
+        }
+    }
+
+    #[test]
+    fn defaults_are_accepted() {
+        assert!(check_args(&args()).is_ok());
+        assert!(paper_scenario("lockstep-duration", 10.0).is_ok_and(|s| s.cycles == 10_000));
+    }
+
+    #[test]
+    fn bad_durations_name_the_flag_the_value_and_what_is_accepted() {
+        type Set = fn(&mut BenchArgs, f64);
+        let cases: [(Set, &str, f64); 6] = [
+            (|a, v| a.ring_seconds = v, "--ring-seconds", 0.0),
+            (|a, v| a.ring_seconds = v, "--ring-seconds", -1.0),
+            (|a, v| a.ring_seconds = v, "--ring-seconds", f64::NAN),
+            (|a, v| a.lockstep_duration = v, "--lockstep-duration", 0.0),
+            (|a, v| a.lockstep_duration = v, "--lockstep-duration", -2.5),
+            (|a, v| a.realtime_duration = v, "--realtime-duration", 0.0),
+        ];
+        for (set, flag, value) in cases {
+            let mut a = args();
+            set(&mut a, value);
+            let e = check_args(&a).err();
+            let message = e.as_ref().map(ToString::to_string).unwrap_or_default();
+            assert_eq!(
+                e.map(|e| e.exit_code()),
+                Some(exit::BAD_CONFIGURATION),
+                "{flag} {value}"
+            );
+            assert!(message.contains(flag), "{message}");
+            assert!(message.contains(&format!("= {value}")), "{message}");
+            assert!(message.contains("seconds"), "{message}");
+        }
+    }
+
+    #[test]
+    fn thousands_groups_digits() {
+        assert_eq!(thousands(0.0), "0");
+        assert_eq!(thousands(999.4), "999");
+        assert_eq!(thousands(62813.0), "62,813");
+        assert_eq!(thousands(1234567.0), "1,234,567");
+    }
+
+    #[test]
+    fn ring_frames_answer_the_frame_they_derive_from() {
+        let m = MeasurementFrame::new(7, 7, [0.0; 3], NO_SEQUENCE, FLAG_FINAL);
+        let e = estimate_for(&m);
+        let c = command_for(&e);
+        assert_eq!((e.header.sequence, e.measurement_sequence), (7, 7));
+        assert_eq!((c.header.sequence, c.estimate_sequence), (7, 7));
+        assert_ne!(c.header.flags & FLAG_FINAL, 0);
+        let mut counters = frames::FrameCounters::default();
+        assert!(counters.check(&c).is_ok());
+    }
+}

@@ -1,0 +1,444 @@
+//! Deadline accounting for the multi-process loop (pure: timestamps in, verdicts out).
+//!
+//! Cycle k's deadline runs from the publication of measurement k (the plant's sample)
+//! to the arrival at the plant of the command answering it. Each stage has a budget:
+//! plant -> estimator (measurement published -> estimate published), estimator ->
+//! controller (estimate -> command published), controller -> plant (command published
+//! -> received by the plant). A late cycle is classified:
+//!
+//! - **host stall**: the whole machine stopped (this shared VM stalls for 5-45 ms about
+//!   once a second): the supervisor's own periodic wake-up, or the plant's tick, was
+//!   late by more than the stall threshold inside the cycle's window, so every process
+//!   was late together. Consecutive stalled cycles form one *episode*.
+//! - **stage late**: otherwise, the stage furthest over its budget is blamed.
+//! - **lost**: the command did not reach the plant in time and no stage is known to
+//!   be over its budget (a frame dropped on the way).
+//!
+//! The failsafe is due after `failsafe_consecutive_misses` misses in a row that are not
+//! host stalls, or when a stage has been silent for longer than `failsafe_silence`.
+
+use serde::{Deserialize, Serialize};
+
+/// The three stages of one cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage {
+    PlantToEstimator,
+    EstimatorToController,
+    ControllerToPlant,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 3] = [
+        Stage::PlantToEstimator,
+        Stage::EstimatorToController,
+        Stage::ControllerToPlant,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::PlantToEstimator => "plant-to-estimator",
+            Stage::EstimatorToController => "estimator-to-controller",
+            Stage::ControllerToPlant => "controller-to-plant",
+        }
+    }
+}
+
+/// The `[deadlines]` section of the configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeadlineConfig {
+    /// Measurement published -> command at the plant, in control periods.
+    pub deadline_periods: f64,
+    /// Budgets of the three stages, in periods (plant->estimator, estimator->controller,
+    /// controller->plant); a late cycle is blamed on the stage furthest over its budget.
+    pub stage_budget_periods: [f64; 3],
+    /// A wake-up later than this is a host stall, ms.
+    pub stall_threshold_ms: f64,
+    /// Misses in a row (host stalls excepted) that trigger the failsafe.
+    pub failsafe_consecutive_misses: u32,
+    /// A stage silent for longer than this triggers the failsafe, ms.
+    pub failsafe_silence_ms: f64,
+    /// Cycles before this one are not judged: the first pays first-touch costs (page
+    /// faults, cold caches; measured here 0.1-0.5 ms over the deadline).
+    pub judge_from_cycle: u64,
+}
+
+impl Default for DeadlineConfig {
+    /// One period end to end, a third of it per stage; 2 ms marks a stall; the failsafe
+    /// after 10 misses in a row or 50 ms of silence. At 1 kHz that is 10-50 ms without a
+    /// fresh command, against 500 ms (Crazyflie levels) and 1 s (PX4 drops attitude) in
+    /// the autopilots: a loop running at 1 kHz notices in tens of periods, and 50 ms
+    /// still rides out the 5-45 ms host stalls measured on this machine.
+    fn default() -> Self {
+        Self {
+            deadline_periods: 1.0,
+            stage_budget_periods: [1.0 / 3.0; 3],
+            stall_threshold_ms: 2.0,
+            failsafe_consecutive_misses: 10,
+            failsafe_silence_ms: 50.0,
+            judge_from_cycle: 1,
+        }
+    }
+}
+
+impl DeadlineConfig {
+    pub fn validate(&self, errors: &mut quadloop_core::field::FieldErrors) {
+        errors.positive("deadlines.deadline_periods", self.deadline_periods);
+        for (i, b) in self.stage_budget_periods.iter().enumerate() {
+            errors.positive(&format!("deadlines.stage_budget_periods[{i}]"), *b);
+        }
+        errors.positive("deadlines.stall_threshold_ms", self.stall_threshold_ms);
+        if self.failsafe_consecutive_misses == 0 {
+            errors.push(quadloop_core::FieldError::new(
+                "deadlines.failsafe_consecutive_misses",
+                0,
+                "must be at least 1",
+            ));
+        }
+        errors.positive("deadlines.failsafe_silence_ms", self.failsafe_silence_ms);
+    }
+}
+
+/// The timestamps of one cycle (CLOCK_MONOTONIC ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CycleTiming {
+    pub cycle: u64,
+    pub measurement_published: u64,
+    pub estimate_published: Option<u64>,
+    pub command_published: Option<u64>,
+    /// When the plant received the command answering this measurement.
+    pub command_received: Option<u64>,
+}
+
+impl CycleTiming {
+    /// Latency of each stage, where both ends are known.
+    pub fn stage_latencies(&self) -> [Option<u64>; 3] {
+        let m = Some(self.measurement_published);
+        let span = |a: Option<u64>, b: Option<u64>| Some(b?.saturating_sub(a?));
+        [
+            span(m, self.estimate_published),
+            span(self.estimate_published, self.command_published),
+            span(self.command_published, self.command_received),
+        ]
+    }
+
+    pub fn end_to_end(&self) -> Option<u64> {
+        Some(
+            self.command_received?
+                .saturating_sub(self.measurement_published),
+        )
+    }
+
+    /// The window in which this cycle's work happened.
+    fn window_end(&self, deadline_ns: u64) -> u64 {
+        self.command_received
+            .unwrap_or(self.measurement_published + deadline_ns)
+    }
+}
+
+/// How a cycle went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    OnTime,
+    /// Late, blamed on `stage`, `late_by_ns` past the deadline.
+    StageLate {
+        stage: Stage,
+        late_by_ns: u64,
+    },
+    /// Late while the whole host was stalled.
+    HostStall {
+        late_by_ns: u64,
+    },
+    /// The command did not reach the plant in time, and no stage is over budget.
+    Lost,
+}
+
+/// Why the failsafe is due.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FailsafeReason {
+    ConsecutiveMisses { misses: u32 },
+    Silence { stage: &'static str, silent_ms: u64 },
+}
+
+impl std::fmt::Display for FailsafeReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::ConsecutiveMisses { misses } => write!(f, "{misses} deadline misses in a row"),
+            Self::Silence { stage, silent_ms } => write!(f, "{stage} silent for {silent_ms} ms"),
+        }
+    }
+}
+
+/// Counts of misses, for the report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct MissCounts {
+    pub cycles_checked: u64,
+    pub on_time: u64,
+    pub stage_late: [u64; 3],
+    pub host_stall: u64,
+    pub lost: u64,
+    /// Runs of consecutive host-stalled cycles.
+    pub stall_episodes: u64,
+    /// Host stalls seen (supervisor or plant wake-ups late beyond the threshold),
+    /// whether or not a cycle missed during them.
+    pub stalls_detected: u64,
+}
+
+impl MissCounts {
+    pub fn misses(&self) -> u64 {
+        self.stage_late.iter().sum::<u64>() + self.host_stall + self.lost
+    }
+}
+
+/// Tracks deadlines cycle by cycle. Allocation-free after construction.
+#[derive(Debug, Clone)]
+pub struct DeadlineMonitor {
+    deadline_ns: u64,
+    budgets_ns: [u64; 3],
+    stall_threshold_ns: u64,
+    config: DeadlineConfig,
+    counts: MissCounts,
+    /// Recent host stalls as `[start, end]` ns (a ring).
+    stalls: [(u64, u64); 64],
+    stall_next: usize,
+    consecutive: u32,
+    in_episode: bool,
+}
+
+impl DeadlineMonitor {
+    pub fn new(config: &DeadlineConfig, period_ns: u64) -> Self {
+        let periods = |p: f64| (p * period_ns as f64).round() as u64;
+        Self {
+            deadline_ns: periods(config.deadline_periods),
+            budgets_ns: config.stage_budget_periods.map(periods),
+            stall_threshold_ns: (config.stall_threshold_ms * 1e6) as u64,
+            config: *config,
+            counts: MissCounts::default(),
+            stalls: [(0, 0); 64],
+            stall_next: 0,
+            consecutive: 0,
+            in_episode: false,
+        }
+    }
+
+    /// A wake-up intended for `intended` that happened at `actual` (the supervisor's
+    /// own tick, or the plant's): if it is later than the threshold, the host stalled.
+    pub fn observe_wakeup(&mut self, intended: u64, actual: u64) {
+        if actual.saturating_sub(intended) > self.stall_threshold_ns {
+            self.stalls[self.stall_next] = (intended, actual);
+            self.stall_next = (self.stall_next + 1) % self.stalls.len();
+            self.counts.stalls_detected += 1;
+        }
+    }
+
+    fn stalled_within(&self, start: u64, end: u64) -> bool {
+        self.stalls
+            .iter()
+            .any(|&(s, e)| e > s && s < end && e > start)
+    }
+
+    /// Judges one cycle. `command_lost`: the plant reports that the command had not
+    /// arrived when the next tick came.
+    pub fn observe(&mut self, t: &CycleTiming, command_lost: bool) -> Verdict {
+        self.counts.cycles_checked += 1;
+        let end_to_end = t.end_to_end();
+        let verdict = match end_to_end {
+            Some(e) if e <= self.deadline_ns && !command_lost => Verdict::OnTime,
+            _ => {
+                let window = (t.measurement_published, t.window_end(self.deadline_ns));
+                // How late, as far as the timestamps known tell.
+                let reached = t
+                    .command_received
+                    .or(t.command_published)
+                    .or(t.estimate_published)
+                    .unwrap_or(t.measurement_published);
+                let late_by_ns = reached
+                    .saturating_sub(t.measurement_published)
+                    .saturating_sub(self.deadline_ns);
+                // The stage furthest over its budget, among those whose ends are known.
+                let over_budget = Stage::ALL
+                    .iter()
+                    .zip(t.stage_latencies())
+                    .zip(self.budgets_ns)
+                    .filter_map(|((s, l), b)| l.filter(|l| *l > b).map(|l| (*s, l - b)))
+                    .max_by_key(|(_, excess)| *excess);
+                if self.stalled_within(window.0, window.1) {
+                    Verdict::HostStall { late_by_ns }
+                } else if let Some((stage, _)) = over_budget {
+                    Verdict::StageLate { stage, late_by_ns }
+                } else {
+                    Verdict::Lost
+                }
+            }
+        };
+        match verdict {
+            Verdict::OnTime => {
+                self.counts.on_time += 1;
+                self.consecutive = 0;
+                self.in_episode = false;
+            }
+            Verdict::HostStall { .. } => {
+                self.counts.host_stall += 1;
+                if !self.in_episode {
+                    self.counts.stall_episodes += 1;
+                }
+                self.in_episode = true;
+            }
+            Verdict::StageLate { stage, .. } => {
+                self.counts.stage_late[stage as usize] += 1;
+                self.consecutive += 1;
+                self.in_episode = false;
+            }
+            Verdict::Lost => {
+                self.counts.lost += 1;
+                self.consecutive += 1;
+                self.in_episode = false;
+            }
+        }
+        verdict
+    }
+
+    /// Whether the failsafe is due, given the consecutive misses so far and how long
+    /// ago (`now - last_seen[stage]`) each stage last produced a frame.
+    pub fn failsafe_due(&self, now: u64, last_seen: [u64; 3]) -> Option<FailsafeReason> {
+        if self.consecutive >= self.config.failsafe_consecutive_misses {
+            return Some(FailsafeReason::ConsecutiveMisses {
+                misses: self.consecutive,
+            });
+        }
+        let limit = (self.config.failsafe_silence_ms * 1e6) as u64;
+        let names = ["plant", "estimator", "controller"];
+        for (name, seen) in names.iter().zip(last_seen) {
+            let silent = now.saturating_sub(seen);
+            // A silence that a host stall explains is not the process's fault.
+            if silent > limit && !self.stalled_within(seen, now) {
+                return Some(FailsafeReason::Silence {
+                    stage: name,
+                    silent_ms: silent / 1_000_000,
+                });
+            }
+        }
+        None
+    }
+
+    pub fn counts(&self) -> &MissCounts {
+        &self.counts
+    }
+
+    pub fn deadline_ns(&self) -> u64 {
+        self.deadline_ns
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn timing(k: u64, stages_us: [u64; 3]) -> CycleTiming {
+        let m = 1_000 * MS + k * MS;
+        let e = m + stages_us[0] * 1000;
+        let c = e + stages_us[1] * 1000;
+        CycleTiming {
+            cycle: k,
+            measurement_published: m,
+            estimate_published: Some(e),
+            command_published: Some(c),
+            command_received: Some(c + stages_us[2] * 1000),
+        }
+    }
+
+    #[test]
+    fn a_slow_stage_is_blamed_and_counted() {
+        let mut m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        assert_eq!(m.observe(&timing(0, [10, 5, 5]), false), Verdict::OnTime);
+        match m.observe(&timing(1, [3000, 5, 5]), false) {
+            Verdict::StageLate { stage, late_by_ns } => {
+                assert_eq!(stage, Stage::PlantToEstimator);
+                assert_eq!(late_by_ns, 3010 * 1000 - MS);
+            }
+            v => panic!("{v:?}"),
+        }
+        match m.observe(&timing(2, [10, 5, 1500]), false) {
+            Verdict::StageLate { stage, .. } => assert_eq!(stage, Stage::ControllerToPlant),
+            v => panic!("{v:?}"),
+        }
+        assert_eq!(m.counts().stage_late, [1, 0, 1]);
+        assert_eq!(m.counts().misses(), 2);
+    }
+
+    #[test]
+    fn a_host_stall_is_an_episode_not_a_stage_miss() {
+        let mut m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        let t = timing(5, [20_000, 5, 5]);
+        // The supervisor's own 1 ms tick came 20 ms late across the cycle's window.
+        m.observe_wakeup(t.measurement_published, t.measurement_published + 20 * MS);
+        assert!(matches!(m.observe(&t, false), Verdict::HostStall { .. }));
+        let t6 = timing(6, [19_000, 5, 5]);
+        assert!(matches!(m.observe(&t6, false), Verdict::HostStall { .. }));
+        assert_eq!(m.observe(&timing(40, [10, 5, 5]), false), Verdict::OnTime);
+        let c = m.counts();
+        assert_eq!(
+            (c.host_stall, c.stall_episodes, c.stage_late),
+            (2, 1, [0, 0, 0])
+        );
+        // Stalls do not count towards the failsafe.
+        assert_eq!(
+            m.failsafe_due(t6.measurement_published, [t6.measurement_published; 3]),
+            None
+        );
+    }
+
+    #[test]
+    fn consecutive_misses_and_silence_trigger_the_failsafe() {
+        let config = DeadlineConfig {
+            failsafe_consecutive_misses: 3,
+            ..DeadlineConfig::default()
+        };
+        let mut m = DeadlineMonitor::new(&config, MS);
+        for k in 0..2 {
+            m.observe(&timing(k, [10, 2000, 5]), false);
+        }
+        assert_eq!(m.failsafe_due(0, [0; 3]), None);
+        m.observe(&timing(2, [10, 5, 5]), true);
+        assert_eq!(
+            m.failsafe_due(0, [0; 3]),
+            Some(FailsafeReason::ConsecutiveMisses { misses: 3 })
+        );
+
+        let quiet = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        let now = 10_000 * MS;
+        assert_eq!(
+            quiet.failsafe_due(now, [now - MS, now - 49 * MS, now]),
+            None
+        );
+        assert_eq!(
+            quiet.failsafe_due(now, [now, now - 60 * MS, now]),
+            Some(FailsafeReason::Silence {
+                stage: "estimator",
+                silent_ms: 60
+            })
+        );
+    }
+
+    #[test]
+    fn a_lost_command_is_a_miss_blamed_where_the_timestamps_allow() {
+        let mut m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        let mut t = timing(0, [10, 5, 5]);
+        t.command_received = None;
+        assert_eq!(m.observe(&t, true), Verdict::Lost);
+        assert_eq!(m.counts().lost, 1);
+        // The estimate came 3 ms late and the command never in time: the estimator's stage.
+        let mut t = timing(1, [3000, 5, 5]);
+        t.command_received = None;
+        assert!(matches!(
+            m.observe(&t, true),
+            Verdict::StageLate {
+                stage: Stage::PlantToEstimator,
+                ..
+            }
+        ));
+    }
+}

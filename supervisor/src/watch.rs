@@ -1,0 +1,351 @@
+//! What the supervisor does while a multi-process run flies: collect every cycle's
+//! frames into the record, account deadlines, keep the histograms, apply the
+//! supervisor-side faults, and decide when the run must end (completed, diverged,
+//! failsafe, interrupted). Pure bookkeeping: the I/O stays in `multiprocess`.
+
+use serde::Serialize;
+
+use bus::node::{LatencyHistogram, Percentiles};
+use frames::{
+    CommandFrame, EstimateFrame, MeasurementFrame, TruthFrame, COMMAND_INFEASIBLE,
+    FLAG_COMMAND_LATE,
+};
+use quadloop_core::clock::ns_to_s;
+use quadloop_core::{ActuatorCommand, FlatState, RigidBodyState};
+
+use crate::deadline::{
+    CycleTiming, DeadlineConfig, DeadlineMonitor, FailsafeReason, MissCounts, Stage, Verdict,
+};
+use crate::record::TrajectoryRow;
+use crate::sim::{ObservedCycle, RecordContext, RunEnd};
+use crate::summary::RunStatistics;
+
+/// One cycle's frames as they arrive.
+#[derive(Clone, Copy, Default)]
+pub struct Slot {
+    pub measurement: Option<MeasurementFrame>,
+    pub truth: Option<TruthFrame>,
+    pub estimate: Option<EstimateFrame>,
+    pub command: Option<CommandFrame>,
+}
+
+impl Slot {
+    fn observed(&self) -> Option<(ObservedCycle, bool)> {
+        let (t, e, c) = (self.truth?, self.estimate?, self.command?);
+        let observed = ObservedCycle {
+            t_ns: t.header.sample_time_ns,
+            truth: RigidBodyState::from_array(&t.state),
+            tau4: t.tau4,
+            estimate: FlatState { axes: e.chains },
+            command: ActuatorCommand {
+                tau1: c.tau1,
+                tau1_dot: c.tau1_dot,
+                tau1_ddot: c.tau1_ddot,
+                tau2: c.tau2,
+                tau3: c.tau3,
+            },
+            attitude_hat: c.attitude_estimate,
+            saturated: c.saturation != 0,
+        };
+        Some((observed, c.status == COMMAND_INFEASIBLE))
+    }
+}
+
+/// A deadline miss, for the report and the time series.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MissEvent {
+    pub cycle: u64,
+    pub t_s: f64,
+    /// "stage-late", "host-stall" or "lost".
+    pub class: &'static str,
+    pub stage: Option<&'static str>,
+    pub late_by_us: f64,
+}
+
+/// The histograms the supervisor keeps (ns).
+pub struct LoopHistograms {
+    pub stages: [LatencyHistogram; 3],
+    pub end_to_end: LatencyHistogram,
+}
+
+/// Percentiles of the supervisor's histograms.
+#[derive(Debug, Clone, Serialize)]
+pub struct HistogramSummary {
+    pub plant_to_estimator: Percentiles,
+    pub estimator_to_controller: Percentiles,
+    pub controller_to_plant: Percentiles,
+    pub end_to_end: Percentiles,
+}
+
+/// The deadline section of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct DeadlineReport {
+    pub config: DeadlineConfig,
+    pub deadline_us: f64,
+    pub counts: MissCounts,
+    pub misses_by_stage: std::collections::BTreeMap<&'static str, u64>,
+    /// The first misses (at most 1000), in order.
+    pub misses: Vec<MissEvent>,
+    pub histograms: HistogramSummary,
+}
+
+/// The run's bookkeeping.
+pub struct Watch<'a> {
+    pub slots: Vec<Slot>,
+    pub rows: Vec<TrajectoryRow>,
+    pub statistics: RunStatistics,
+    context: RecordContext<'a>,
+    /// Whether deadlines are judged (real time only: lockstep has no clock to miss).
+    timed: bool,
+    pub monitor: DeadlineMonitor,
+    pub histograms: LoopHistograms,
+    misses: Vec<MissEvent>,
+    next_deadline_cycle: usize,
+    /// Last publish time (CLOCK_MONOTONIC) of plant, estimator and controller frames.
+    pub last_seen: [u64; 3],
+    /// Last cycle each of them published.
+    pub last_cycle: [Option<u64>; 3],
+    judge_from_cycle: u64,
+    next_record: usize,
+    /// Cycles with a dropped frame: no row.
+    pub cycles_without_record: u64,
+    final_seen_ns: Option<u64>,
+}
+
+/// How many cycles the deadline judgment waits for a late frame before deciding it was
+/// dropped.
+const JUDGE_LAG: usize = 50;
+
+impl<'a> Watch<'a> {
+    pub fn new(
+        context: RecordContext<'a>,
+        settle_s: f64,
+        cycles: usize,
+        deadlines: &DeadlineConfig,
+        period_ns: u64,
+        timed: bool,
+        started_ns: u64,
+    ) -> Self {
+        Self {
+            slots: vec![Slot::default(); cycles],
+            rows: Vec::with_capacity(cycles),
+            statistics: RunStatistics::new(settle_s),
+            context,
+            timed,
+            monitor: DeadlineMonitor::new(deadlines, period_ns),
+            histograms: LoopHistograms {
+                stages: [
+                    LatencyHistogram::new(),
+                    LatencyHistogram::new(),
+                    LatencyHistogram::new(),
+                ],
+                end_to_end: LatencyHistogram::new(),
+            },
+            misses: Vec::with_capacity(1000),
+            next_deadline_cycle: 0,
+            last_seen: [started_ns; 3],
+            last_cycle: [None; 3],
+            judge_from_cycle: deadlines.judge_from_cycle,
+            next_record: 0,
+            cycles_without_record: 0,
+            final_seen_ns: None,
+        }
+    }
+
+    fn slot(&mut self, sequence: u64) -> Option<&mut Slot> {
+        self.slots.get_mut(sequence as usize)
+    }
+
+    pub fn put_measurement(&mut self, f: MeasurementFrame) {
+        self.last_seen[0] = self.last_seen[0].max(f.header.publish_time_ns);
+        self.last_cycle[0] = Some(f.header.sequence);
+        if let Some(s) = self.slot(f.header.sequence) {
+            s.measurement = Some(f);
+        }
+    }
+
+    pub fn put_truth(&mut self, f: TruthFrame) {
+        if f.header.flags & frames::FLAG_FINAL != 0 {
+            self.final_seen_ns = Some(f.header.publish_time_ns);
+        }
+        if self.timed && f.tick_lateness_ns > 0 {
+            // The plant's own late wake-up marks a host stall as the supervisor's does.
+            let woke = f.header.publish_time_ns;
+            self.monitor
+                .observe_wakeup(woke.saturating_sub(f.tick_lateness_ns), woke);
+        }
+        if let Some(s) = self.slot(f.header.sequence) {
+            s.truth = Some(f);
+        }
+    }
+
+    pub fn put_estimate(&mut self, f: EstimateFrame) {
+        self.last_seen[1] = self.last_seen[1].max(f.header.publish_time_ns);
+        self.last_cycle[1] = Some(f.header.sequence);
+        if let Some(s) = self.slot(f.header.sequence) {
+            s.estimate = Some(f);
+        }
+    }
+
+    pub fn put_command(&mut self, f: CommandFrame) {
+        self.last_seen[2] = self.last_seen[2].max(f.header.publish_time_ns);
+        self.last_cycle[2] = Some(f.header.sequence);
+        if let Some(s) = self.slot(f.header.sequence) {
+            s.command = Some(f);
+        }
+    }
+
+    /// Records every cycle that is complete, in order; a cycle whose frames were dropped
+    /// is skipped (no row) once the loop is `JUDGE_LAG` cycles further on, or once the
+    /// plant's final frame has been in for 100 ms. Returns how the run must end if a
+    /// cycle diverged or the controller gave up.
+    pub fn record_ready(&mut self, now_ns: u64) -> Option<RunEnd> {
+        loop {
+            let k = self.next_record;
+            let slot = self.slots.get(k)?;
+            let Some((observed, infeasible)) = slot.observed() else {
+                let later = self
+                    .slots
+                    .get(k + JUDGE_LAG)
+                    .is_some_and(|s| s.truth.is_some());
+                let finished = self
+                    .final_seen_ns
+                    .is_some_and(|t| now_ns.saturating_sub(t) > 100_000_000);
+                if later || finished {
+                    self.cycles_without_record += 1;
+                    self.next_record += 1;
+                    continue;
+                }
+                return None;
+            };
+            self.next_record += 1;
+            if infeasible {
+                return Some(RunEnd::Diverged {
+                    reason: "controller: the estimate left the feasible set (see the controller's report)".to_owned(),
+                    t_s: ns_to_s(observed.t_ns),
+                });
+            }
+            match observed.record(&self.context) {
+                Ok(record) => {
+                    self.statistics.add(&record);
+                    self.rows.push(record.row);
+                }
+                Err(divergence) => {
+                    return Some(RunEnd::Diverged {
+                        reason: divergence.to_string(),
+                        t_s: ns_to_s(observed.t_ns),
+                    })
+                }
+            }
+        }
+    }
+
+    /// Whether every cycle has been recorded or skipped.
+    pub fn done(&self) -> bool {
+        self.next_record >= self.slots.len()
+    }
+
+    /// Judges the deadline of every cycle whose outcome is known: cycle k's command
+    /// arrival is reported by the plant's truth frame of cycle k + 1.
+    pub fn judge_deadlines(&mut self) {
+        if !self.timed {
+            return;
+        }
+        while self.next_deadline_cycle + 1 < self.slots.len() {
+            let k = self.next_deadline_cycle;
+            if (k as u64) < self.judge_from_cycle {
+                self.next_deadline_cycle += 1;
+                continue;
+            }
+            // Judge once the plant has said whether the command came in time (its next
+            // truth frame) and the cycle's own frames are in, or, for frames that were
+            // dropped, once the loop is JUDGE_LAG cycles further on.
+            let later = self
+                .slots
+                .get(k + JUDGE_LAG)
+                .is_some_and(|s| s.truth.is_some());
+            let complete = self.slots[k].command.is_some() || later;
+            let (Some(m), Some(next), true) =
+                (self.slots[k].measurement, self.slots[k + 1].truth, complete)
+            else {
+                if later {
+                    // A measurement the plant dropped: nothing to judge.
+                    self.next_deadline_cycle += 1;
+                    continue;
+                }
+                return;
+            };
+            let received = next.previous_command_received_ns;
+            let timing = CycleTiming {
+                cycle: k as u64,
+                measurement_published: m.header.publish_time_ns,
+                estimate_published: self.slots[k].estimate.map(|e| e.header.publish_time_ns),
+                command_published: self.slots[k].command.map(|c| c.header.publish_time_ns),
+                command_received: (received != 0).then_some(received),
+            };
+            let lost = next.header.flags & FLAG_COMMAND_LATE != 0;
+            for (h, l) in self
+                .histograms
+                .stages
+                .iter_mut()
+                .zip(timing.stage_latencies())
+            {
+                if let Some(l) = l {
+                    h.record_ns(l);
+                }
+            }
+            if let Some(e) = timing.end_to_end() {
+                self.histograms.end_to_end.record_ns(e);
+            }
+            let verdict = self.monitor.observe(&timing, lost);
+            let event = |class, stage: Option<Stage>, late_by_ns: u64| MissEvent {
+                cycle: k as u64,
+                t_s: ns_to_s(m.header.sample_time_ns),
+                class,
+                stage: stage.map(Stage::name),
+                late_by_us: late_by_ns as f64 / 1e3,
+            };
+            let miss = match verdict {
+                Verdict::OnTime => None,
+                Verdict::StageLate { stage, late_by_ns } => {
+                    Some(event("stage-late", Some(stage), late_by_ns))
+                }
+                Verdict::HostStall { late_by_ns } => Some(event("host-stall", None, late_by_ns)),
+                Verdict::Lost => Some(event("lost", None, 0)),
+            };
+            if let Some(miss) = miss {
+                if self.misses.len() < self.misses.capacity() {
+                    self.misses.push(miss);
+                }
+            }
+            self.next_deadline_cycle += 1;
+        }
+    }
+
+    pub fn failsafe_due(&self, now_ns: u64) -> Option<FailsafeReason> {
+        self.monitor.failsafe_due(now_ns, self.last_seen)
+    }
+
+    pub fn deadline_report(&self, config: &DeadlineConfig) -> Option<DeadlineReport> {
+        if !self.timed {
+            return None;
+        }
+        let counts = *self.monitor.counts();
+        Some(DeadlineReport {
+            config: *config,
+            deadline_us: self.monitor.deadline_ns() as f64 / 1e3,
+            counts,
+            misses_by_stage: Stage::ALL
+                .iter()
+                .map(|s| (s.name(), counts.stage_late[*s as usize]))
+                .collect(),
+            misses: self.misses.clone(),
+            histograms: HistogramSummary {
+                plant_to_estimator: self.histograms.stages[0].percentiles_us(),
+                estimator_to_controller: self.histograms.stages[1].percentiles_us(),
+                controller_to_plant: self.histograms.stages[2].percentiles_us(),
+                end_to_end: self.histograms.end_to_end.percentiles_us(),
+            },
+        })
+    }
+}

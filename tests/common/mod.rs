@@ -1,0 +1,81 @@
+//! What the end-to-end tests share: scratch directories, running the supervisor,
+//! reading its summary, and checking that a run left no iceoryx2 file behind.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Mutex;
+
+pub const SUPERVISOR: &str = env!("CARGO_BIN_EXE_supervisor");
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// The serial group: tests that run the loop in real time take this lock, so that two
+/// loops never share the two cores. (Test binaries run one after another.)
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// A scratch directory removed when dropped.
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    pub fn new(label: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("quadloop-mp-{label}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        Self(dir)
+    }
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+pub fn supervisor(args: &[&str]) -> Output {
+    Command::new(SUPERVISOR)
+        .args(args)
+        .output()
+        .expect("supervisor runs")
+}
+
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+pub fn summary(dir: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&t).expect("JSON")
+}
+
+pub fn num(v: &serde_json::Value, pointer: &str) -> f64 {
+    v.pointer(pointer)
+        .and_then(|x| x.as_f64())
+        .unwrap_or_else(|| panic!("{pointer} missing in {v}"))
+}
+
+/// No file of the run is left in /dev/shm or under the run's iceoryx2 root.
+pub fn assert_no_resources_left(s: &serde_json::Value) {
+    let run_id = s["loop"]["run_id"].as_str().expect("run id");
+    let prefix = format!("ql_{run_id}_");
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
+    let root = Path::new("/tmp/quadloop-iox2").join(run_id);
+    assert!(!root.exists(), "left: {}", root.display());
+    assert_eq!(s["loop"]["resources_left"], 0);
+}

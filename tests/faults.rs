@@ -1,0 +1,278 @@
+//! The supervisor's job under faults, with the real processes: injected delays are the
+//! misses it counts, dropped and corrupt frames are counted and never used, a killed
+//! or frozen process ends the run in failsafe with a full report, and a signal to the
+//! supervisor still writes everything. Timing enters only through fault injection:
+//! no assertion is on an absolute time measured on this shared machine, except the
+//! generous bound on how fast a death is acted on.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use common::*;
+
+fn run_realtime(out: &Path, duration: &str, faults: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let mut args = vec![
+        "run",
+        "--no-plots",
+        "--duration",
+        duration,
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
+    for f in faults {
+        args.extend(["--fault", f]);
+    }
+    let o = supervisor(&args);
+    (o.status.code(), summary(out))
+}
+
+fn misses(s: &serde_json::Value) -> Vec<(u64, String, Option<String>)> {
+    s["loop"]["deadlines"]["misses"]
+        .as_array()
+        .expect("misses")
+        .iter()
+        .map(|m| {
+            (
+                m["cycle"].as_u64().expect("cycle"),
+                m["class"].as_str().expect("class").to_owned(),
+                m["stage"].as_str().map(str::to_owned),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn an_injected_delay_produces_exactly_its_misses_on_the_right_stage() {
+    let _serial = serial();
+    let scratch = Scratch::new("delay");
+    let (code, s) = run_realtime(&scratch.path("run"), "3", &["delay:estimator:3:every=100"]);
+    assert_eq!(code, Some(0), "{s}");
+    let misses = misses(&s);
+    // 3 ms at 1 kHz: the delayed cycle and the two the estimator then answers late.
+    for (cycle, class, stage) in &misses {
+        match class.as_str() {
+            "stage-late" => {
+                assert!(
+                    cycle % 100 <= 2 && *cycle >= 100,
+                    "stage miss at cycle {cycle}, not a delayed one"
+                );
+                assert_eq!(
+                    stage.as_deref(),
+                    Some("plant-to-estimator"),
+                    "cycle {cycle}"
+                );
+            }
+            // A host stall is the machine's, classified apart.
+            "host-stall" => {}
+            other => panic!("cycle {cycle}: unexpected {other} miss"),
+        }
+    }
+    for injected in (100..3000).step_by(100) {
+        assert!(
+            misses.iter().any(|(c, _, _)| *c == injected),
+            "the delay at cycle {injected} was not counted"
+        );
+    }
+    let estimator_applied = &s["loop"]["processes"]["estimator"]["faults_applied"][0][1];
+    assert_eq!(estimator_applied, 29, "{s}");
+    assert_no_resources_left(&s);
+}
+
+#[test]
+fn dropped_frames_are_counted_by_every_consumer() {
+    let _serial = serial();
+    let scratch = Scratch::new("drop");
+    let (code, s) = run_realtime(&scratch.path("run"), "3", &["drop:controller:every=250"]);
+    assert_eq!(code, Some(0), "{s}");
+    let dropped = 11; // cycles 250, 500, ..., 2750
+    let l = &s["loop"];
+    assert_eq!(
+        l["processes"]["controller"]["faults_applied"][0][1],
+        dropped
+    );
+    assert_eq!(l["processes"]["plant"]["command_input"]["missing"], dropped);
+    assert_eq!(
+        l["processes"]["estimator"]["command_input"]["missing"],
+        dropped
+    );
+    assert_eq!(l["observed"]["command"]["missing"], dropped);
+    assert_eq!(l["cycles_without_record"], dropped);
+    assert_eq!(s["cycles"], 3000 - dropped);
+    assert_no_resources_left(&s);
+}
+
+#[test]
+fn corrupt_frames_are_rejected_counted_and_never_used() {
+    let _serial = serial();
+    let scratch = Scratch::new("corrupt");
+    let (sim, run) = (scratch.path("sim"), scratch.path("run"));
+    let o = supervisor(&[
+        "sim",
+        "--duration",
+        "1",
+        "--no-plots",
+        "--out",
+        sim.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    let o = supervisor(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--duration",
+        "1",
+        "--no-plots",
+        "--out",
+        run.to_str().expect("utf8"),
+        "--fault",
+        "corrupt:controller:nan:at=500",
+        "--fault",
+        "corrupt:estimator:version:at=600",
+        "--fault",
+        "corrupt:plant:sequence:at=700",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let s = summary(&run);
+    let p = &s["loop"]["processes"];
+    assert_eq!(
+        p["plant"]["command_input"]["rejected_by_reason"]["non_finite"],
+        1
+    );
+    assert_eq!(
+        p["estimator"]["command_input"]["rejected_by_reason"]["non_finite"],
+        1
+    );
+    assert_eq!(
+        p["controller"]["estimate_input"]["rejected_by_reason"]["bad_version"],
+        1
+    );
+    assert_eq!(
+        p["estimator"]["measurement_input"]["rejected_by_reason"]["stale_sequence"],
+        1
+    );
+    // Never used: the run is bit for bit the clean one.
+    let a = std::fs::read(sim.join("trajectory.csv")).expect("csv");
+    let b = std::fs::read(run.join("trajectory.csv")).expect("csv");
+    assert!(a == b, "a corrupt frame changed the run");
+    assert_no_resources_left(&s);
+}
+
+/// A time in [0.3, 1.3) s, different each run, printed so a failure can be replayed.
+fn random_time(salt: u64) -> f64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() as u64);
+    let mut x = nanos ^ (salt.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    x ^= x >> 33;
+    x = x.wrapping_mul(0xff51_afd7_ed55_8ccd);
+    x ^= x >> 33;
+    0.3 + (x % 1000) as f64 / 1000.0
+}
+
+#[test]
+fn kill_9_of_each_process_ends_in_failsafe_with_a_full_report() {
+    let _serial = serial();
+    for (i, role) in ["plant", "estimator", "controller"].into_iter().enumerate() {
+        let scratch = Scratch::new(&format!("kill-{role}"));
+        let out = scratch.path("run");
+        let at = random_time(i as u64);
+        eprintln!("killing {role} at t = {at:.3} s");
+        let fault = format!("kill:{role}:t={at:.3}");
+        let (code, s) = run_realtime(&out, "3", &[&fault]);
+        assert_eq!(code, Some(4), "{role}: {s}");
+        assert_eq!(s["status"], "failsafe");
+        let reason = s["reason"].as_str().expect("reason");
+        assert!(
+            reason.contains(role) && reason.contains("signal 9"),
+            "{reason}"
+        );
+        let death = &s["loop"]["deaths"][0];
+        assert_eq!(death["exit"]["role"], role);
+        assert_eq!(death["exit"]["signal"], 9);
+        // Stated bound: the supervisor acts on its next 1 ms tick after waitpid reports
+        // the death (measured 2-3 ms); 1 s is far beyond any host stall seen here.
+        let after_ms = num(death, "/detected_after_ms");
+        assert!(
+            (0.0..1000.0).contains(&after_ms),
+            "{role}: acted {after_ms} ms after the kill"
+        );
+        assert!(num(&s, "/t_s") < at + 1.0);
+        // The full report: every file, the survivors' reports, the plant's failsafe.
+        for file in [
+            "summary.json",
+            "trajectory.csv",
+            "latency_end_to_end.hgrm",
+            "scenario.toml",
+        ] {
+            assert!(out.join(file).exists(), "{role}: {file} missing");
+        }
+        if role != "plant" {
+            // The vehicle levelled itself: on the supervisor's failsafe, or on losing its
+            // controller (whichever reached it first).
+            let plant = &s["loop"]["processes"]["plant"];
+            assert!(
+                plant["end"] == "failsafe" || plant["end"] == "controller-gone",
+                "{role}: {plant}"
+            );
+            let level = plant["failsafe"]["final_attitude"]
+                .as_array()
+                .expect("attitude");
+            assert!(
+                level
+                    .iter()
+                    .all(|a| a.as_f64().is_some_and(|a| a.abs() < 0.01)),
+                "{plant}"
+            );
+        }
+        assert_no_resources_left(&s);
+    }
+}
+
+#[test]
+fn a_frozen_estimator_is_caught_by_the_deadline() {
+    let _serial = serial();
+    let scratch = Scratch::new("freeze");
+    let (code, s) = run_realtime(&scratch.path("run"), "3", &["freeze:estimator:t=1"]);
+    assert_eq!(code, Some(4), "{s}");
+    let reason = s["reason"].as_str().expect("reason");
+    assert!(reason.contains("estimator silent"), "{reason}");
+    assert!(num(&s, "/t_s") >= 1.0);
+    // The frozen process was resumed so that it could stop in order.
+    for exit in s["loop"]["exits"].as_array().expect("exits") {
+        assert_eq!(exit["code"], 0, "{exit}");
+    }
+    assert_no_resources_left(&s);
+}
+
+#[test]
+fn sigint_to_the_supervisor_stops_everything_and_writes_the_report() {
+    let _serial = serial();
+    let scratch = Scratch::new("sigint");
+    let out = scratch.path("run");
+    let mut child = Command::new(SUPERVISOR)
+        .args(["run", "--no-plots", "--out"])
+        .arg(&out)
+        .spawn()
+        .expect("supervisor starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: signalling our own child.
+    unsafe { libc_kill(child.id() as i32, 2) };
+    let status = child.wait().expect("exits");
+    assert_eq!(status.code(), Some(5));
+    let s = summary(&out);
+    assert_eq!(s["status"], "interrupted");
+    assert!(num(&s, "/cycles") > 0.0);
+    assert!(out.join("trajectory.csv").exists() && out.join("plant.json").exists());
+    for exit in s["loop"]["exits"].as_array().expect("exits") {
+        assert_eq!(exit["code"], 0, "{exit}");
+    }
+    assert_no_resources_left(&s);
+}
+
+extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, signal: i32) -> i32;
+}
