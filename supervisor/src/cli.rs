@@ -284,6 +284,24 @@ fn print_loop(r: &multiprocess::LoopReport) {
             }
         }
     }
+    if let Some(d) = &r.deadlines {
+        let c = &d.counts;
+        println!(
+            "  deadlines ({:.0} us): {} of {} cycles missed: stage late {:?} (plant->estimator, estimator->controller, controller->plant), host stall {} in {} episodes, lost {}",
+            d.deadline_us,
+            c.misses(),
+            c.cycles_checked,
+            c.stage_late,
+            c.host_stall,
+            c.stall_episodes,
+            c.lost
+        );
+        let e = &d.histograms.end_to_end;
+        println!(
+            "  end to end (supervisor's view): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+            e.p50_us, e.p99_us, e.p999_us, e.max_us
+        );
+    }
     let lost: u64 = r.observed.values().map(|i| i.missing + i.rejected).sum();
     println!(
         "  run {}: connected in {:.3} s, frames the supervisor missed or rejected: {lost}, iceoryx2 files left: {}",
