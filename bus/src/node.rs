@@ -3,6 +3,7 @@
 //! on an absolute clock, and leave a report of what it saw.
 
 use std::path::Path;
+use std::time::Duration;
 
 use frames::FrameCounters;
 use serde::Serialize;
@@ -389,6 +390,48 @@ mod tests {
     use super::*;
 
     #[test]
+    fn hlog_reads_back_with_hdrhistograms_own_parser() {
+        use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+        let (mut a, mut b) = (LatencyHistogram::new(), LatencyHistogram::new());
+        for i in 0..1000u64 {
+            a.record_ns(10_000 + i);
+        }
+        b.record_ns(2_000_000);
+        let path = std::env::temp_dir().join(format!("quadloop-hlog-{}.hlog", std::process::id()));
+        let intervals = [
+            LogInterval {
+                start_s: 0.0,
+                duration_s: 1.0,
+                histogram: a.inner(),
+            },
+            LogInterval {
+                start_s: 1.0,
+                duration_s: 1.0,
+                histogram: b.inner(),
+            },
+        ];
+        write_hlog(
+            &path,
+            std::time::SystemTime::now(),
+            "end-to-end",
+            &intervals,
+        )
+        .expect("written");
+        let bytes = std::fs::read(&path).expect("read");
+        let _ = std::fs::remove_file(&path);
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(text.contains("#[StartTime: "), "{text}");
+        let mut counts = Vec::new();
+        for entry in IntervalLogIterator::new(&bytes) {
+            if let Ok(LogEntry::Interval(h)) = entry {
+                assert_eq!(h.tag().map(|t| t.as_str()), Some("end-to-end"));
+                counts.push(h.start_timestamp().as_secs_f64());
+            }
+        }
+        assert_eq!(counts, vec![0.0, 1.0]);
+    }
+
+    #[test]
     fn hgrm_follows_hdrhistograms_layout() {
         let mut h = LatencyHistogram::new();
         for i in 1..=10_000u64 {
@@ -441,4 +484,48 @@ mod tests {
             footer[2]
         );
     }
+}
+
+/// One interval of an interval log.
+pub struct LogInterval<'a> {
+    /// Start, seconds since the log's start time.
+    pub start_s: f64,
+    pub duration_s: f64,
+    pub histogram: &'a hdrhistogram::Histogram<u64>,
+}
+
+/// Writes an HdrHistogram V2 interval log (`.hlog`, compressed histograms, one line per
+/// interval) with HdrHistogram's own writer; values recorded in ns are shown in us
+/// (max value divisor 1000) by tools that read it.
+pub fn write_hlog(
+    path: &Path,
+    start: std::time::SystemTime,
+    tag: &str,
+    intervals: &[LogInterval<'_>],
+) -> std::io::Result<()> {
+    use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+    use hdrhistogram::serialization::V2DeflateSerializer;
+    let mut out = Vec::new();
+    let mut serializer = V2DeflateSerializer::new();
+    {
+        let mut writer = IntervalLogWriterBuilder::new()
+            .add_comment("quadloop latency interval log: values recorded in ns")
+            .with_start_time(start)
+            .with_base_time(start)
+            .with_max_value_divisor(1000.0)
+            .begin_log_with(&mut out, &mut serializer)
+            .map_err(std::io::Error::other)?;
+        let tag = Tag::new(tag);
+        for i in intervals {
+            writer
+                .write_histogram(
+                    i.histogram,
+                    Duration::from_secs_f64(i.start_s.max(0.0)),
+                    Duration::from_secs_f64(i.duration_s.max(0.0)),
+                    tag,
+                )
+                .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
+        }
+    }
+    std::fs::write(path, out)
 }

@@ -11,6 +11,7 @@ pub mod exit;
 pub mod multiprocess;
 pub mod output;
 pub mod plots;
+pub mod progress;
 pub mod record;
 pub mod signals;
 pub mod sim;

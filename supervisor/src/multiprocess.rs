@@ -168,8 +168,30 @@ pub struct DeathReport {
     pub iceoryx_dead_nodes: Vec<String>,
 }
 
-/// Writes the supervisor's latency histograms as .hgrm files (values in us).
-fn write_histograms(out_dir: &Path, watch: &Watch<'_>) -> Result<(), RunError> {
+/// Writes the supervisor's latency histograms as .hgrm files (values in us), the
+/// end-to-end latency's interval log (.hlog), and the latency figures.
+fn write_histograms(
+    out_dir: &Path,
+    watch: &Watch<'_>,
+    run_started: std::time::SystemTime,
+) -> Result<(), RunError> {
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| RunError::Io { path, source }
+    };
+    if !watch.intervals.is_empty() {
+        let path = out_dir.join("latency_end_to_end.hlog");
+        let intervals: Vec<bus::node::LogInterval<'_>> = watch
+            .intervals
+            .iter()
+            .map(|(start, h)| bus::node::LogInterval {
+                start_s: *start,
+                duration_s: watch.interval_s,
+                histogram: h.inner(),
+            })
+            .collect();
+        bus::node::write_hlog(&path, run_started, "end-to-end", &intervals).map_err(io(&path))?;
+    }
     let h = &watch.histograms;
     let files = [
         ("latency_plant_to_estimator.hgrm", &h.stages[0]),
@@ -564,6 +586,7 @@ fn run_with_bus(
     let plant_params = scenario.config.plant.true_params(&scenario.config.vehicle);
     let deadlines = scenario.config.deadlines;
     let go_ns = bus::now_ns();
+    let run_started = std::time::SystemTime::now();
     let mut watch = Watch::new(
         RecordContext::new(scenario, &plant_params),
         scenario.config.evaluation.settle_s,
@@ -585,6 +608,8 @@ fn run_with_bus(
     let tick_ns = 1_000_000u64.min(scenario.period_ns.max(100_000));
     let mut next_tick = go_ns + tick_ns;
     let mut end = RunEnd::Completed;
+    let mut progress = crate::progress::Progress::new(cycles as u64);
+    let mut last_progress_ns = go_ns;
     loop {
         // The supervisor's own clock: a late wake-up is a host stall.
         bus::node::sleep_until_ns(next_tick);
@@ -612,6 +637,15 @@ fn run_with_bus(
         watch.judge_deadlines();
         if watch.done() {
             break;
+        }
+        if now.saturating_sub(last_progress_ns) > 200_000_000 {
+            last_progress_ns = now;
+            let p99 = watch.histograms.end_to_end.inner().value_at_quantile(0.99) as f64 / 1e3;
+            progress.update(
+                watch.rows.len() as u64,
+                watch.monitor.counts().misses(),
+                p99,
+            );
         }
         let t_s = ns_to_s(now.saturating_sub(go_ns));
 
@@ -692,6 +726,7 @@ fn run_with_bus(
             break;
         }
     }
+    progress.finish();
     let wall_time_s = started.elapsed().as_secs_f64();
     let command = match end {
         RunEnd::Failsafe { .. } => RunCommand::Failsafe,
@@ -704,7 +739,8 @@ fn run_with_bus(
         unsafe { libc::kill(pid as i32, libc::SIGCONT) };
     }
     children.finish(Duration::from_secs(5));
-    write_histograms(out_dir, &watch)?;
+    watch.close_intervals();
+    write_histograms(out_dir, &watch, run_started)?;
 
     let mut processes = BTreeMap::new();
     for role in ROLES {

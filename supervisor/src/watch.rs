@@ -107,6 +107,12 @@ pub struct Watch<'a> {
     pub last_cycle: [Option<u64>; 3],
     judge_from_cycle: u64,
     next_record: usize,
+    /// `(sample time s, end-to-end latency us)` of every judged cycle.
+    pub end_to_end_series: Vec<(f64, f64)>,
+    /// Closed intervals of the end-to-end latency log: `(start s, histogram)`.
+    pub intervals: Vec<(f64, LatencyHistogram)>,
+    pub interval_s: f64,
+    current_interval: (f64, LatencyHistogram),
     /// Cycles with a dropped frame: no row.
     pub cycles_without_record: u64,
     final_seen_ns: Option<u64>,
@@ -147,6 +153,11 @@ impl<'a> Watch<'a> {
             last_cycle: [None; 3],
             judge_from_cycle: deadlines.judge_from_cycle,
             next_record: 0,
+            end_to_end_series: Vec::with_capacity(cycles),
+            intervals: Vec::new(),
+            // At most about 100 intervals, however long the run.
+            interval_s: (cycles as f64 * period_ns as f64 / 1e9 / 100.0).max(1.0),
+            current_interval: (0.0, LatencyHistogram::new()),
             cycles_without_record: 0,
             final_seen_ns: None,
         }
@@ -296,6 +307,17 @@ impl<'a> Watch<'a> {
             }
             if let Some(e) = timing.end_to_end() {
                 self.histograms.end_to_end.record_ns(e);
+                let t = ns_to_s(m.header.sample_time_ns);
+                self.end_to_end_series.push((t, e as f64 / 1e3));
+                if t >= self.current_interval.0 + self.interval_s {
+                    let start = (t / self.interval_s).floor() * self.interval_s;
+                    let closed = std::mem::replace(
+                        &mut self.current_interval,
+                        (start, LatencyHistogram::new()),
+                    );
+                    self.intervals.push(closed);
+                }
+                self.current_interval.1.record_ns(e);
             }
             let verdict = self.monitor.observe(&timing, lost);
             let event = |class, stage: Option<Stage>, late_by_ns: u64| MissEvent {
@@ -320,6 +342,20 @@ impl<'a> Watch<'a> {
             }
             self.next_deadline_cycle += 1;
         }
+    }
+
+    /// Closes the last interval of the latency log.
+    pub fn close_intervals(&mut self) {
+        if !self.current_interval.1.inner().is_empty() {
+            let last =
+                std::mem::replace(&mut self.current_interval, (0.0, LatencyHistogram::new()));
+            self.intervals.push(last);
+        }
+    }
+
+    /// `(sample time s, class)` of each recorded miss.
+    pub fn miss_times(&self) -> Vec<(f64, &'static str)> {
+        self.misses.iter().map(|m| (m.t_s, m.class)).collect()
     }
 
     pub fn failsafe_due(&self, now_ns: u64) -> Option<FailsafeReason> {
