@@ -372,8 +372,20 @@ impl Bus {
         })
     }
 
-    /// Opens `topic` for receiving frames of type `F`, buffering up to `buffer` frames.
+    /// Opens `topic` for receiving frames of type `F`, buffering up to `buffer` frames,
+    /// with a listener so that [`Input::wait`] sleeps until a frame arrives.
     pub fn input<F: Frame>(&self, topic: Topic, buffer: usize) -> Result<Input<F>, BusError> {
+        self.open_input(topic, buffer, true)
+    }
+
+    /// Like [`Bus::input`] but without a listener: for an observer that polls on its own
+    /// clock (the supervisor). Publishers then notify one listener fewer, a system
+    /// call per frame saved on the loop's path.
+    pub fn polled_input<F: Frame>(&self, topic: Topic, buffer: usize) -> Result<Input<F>, BusError> {
+        self.open_input(topic, buffer, false)
+    }
+
+    fn open_input<F: Frame>(&self, topic: Topic, buffer: usize, listen: bool) -> Result<Input<F>, BusError> {
         let name = topic.service_name(&self.run)?;
         let what = format!("open {} for receiving", topic.short_name());
         let subscriber = self
@@ -386,15 +398,20 @@ impl Bus {
             .buffer_size(buffer.clamp(1, MAX_SUBSCRIBER_BUFFER))
             .create()
             .map_err(iox(what.clone()))?;
-        let listener = self
-            .node
-            .service_builder(&name)
-            .event()
-            .open()
-            .map_err(iox(what.clone()))?
-            .listener_builder()
-            .create()
-            .map_err(iox(what))?;
+        let listener = if listen {
+            Some(
+                self.node
+                    .service_builder(&name)
+                    .event()
+                    .open()
+                    .map_err(iox(what.clone()))?
+                    .listener_builder()
+                    .create()
+                    .map_err(iox(what))?,
+            )
+        } else {
+            None
+        };
         Ok(Input {
             subscriber,
             listener,
@@ -444,7 +461,7 @@ pub struct Wake {
 /// Receives and validates frames of one type.
 pub struct Input<F: Frame> {
     subscriber: Subscriber<ipc::Service, F, ()>,
-    listener: Listener<ipc::Service>,
+    listener: Option<Listener<ipc::Service>>,
     pub counters: FrameCounters,
     upstream_dead: bool,
     upstream_dropped: bool,
@@ -472,34 +489,42 @@ impl<F: Frame> Input<F> {
     /// Sleeps in `ppoll` on the listener's descriptor rather than in iceoryx2's
     /// `Listener::timed_wait`, whose socket timeout is rounded to the kernel's tick
     /// (measured here: 7-12 ms for a 0.2-5 ms timeout), far too coarse for a 1 kHz loop.
+    /// Without a listener ([`Bus::polled_input`]) it simply sleeps for `timeout`.
     pub fn wait(&mut self, timeout: Duration) -> Result<Wake, BusError> {
         use iceoryx2::prelude::FileDescriptorBased;
-        // SAFETY: the descriptor belongs to our listener, which outlives this call; we
-        // only poll it.
-        let fd = unsafe { self.listener.file_descriptor().native_handle() };
-        let mut pfd = libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
         let ts = libc::timespec {
             tv_sec: timeout.as_secs() as libc::time_t,
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-        unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        match &self.listener {
+            Some(listener) => {
+                // SAFETY: the descriptor belongs to our listener, which outlives this
+                // call; we only poll it.
+                let fd = unsafe { listener.file_descriptor().native_handle() };
+                let mut pfd = libc::pollfd {
+                    fd,
+                    events: libc::POLLIN,
+                    revents: 0,
+                };
+                // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+                unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+            }
+            // SAFETY: no descriptors: a plain sleep with a valid timespec.
+            None => unsafe {
+                libc::ppoll(std::ptr::null_mut(), 0, &ts, std::ptr::null());
+            },
+        }
         self.poll()
     }
 
     /// Drains notifications without sleeping.
     pub fn poll(&mut self) -> Result<Wake, BusError> {
-        self.wait_inner_try()
-    }
-
-    fn wait_inner_try(&mut self) -> Result<Wake, BusError> {
+        let Some(listener) = &self.listener else {
+            return Ok(Wake::default());
+        };
         let mut ids = [0usize; 8];
         let mut n = 0;
-        self.listener
+        listener
             .try_wait(|e| {
                 if n < ids.len() {
                     ids[n] = e.id.as_value();

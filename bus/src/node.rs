@@ -385,6 +385,50 @@ pub fn hgrm_text(h: &hdrhistogram::Histogram<u64>, unit_ratio: f64) -> String {
     out
 }
 
+/// One interval of an interval log.
+pub struct LogInterval<'a> {
+    /// Start, seconds since the log's start time.
+    pub start_s: f64,
+    pub duration_s: f64,
+    pub histogram: &'a hdrhistogram::Histogram<u64>,
+}
+
+/// Writes an HdrHistogram V2 interval log (`.hlog`, compressed histograms, one line per
+/// interval) with HdrHistogram's own writer; values recorded in ns are shown in us
+/// (max value divisor 1000) by tools that read it.
+pub fn write_hlog(
+    path: &Path,
+    start: std::time::SystemTime,
+    tag: &str,
+    intervals: &[LogInterval<'_>],
+) -> std::io::Result<()> {
+    use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+    use hdrhistogram::serialization::V2DeflateSerializer;
+    let mut out = Vec::new();
+    let mut serializer = V2DeflateSerializer::new();
+    {
+        let mut writer = IntervalLogWriterBuilder::new()
+            .add_comment("quadloop latency interval log: values recorded in ns")
+            .with_start_time(start)
+            .with_base_time(start)
+            .with_max_value_divisor(1000.0)
+            .begin_log_with(&mut out, &mut serializer)
+            .map_err(std::io::Error::other)?;
+        let tag = Tag::new(tag);
+        for i in intervals {
+            writer
+                .write_histogram(
+                    i.histogram,
+                    Duration::from_secs_f64(i.start_s.max(0.0)),
+                    Duration::from_secs_f64(i.duration_s.max(0.0)),
+                    tag,
+                )
+                .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
+        }
+    }
+    std::fs::write(path, out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -484,48 +528,4 @@ mod tests {
             footer[2]
         );
     }
-}
-
-/// One interval of an interval log.
-pub struct LogInterval<'a> {
-    /// Start, seconds since the log's start time.
-    pub start_s: f64,
-    pub duration_s: f64,
-    pub histogram: &'a hdrhistogram::Histogram<u64>,
-}
-
-/// Writes an HdrHistogram V2 interval log (`.hlog`, compressed histograms, one line per
-/// interval) with HdrHistogram's own writer; values recorded in ns are shown in us
-/// (max value divisor 1000) by tools that read it.
-pub fn write_hlog(
-    path: &Path,
-    start: std::time::SystemTime,
-    tag: &str,
-    intervals: &[LogInterval<'_>],
-) -> std::io::Result<()> {
-    use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
-    use hdrhistogram::serialization::V2DeflateSerializer;
-    let mut out = Vec::new();
-    let mut serializer = V2DeflateSerializer::new();
-    {
-        let mut writer = IntervalLogWriterBuilder::new()
-            .add_comment("quadloop latency interval log: values recorded in ns")
-            .with_start_time(start)
-            .with_base_time(start)
-            .with_max_value_divisor(1000.0)
-            .begin_log_with(&mut out, &mut serializer)
-            .map_err(std::io::Error::other)?;
-        let tag = Tag::new(tag);
-        for i in intervals {
-            writer
-                .write_histogram(
-                    i.histogram,
-                    Duration::from_secs_f64(i.start_s.max(0.0)),
-                    Duration::from_secs_f64(i.duration_s.max(0.0)),
-                    tag,
-                )
-                .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
-        }
-    }
-    std::fs::write(path, out)
 }

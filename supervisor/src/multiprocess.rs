@@ -364,7 +364,7 @@ const EXPECTED_PORTS: [ExpectedPorts; 9] = [
         topic: Topic::Command,
         port: "listener",
         count: |c| c.listeners,
-        expected: 3,
+        expected: 2,
         from: "plant and estimator",
     },
 ];
@@ -502,10 +502,10 @@ fn run_with_bus(
     let deadline = Duration::from_nanos((20 * scenario.period_ns).max(100_000_000));
     let services = bus.create_services(deadline)?;
     let mut measurements =
-        bus.input::<MeasurementFrame>(Topic::Measurement, MAX_SUBSCRIBER_BUFFER)?;
-    let mut truth = bus.input::<TruthFrame>(Topic::Truth, MAX_SUBSCRIBER_BUFFER)?;
-    let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
-    let mut commands = bus.input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
+        bus.polled_input::<MeasurementFrame>(Topic::Measurement, MAX_SUBSCRIBER_BUFFER)?;
+    let mut truth = bus.polled_input::<TruthFrame>(Topic::Truth, MAX_SUBSCRIBER_BUFFER)?;
+    let mut estimates = bus.polled_input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
+    let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
     let control = bus.output::<ControlFrame>(Topic::Control)?;
 
     let mut children = Children {
