@@ -381,11 +381,20 @@ impl Bus {
     /// Like [`Bus::input`] but without a listener: for an observer that polls on its own
     /// clock (the supervisor). Publishers then notify one listener fewer, a system
     /// call per frame saved on the loop's path.
-    pub fn polled_input<F: Frame>(&self, topic: Topic, buffer: usize) -> Result<Input<F>, BusError> {
+    pub fn polled_input<F: Frame>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<Input<F>, BusError> {
         self.open_input(topic, buffer, false)
     }
 
-    fn open_input<F: Frame>(&self, topic: Topic, buffer: usize, listen: bool) -> Result<Input<F>, BusError> {
+    fn open_input<F: Frame>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+        listen: bool,
+    ) -> Result<Input<F>, BusError> {
         let name = topic.service_name(&self.run)?;
         let what = format!("open {} for receiving", topic.short_name());
         let subscriber = self

@@ -504,7 +504,8 @@ fn run_with_bus(
     let mut measurements =
         bus.polled_input::<MeasurementFrame>(Topic::Measurement, MAX_SUBSCRIBER_BUFFER)?;
     let mut truth = bus.polled_input::<TruthFrame>(Topic::Truth, MAX_SUBSCRIBER_BUFFER)?;
-    let mut estimates = bus.polled_input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
+    let mut estimates =
+        bus.polled_input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
     let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
     let control = bus.output::<ControlFrame>(Topic::Control)?;
 
