@@ -238,6 +238,7 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         bus::fault::Fault::parse(spec).map_err(Failure::config)?;
     }
     options.faults = args.fault.clone();
+    options.plots = !args.no_plots;
     crate::signals::install();
     let dir = match &args.out {
         Some(dir) => dir.clone(),

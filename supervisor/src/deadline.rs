@@ -8,7 +8,7 @@
 //!
 //! - **host stall**: the whole machine stopped (this shared VM stalls for 5-45 ms about
 //!   once a second): the supervisor's own periodic wake-up, or the plant's tick, was
-//!   late by more than the stall threshold inside the cycle's window, so every process
+//!   late by more than the stall threshold inside the cycle's window, so the processes
 //!   was late together. Consecutive stalled cycles form one *episode*.
 //! - **stage late**: otherwise, the stage furthest over its budget is blamed.
 //! - **lost**: the command did not reach the plant in time and no stage is known to
@@ -59,13 +59,15 @@ pub struct DeadlineConfig {
     pub failsafe_consecutive_misses: u32,
     /// A stage silent for longer than this triggers the failsafe, ms.
     pub failsafe_silence_ms: f64,
-    /// Cycles before this one are not judged: the first pays first-touch costs (page
-    /// faults, cold caches; measured here 0.1-0.5 ms over the deadline).
+    /// Cycles before this one are not judged: the first few pay first-touch costs (page
+    /// faults, cold caches; measured here up to 0.5 ms over the deadline in cycles 0-1).
     pub judge_from_cycle: u64,
 }
 
 impl Default for DeadlineConfig {
-    /// One period end to end, a third of it per stage; 2 ms marks a stall; the failsafe
+    /// One period end to end, a third of it per stage; a wake-up 2 ms late marks a
+    /// stall (normal tick jitter here: p99.9 about 0.5 ms, max about 0.6 ms; the host's
+    /// stalls are 5-45 ms); the failsafe
     /// after 10 misses in a row or 50 ms of silence. At 1 kHz that is 10-50 ms without a
     /// fresh command, against 500 ms (Crazyflie levels) and 1 s (PX4 drops attitude) in
     /// the autopilots: a loop running at 1 kHz notices in tens of periods, and 50 ms
@@ -77,7 +79,7 @@ impl Default for DeadlineConfig {
             stall_threshold_ms: 2.0,
             failsafe_consecutive_misses: 10,
             failsafe_silence_ms: 50.0,
-            judge_from_cycle: 1,
+            judge_from_cycle: 10,
         }
     }
 }
@@ -302,11 +304,6 @@ impl DeadlineMonitor {
     /// Whether the failsafe is due, given the consecutive misses so far and how long
     /// ago (`now - last_seen[stage]`) each stage last produced a frame.
     pub fn failsafe_due(&self, now: u64, last_seen: [u64; 3]) -> Option<FailsafeReason> {
-        if self.consecutive >= self.config.failsafe_consecutive_misses {
-            return Some(FailsafeReason::ConsecutiveMisses {
-                misses: self.consecutive,
-            });
-        }
         let limit = (self.config.failsafe_silence_ms * 1e6) as u64;
         let names = ["plant", "estimator", "controller"];
         for (name, seen) in names.iter().zip(last_seen) {
@@ -319,7 +316,12 @@ impl DeadlineMonitor {
                 });
             }
         }
-        None
+        // Silence names the process, so it is checked first.
+        (self.consecutive >= self.config.failsafe_consecutive_misses).then_some(
+            FailsafeReason::ConsecutiveMisses {
+                misses: self.consecutive,
+            },
+        )
     }
 
     pub fn counts(&self) -> &MissCounts {

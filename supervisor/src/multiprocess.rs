@@ -47,6 +47,8 @@ pub struct RunOptions {
     /// Faults to inject (`bus::fault` specs); the processes apply theirs, the
     /// supervisor kill and freeze.
     pub faults: Vec<String>,
+    /// Draw the latency figures.
+    pub plots: bool,
 }
 
 impl RunOptions {
@@ -69,6 +71,7 @@ impl RunOptions {
             external: Vec::new(),
             ready_timeout: Duration::from_secs(10),
             faults: Vec::new(),
+            plots: true,
         }
     }
 }
@@ -742,6 +745,38 @@ fn run_with_bus(
     children.finish(Duration::from_secs(5));
     watch.close_intervals();
     write_histograms(out_dir, &watch, run_started)?;
+    if options.plots && watch.timed() {
+        let h = &watch.histograms;
+        let named = [
+            ("plant -> estimator", &h.stages[0]),
+            ("estimator -> controller", &h.stages[1]),
+            ("controller -> plant", &h.stages[2]),
+            ("end to end", &h.end_to_end),
+        ];
+        let histograms: Vec<crate::plots::NamedHistogram<'_>> = named
+            .iter()
+            .map(|(label, hist)| crate::plots::NamedHistogram {
+                label,
+                histogram: hist.inner(),
+            })
+            .collect();
+        let misses = watch.miss_times();
+        let series = crate::plots::LatencySeries {
+            end_to_end: &watch.end_to_end_series,
+            misses: &misses,
+            deadline_us: watch.monitor.deadline_ns() as f64 / 1e3,
+        };
+        let title = format!(
+            "{} - {} Hz, {}",
+            scenario.config.name,
+            scenario.rate_hz,
+            options.mode.as_str()
+        );
+        // The numbers are already written: a figure that fails is a warning, not a lost run.
+        if let Err(e) = crate::plots::write_latency_figures(out_dir, &histograms, &series, &title) {
+            eprintln!("warning: latency figures: {e}");
+        }
+    }
 
     let mut processes = BTreeMap::new();
     for role in ROLES {

@@ -305,7 +305,16 @@ impl<'a> Watch<'a> {
                     h.record_ns(l);
                 }
             }
-            if let Some(e) = timing.end_to_end() {
+            // A command that came after the next tick has no arrival time from the plant:
+            // its end-to-end latency is counted up to its publication (a lower bound),
+            // so that late cycles stay in the histogram and the timeline.
+            let end_to_end = timing.end_to_end().or_else(|| {
+                timing
+                    .command_published
+                    .or(timing.estimate_published)
+                    .map(|p| p.saturating_sub(timing.measurement_published))
+            });
+            if let Some(e) = end_to_end {
                 self.histograms.end_to_end.record_ns(e);
                 let t = ns_to_s(m.header.sample_time_ns);
                 self.end_to_end_series.push((t, e as f64 / 1e3));
@@ -342,6 +351,11 @@ impl<'a> Watch<'a> {
             }
             self.next_deadline_cycle += 1;
         }
+    }
+
+    /// Whether deadlines are judged (real-time runs).
+    pub fn timed(&self) -> bool {
+        self.timed
     }
 
     /// Closes the last interval of the latency log.
