@@ -13,9 +13,15 @@ use std::time::Duration;
 
 use common::*;
 
+/// A realtime run of `paper` in which only silence and deaths trigger the failsafe (see
+/// `scenario_without_miss_failsafe`).
 fn run_realtime(out: &Path, duration: &str, faults: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let parent = out.parent().expect("scratch dir");
+    let scenario = scenario_without_miss_failsafe(parent);
     let mut args = vec![
         "run",
+        "--config",
+        scenario.to_str().expect("utf8"),
         "--no-plots",
         "--duration",
         duration,
@@ -53,9 +59,8 @@ fn an_injected_delay_produces_exactly_its_misses_on_the_right_stage() {
     let misses = misses(&s);
     // Each injected cycle is a miss blamed on the estimator's stage (or, if the host
     // stalled right then, a host stall): 3 ms at 1 kHz also makes the next two cycles
-    // late on that stage. Misses elsewhere are the shared machine's own (a stage over
-    // its budget for a moment, a late command): allowed, but far fewer than the
-    // injected ones, and reported.
+    // late on that stage. Misses elsewhere are the shared machine's own: allowed, but
+    // in this same run their rate must stay far below the delayed cycles' rate.
     for injected in (100..3000).step_by(100) {
         let found = misses.iter().find(|(c, _, _)| *c == injected);
         match found {
@@ -73,21 +78,22 @@ fn an_injected_delay_produces_exactly_its_misses_on_the_right_stage() {
         }
     }
     let delayed = |c: u64| c >= 100 && c % 100 <= 2;
-    let blamed_right = misses
-        .iter()
-        .filter(|(c, class, stage)| {
-            delayed(*c) && class == "stage-late" && stage.as_deref() == Some("plant-to-estimator")
-        })
-        .count();
-    let noise: Vec<_> = misses.iter().filter(|(c, _, _)| !delayed(*c)).collect();
-    eprintln!(
-        "{blamed_right} misses on the delayed cycles, {} elsewhere: {noise:?}",
-        noise.len()
+    let on_delayed = misses.iter().filter(|(c, _, _)| delayed(*c)).count();
+    let elsewhere = misses.len() - on_delayed;
+    let judged = num(&s, "/loop/deadlines/counts/cycles_checked");
+    let delayed_cycles = 29.0 * 3.0;
+    let (rate_delayed, rate_elsewhere) = (
+        on_delayed as f64 / delayed_cycles,
+        elsewhere as f64 / (judged - delayed_cycles),
+    );
+    eprintln!("miss rate on delayed cycles {rate_delayed:.3}, elsewhere {rate_elsewhere:.4} ({elsewhere} misses)");
+    assert!(
+        rate_delayed > 0.9,
+        "only {on_delayed} of the {delayed_cycles} delayed cycles missed"
     );
     assert!(
-        noise.len() < 29,
-        "{} misses outside the delayed cycles",
-        noise.len()
+        rate_delayed > 10.0 * rate_elsewhere,
+        "delayed {rate_delayed} vs background {rate_elsewhere}"
     );
     let estimator_applied = &s["loop"]["processes"]["estimator"]["faults_applied"][0][1];
     assert_eq!(estimator_applied, 29, "{s}");
@@ -270,8 +276,11 @@ fn sigint_to_the_supervisor_stops_everything_and_writes_the_report() {
     let _serial = serial();
     let scratch = Scratch::new("sigint");
     let out = scratch.path("run");
+    let scenario = scenario_without_miss_failsafe(&scratch.0);
     let mut child = Command::new(SUPERVISOR)
-        .args(["run", "--no-plots", "--out"])
+        .args(["run", "--no-plots", "--config"])
+        .arg(&scenario)
+        .arg("--out")
         .arg(&out)
         .spawn()
         .expect("supervisor starts");

@@ -103,7 +103,16 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
     let (sim, run) = (scratch.path("sim"), scratch.path("run"));
     let o = supervisor(&["sim", "--no-plots", "--out", sim.to_str().expect("utf8")]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
-    let o = supervisor(&["run", "--no-plots", "--out", run.to_str().expect("utf8")]);
+    // Tracking is the point here: the deadline-miss failsafe is tested in faults.rs.
+    let scenario = scenario_without_miss_failsafe(&scratch.0);
+    let o = supervisor(&[
+        "run",
+        "--config",
+        scenario.to_str().expect("utf8"),
+        "--no-plots",
+        "--out",
+        run.to_str().expect("utf8"),
+    ]);
     assert_eq!(
         o.status.code(),
         Some(0),

@@ -20,7 +20,7 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// A scratch directory removed when dropped.
-pub struct Scratch(PathBuf);
+pub struct Scratch(pub PathBuf);
 
 impl Scratch {
     pub fn new(label: &str) -> Self {
@@ -78,4 +78,21 @@ pub fn assert_no_resources_left(s: &serde_json::Value) {
     let root = Path::new("/tmp/quadloop-iox2").join(run_id);
     assert!(!root.exists(), "left: {}", root.display());
     assert_eq!(s["loop"]["resources_left"], 0);
+}
+
+/// The `paper` scenario with a failsafe that only silence and deaths trigger, written
+/// into `dir`: tests of one supervisor rule use it so that the shared machine's own
+/// deadline misses (at times a fifth of all cycles here, in bursts) cannot end the run
+/// through another rule first.
+pub fn scenario_without_miss_failsafe(dir: &Path) -> PathBuf {
+    let o = supervisor(&["config", "show", "paper"]);
+    assert_eq!(o.status.code(), Some(0));
+    let toml = text(&o.stdout).replace(
+        "failsafe_consecutive_misses = 10",
+        "failsafe_consecutive_misses = 1000000",
+    );
+    assert!(toml.contains("failsafe_consecutive_misses = 1000000"));
+    let path = dir.join("scenario-without-miss-failsafe.toml");
+    std::fs::write(&path, toml).expect("write scenario");
+    path
 }
