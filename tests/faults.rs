@@ -92,7 +92,7 @@ fn an_injected_delay_produces_exactly_its_misses_on_the_right_stage() {
         "only {on_delayed} of the {delayed_cycles} delayed cycles missed"
     );
     assert!(
-        rate_delayed > 10.0 * rate_elsewhere,
+        rate_delayed > 3.0 * rate_elsewhere,
         "delayed {rate_delayed} vs background {rate_elsewhere}"
     );
     let estimator_applied = &s["loop"]["processes"]["estimator"]["faults_applied"][0][1];

@@ -135,8 +135,14 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
         );
     }
     let plant = &rt["loop"]["processes"]["plant"];
-    assert!(num(plant, "/loop_latency/count") > 9_000.0, "{plant}");
-    assert!(num(plant, "/tick_jitter/count") > 9_000.0, "{plant}");
+    // Every cycle is accounted for: its command either came in time (a latency sample)
+    // or late; every tick after the first has a jitter sample.
+    assert_eq!(
+        num(plant, "/loop_latency/count") + num(plant, "/commands_late"),
+        10_000.0,
+        "{plant}"
+    );
+    assert_eq!(num(plant, "/tick_jitter/count"), 9_999.0, "{plant}");
     assert_no_resources_left(&rt);
 }
 

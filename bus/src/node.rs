@@ -429,6 +429,42 @@ pub fn write_hlog(
     std::fs::write(path, out)
 }
 
+/// The supervisor's run control as an event-driven process (estimator, controller)
+/// follows it: waits for `run`, stops on `stop` or `failsafe`, and counts the loop's
+/// allocations from the go.
+#[derive(Default)]
+pub struct RunControl {
+    pub running: bool,
+    window: Option<AllocationWindow>,
+}
+
+impl RunControl {
+    /// Reads the control frames received so far; `Some(end)` ("stopped" or "failsafe")
+    /// when the process must stop.
+    pub fn update(
+        &mut self,
+        control: &mut crate::Input<frames::ControlFrame>,
+    ) -> Result<Option<&'static str>, crate::BusError> {
+        while let Some(f) = control.receive()? {
+            match frames::RunCommand::from_u32(f.command) {
+                Some(frames::RunCommand::Run) => {
+                    self.running = true;
+                    self.window.get_or_insert_with(AllocationWindow::open);
+                }
+                Some(frames::RunCommand::Stop) => return Ok(Some("stopped")),
+                Some(frames::RunCommand::Failsafe) => return Ok(Some("failsafe")),
+                _ => {}
+            }
+        }
+        Ok(None)
+    }
+
+    /// Allocations since the go (`None` before it, or when not counted).
+    pub fn loop_allocations(&self) -> Option<u64> {
+        self.window.as_ref().and_then(AllocationWindow::close)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

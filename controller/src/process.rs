@@ -11,14 +11,14 @@ use crate::{ControllerConfig, FlatnessController};
 use anyhow::Context;
 use bus::fault::{corrupted, FaultPlan};
 use bus::node::{
-    apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
-    Percentiles, Scheduling,
+    apply_scheduling, write_hgrm, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
+    RunControl, Scheduling,
 };
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
 use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, RunCommand,
-    COMMAND_INFEASIBLE, COMMAND_OK,
+    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, COMMAND_INFEASIBLE,
+    COMMAND_OK,
 };
 use quadloop_core::clock::ns_to_s;
 use quadloop_core::config_file::ScenarioFile;
@@ -86,21 +86,12 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut last_good: Option<CommandFrame> = None;
     let mut infeasible: Option<String> = None;
     let mut published = 0u64;
-    let mut running = false;
-    let mut window: Option<AllocationWindow> = None;
+    let mut run_control = RunControl::default();
     let end = 'run: loop {
-        while let Some(f) = control.receive()? {
-            match RunCommand::from_u32(f.command) {
-                Some(RunCommand::Run) => {
-                    running = true;
-                    window.get_or_insert_with(AllocationWindow::open);
-                }
-                Some(RunCommand::Stop) => break 'run "stopped",
-                Some(RunCommand::Failsafe) => break 'run "failsafe",
-                _ => {}
-            }
+        if let Some(end) = run_control.update(&mut control)? {
+            break 'run end;
         }
-        if !running {
+        if !run_control.running {
             control.wait(Duration::from_millis(20))?;
             continue;
         }
@@ -192,7 +183,7 @@ fn run() -> anyhow::Result<ExitCode> {
         estimate_input: InputReport::from(&estimates.counters),
         control_input: InputReport::from(&control.counters),
         end,
-        loop_allocations: window.as_ref().and_then(AllocationWindow::close),
+        loop_allocations: run_control.loop_allocations(),
         scheduling,
     };
     if let Some(path) = &node.report {

@@ -11,14 +11,12 @@ use crate::{HighGainObserver, ObserverConfig};
 use anyhow::Context;
 use bus::fault::{corrupted, FaultPlan};
 use bus::node::{
-    apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
-    Percentiles, Scheduling,
+    apply_scheduling, write_hgrm, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
+    RunControl, Scheduling,
 };
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
-use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand,
-};
+use frames::{CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
 use quadloop_core::clock::{ns_to_s, period_ns};
 use quadloop_core::config_file::ScenarioFile;
 use serde::Serialize;
@@ -103,21 +101,12 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut history = CommandHistory::new();
     let mut previous_ns: Option<u64> = None;
     let (mut published, mut unknown, mut refused) = (0u64, 0u64, 0u64);
-    let mut running = false;
-    let mut window: Option<AllocationWindow> = None;
+    let mut run_control = RunControl::default();
     let end = 'run: loop {
-        while let Some(f) = control.receive()? {
-            match RunCommand::from_u32(f.command) {
-                Some(RunCommand::Run) => {
-                    running = true;
-                    window.get_or_insert_with(AllocationWindow::open);
-                }
-                Some(RunCommand::Stop) => break 'run "stopped",
-                Some(RunCommand::Failsafe) => break 'run "failsafe",
-                _ => {}
-            }
+        if let Some(end) = run_control.update(&mut control)? {
+            break 'run end;
         }
-        if !running {
+        if !run_control.running {
             control.wait(Duration::from_millis(20))?;
             continue;
         }
@@ -190,7 +179,7 @@ fn run() -> anyhow::Result<ExitCode> {
         command_input: InputReport::from(&commands.counters),
         control_input: InputReport::from(&control.counters),
         end,
-        loop_allocations: window.as_ref().and_then(AllocationWindow::close),
+        loop_allocations: run_control.loop_allocations(),
         scheduling,
     };
     if let Some(path) = &node.report {

@@ -234,6 +234,15 @@ impl DeadlineMonitor {
         }
     }
 
+    /// How much of `[start, end]` the recorded host stalls cover, ns.
+    fn stalled_time_within(&self, start: u64, end: u64) -> u64 {
+        self.stalls
+            .iter()
+            .filter(|&&(s, e)| e > s)
+            .map(|&(s, e)| e.min(end).saturating_sub(s.max(start)))
+            .sum()
+    }
+
     fn stalled_within(&self, start: u64, end: u64) -> bool {
         self.stalls
             .iter()
@@ -307,9 +316,12 @@ impl DeadlineMonitor {
         let limit = (self.config.failsafe_silence_ms * 1e6) as u64;
         let names = ["plant", "estimator", "controller"];
         for (name, seen) in names.iter().zip(last_seen) {
-            let silent = now.saturating_sub(seen);
-            // A silence that a host stall explains is not the process's fault.
-            if silent > limit && !self.stalled_within(seen, now) {
+            // The part of a silence that host stalls explain is not the process's fault;
+            // the rest is.
+            let silent = now
+                .saturating_sub(seen)
+                .saturating_sub(self.stalled_time_within(seen, now));
+            if silent > limit {
                 return Some(FailsafeReason::Silence {
                     stage: name,
                     silent_ms: silent / 1_000_000,
@@ -418,6 +430,17 @@ mod tests {
         );
         assert_eq!(
             quiet.failsafe_due(now, [now, now - 60 * MS, now]),
+            Some(FailsafeReason::Silence {
+                stage: "estimator",
+                silent_ms: 60
+            })
+        );
+        // A 20 ms host stall inside a 60 ms silence excuses 20 ms of it, not all.
+        let mut stalled = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        stalled.observe_wakeup(now - 40 * MS, now - 20 * MS);
+        assert_eq!(stalled.failsafe_due(now, [now, now - 60 * MS, now]), None);
+        assert_eq!(
+            stalled.failsafe_due(now + 20 * MS, [now, now - 60 * MS, now]),
             Some(FailsafeReason::Silence {
                 stage: "estimator",
                 silent_ms: 60
