@@ -238,6 +238,31 @@ impl FaultPlan {
     }
 }
 
+impl FaultPlan {
+    /// Publishes cycle `k`'s `frame` as this plan says: after its delay, not at all if
+    /// dropped (returns false), preceded by a corrupt copy (made with `poison` for a
+    /// NaN) if corrupted. The one place every process applies its faults.
+    pub fn publish<F: frames::Frame>(
+        &mut self,
+        output: &crate::Output<F>,
+        frame: &mut F,
+        k: u64,
+        poison: impl FnOnce(&mut F),
+    ) -> Result<bool, crate::BusError> {
+        if let Some(delay) = self.delay(k) {
+            std::thread::sleep(delay);
+        }
+        if self.drop(k) {
+            return Ok(false);
+        }
+        if let Some(kind) = self.corrupt(k) {
+            output.publish(&mut corrupted(frame, kind, poison))?;
+        }
+        output.publish(frame)?;
+        Ok(true)
+    }
+}
+
 /// Makes a corrupt copy of `frame`.
 pub fn corrupted<F: frames::Frame>(frame: &F, kind: Corruption, poison: impl FnOnce(&mut F)) -> F {
     let mut bad = *frame;

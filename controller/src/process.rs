@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use crate::{ControllerConfig, FlatnessController};
 use anyhow::Context;
-use bus::fault::{corrupted, FaultPlan};
+use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, write_hgrm, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
     RunControl, Scheduling,
@@ -153,17 +153,11 @@ fn run() -> anyhow::Result<ExitCode> {
                     }
                 };
             compute.record_ns(bus::now_ns() - begun);
-            let k = e.header.sequence;
-            if let Some(delay) = faults.delay(k) {
-                std::thread::sleep(delay);
-            }
-            if faults.drop(k) {
+            if !faults.publish(&commands, &mut frame, e.header.sequence, |f| {
+                f.tau1 = f64::NAN
+            })? {
                 continue;
             }
-            if let Some(kind) = faults.corrupt(k) {
-                commands.publish(&mut corrupted(&frame, kind, |f| f.tau1 = f64::NAN))?;
-            }
-            commands.publish(&mut frame)?;
             published += 1;
             if frame.status == COMMAND_OK {
                 last_good = Some(frame);

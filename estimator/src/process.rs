@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use crate::{HighGainObserver, ObserverConfig};
 use anyhow::Context;
-use bus::fault::{corrupted, FaultPlan};
+use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, write_hgrm, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
     RunControl, Scheduling,
@@ -150,18 +150,11 @@ fn run() -> anyhow::Result<ExitCode> {
                 measurement_sequence: m.header.sequence,
                 interval_s: interval,
             };
-            let k = m.header.sequence;
-            if let Some(delay) = faults.delay(k) {
-                std::thread::sleep(delay);
+            if faults.publish(&estimates, &mut frame, m.header.sequence, |f| {
+                f.chains[0][1] = f64::NAN
+            })? {
+                published += 1;
             }
-            if faults.drop(k) {
-                continue;
-            }
-            if let Some(kind) = faults.corrupt(k) {
-                estimates.publish(&mut corrupted(&frame, kind, |f| f.chains[0][1] = f64::NAN))?;
-            }
-            estimates.publish(&mut frame)?;
-            published += 1;
         }
         if wake.producer_gone && measurements.producer_gone() {
             break 'run "plant-gone";

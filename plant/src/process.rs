@@ -13,7 +13,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use bus::fault::{corrupted, FaultPlan};
+use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
     Percentiles, Scheduling,
@@ -157,18 +157,16 @@ impl Loop {
         self.previous_command_received_ns = 0;
         let y = self.plant.measure();
         let mut m = MeasurementFrame::new(k, t_ns, y, self.last_command_sequence, flags);
-        if let Some(delay) = self.faults.delay(k) {
-            std::thread::sleep(delay);
-        }
-        if self.faults.drop(k) {
-            return Ok(now_ns());
-        }
-        if let Some(kind) = self.faults.corrupt(k) {
-            let mut bad = corrupted(&m, kind, |f| f.position[0] = f64::NAN);
-            self.ports.measurement.publish(&mut bad)?;
-        }
-        self.ports.measurement.publish(&mut m)?;
-        Ok(m.header.publish_time_ns)
+        let published = self
+            .faults
+            .publish(&self.ports.measurement, &mut m, k, |f| {
+                f.position[0] = f64::NAN
+            })?;
+        Ok(if published {
+            m.header.publish_time_ns
+        } else {
+            now_ns()
+        })
     }
 
     fn lockstep(&mut self) -> anyhow::Result<End> {
