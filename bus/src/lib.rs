@@ -500,30 +500,40 @@ impl<F: Frame> Input<F> {
     /// (measured here: 7-12 ms for a 0.2-5 ms timeout), far too coarse for a 1 kHz loop.
     /// Without a listener ([`Bus::polled_input`]) it simply sleeps for `timeout`.
     pub fn wait(&mut self, timeout: Duration) -> Result<Wake, BusError> {
-        use iceoryx2::prelude::FileDescriptorBased;
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
-        match &self.listener {
-            Some(listener) => {
-                // SAFETY: the descriptor belongs to our listener, which outlives this
-                // call; we only poll it.
-                let fd = unsafe { listener.file_descriptor().native_handle() };
-                let mut pfd = libc::pollfd {
-                    fd,
-                    events: libc::POLLIN,
-                    revents: 0,
-                };
-                // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-                unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-            }
-            // SAFETY: no descriptors: a plain sleep with a valid timespec.
-            None => unsafe {
-                libc::ppoll(std::ptr::null_mut(), 0, &ts, std::ptr::null());
-            },
-        }
+        let mut fds = [self.pollfd()];
+        ppoll(&mut fds, timeout);
         self.poll()
+    }
+
+    /// Like [`Input::wait`], but also wakes when `other` is notified; returns whether
+    /// it was (its notifications are left for `other`'s own [`Input::poll`]). This lets a
+    /// loop sleep on its data and the run control together and look at the run control
+    /// only when something arrived there, instead of receiving from it every cycle.
+    pub fn wait_either<G: Frame>(
+        &mut self,
+        other: &Input<G>,
+        timeout: Duration,
+    ) -> Result<(Wake, bool), BusError> {
+        let mut fds = [self.pollfd(), other.pollfd()];
+        ppoll(&mut fds, timeout);
+        let other_ready = fds[1].revents != 0;
+        Ok((self.poll()?, other_ready))
+    }
+
+    /// The listener's descriptor to poll for input; -1 (ignored by `ppoll`) without one.
+    fn pollfd(&self) -> libc::pollfd {
+        use iceoryx2::prelude::FileDescriptorBased;
+        let fd = match &self.listener {
+            // SAFETY: the descriptor belongs to our listener, which outlives every
+            // poll of it (the caller holds `&self`); we only poll it.
+            Some(listener) => unsafe { listener.file_descriptor().native_handle() },
+            None => -1,
+        };
+        libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        }
     }
 
     /// Drains notifications without sleeping.
@@ -570,6 +580,40 @@ impl<F: Frame> Input<F> {
     pub fn producer_dead(&self) -> bool {
         self.upstream_dead
     }
+}
+
+impl Input<frames::ControlFrame> {
+    /// The last run command received since the previous call, if any. Drains the
+    /// control notifications first, so that one arriving meanwhile stays pending for the
+    /// next [`Input::wait_either`] rather than being lost.
+    pub fn latest_command(&mut self) -> Result<Option<frames::RunCommand>, BusError> {
+        self.poll()?;
+        let mut last = None;
+        while let Some(f) = self.receive()? {
+            last = frames::RunCommand::from_u32(f.command).or(last);
+        }
+        Ok(last)
+    }
+}
+
+/// Sleeps until one of `fds` is readable or `timeout` passes. Descriptors of -1 are
+/// ignored, so a set of only those is a plain sleep. An interrupted or failed poll
+/// just returns early: every caller looks at what arrived and waits again.
+fn ppoll(fds: &mut [libc::pollfd], timeout: Duration) {
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `fds` is a valid, exclusively borrowed array of its length; `ts` is a
+    // valid timespec; no signal mask is passed.
+    unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
 }
 
 /// A node of the run that iceoryx2 found dead.

@@ -445,18 +445,16 @@ impl RunControl {
         &mut self,
         control: &mut crate::Input<frames::ControlFrame>,
     ) -> Result<Option<&'static str>, crate::BusError> {
-        while let Some(f) = control.receive()? {
-            match frames::RunCommand::from_u32(f.command) {
-                Some(frames::RunCommand::Run) => {
-                    self.running = true;
-                    self.window.get_or_insert_with(AllocationWindow::open);
-                }
-                Some(frames::RunCommand::Stop) => return Ok(Some("stopped")),
-                Some(frames::RunCommand::Failsafe) => return Ok(Some("failsafe")),
-                _ => {}
+        match control.latest_command()? {
+            Some(frames::RunCommand::Run) => {
+                self.running = true;
+                self.window.get_or_insert_with(AllocationWindow::open);
+                Ok(None)
             }
+            Some(frames::RunCommand::Stop) => Ok(Some("stopped")),
+            Some(frames::RunCommand::Failsafe) => Ok(Some("failsafe")),
+            _ => Ok(None),
         }
-        Ok(None)
     }
 
     /// Allocations since the go (`None` before it, or when not counted).

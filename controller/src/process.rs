@@ -88,14 +88,23 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut published = 0u64;
     let mut run_control = RunControl::default();
     let end = 'run: loop {
-        if let Some(end) = run_control.update(&mut control)? {
-            break 'run end;
-        }
         if !run_control.running {
-            control.wait(Duration::from_millis(20))?;
+            if let Some(end) = run_control.update(&mut control)? {
+                break 'run end;
+            }
+            if !run_control.running {
+                control.wait(Duration::from_millis(20))?;
+            }
             continue;
         }
-        let wake = estimates.wait(Duration::from_millis(20))?;
+        // The run control is read only when it was notified, not every cycle.
+        let (wake, control_notified) =
+            estimates.wait_either(&control, Duration::from_millis(20))?;
+        if control_notified {
+            if let Some(end) = run_control.update(&mut control)? {
+                break 'run end;
+            }
+        }
         while let Some(e) = estimates.receive()? {
             if infeasible.is_some() {
                 continue;

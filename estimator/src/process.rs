@@ -94,7 +94,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "estimator")?;
     let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
-    let mut commands = bus.input::<CommandFrame>(Topic::Command, 64)?;
+    // Read when a measurement arrives: no listener, so the controller notifies only the plant.
+    let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, 64)?;
     let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
     let estimates = bus.output::<EstimateFrame>(Topic::Estimate)?;
 
@@ -103,14 +104,23 @@ fn run() -> anyhow::Result<ExitCode> {
     let (mut published, mut unknown, mut refused) = (0u64, 0u64, 0u64);
     let mut run_control = RunControl::default();
     let end = 'run: loop {
-        if let Some(end) = run_control.update(&mut control)? {
-            break 'run end;
-        }
         if !run_control.running {
-            control.wait(Duration::from_millis(20))?;
+            if let Some(end) = run_control.update(&mut control)? {
+                break 'run end;
+            }
+            if !run_control.running {
+                control.wait(Duration::from_millis(20))?;
+            }
             continue;
         }
-        let wake = measurements.wait(Duration::from_millis(20))?;
+        // The run control is read only when it was notified, not every cycle.
+        let (wake, control_notified) =
+            measurements.wait_either(&control, Duration::from_millis(20))?;
+        if control_notified {
+            if let Some(end) = run_control.update(&mut control)? {
+                break 'run end;
+            }
+        }
         // Commands first: the one that drove the interval ending at the next
         // measurement was published before that measurement.
         while let Some(c) = commands.receive()? {

@@ -106,15 +106,6 @@ struct Ports {
     control: Input<ControlFrame>,
 }
 
-/// The run-control command received, if any.
-fn poll_control(control: &mut Input<ControlFrame>) -> anyhow::Result<Option<RunCommand>> {
-    let mut last = None;
-    while let Some(f) = control.receive()? {
-        last = RunCommand::from_u32(f.command);
-    }
-    Ok(last)
-}
-
 /// In lockstep, the longest the plant waits for a command before holding the last one
 /// (so that a dropped frame does not stop the run).
 const LOCKSTEP_COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
@@ -137,6 +128,15 @@ struct Loop {
 }
 
 impl Loop {
+    /// How the loop must end by the run control received, if it must.
+    fn run_control_end(&mut self) -> anyhow::Result<Option<End>> {
+        Ok(match self.ports.control.latest_command()? {
+            Some(RunCommand::Stop) => Some(End::Stopped),
+            Some(RunCommand::Failsafe) => Some(End::Failsafe),
+            _ => None,
+        })
+    }
+
     /// Publishes truth and measurement for cycle `k` at physical time `t_ns`; returns
     /// the measurement's publish time.
     fn publish_sample(&mut self, k: u64, t_ns: u64, tick_lateness_ns: u64) -> anyhow::Result<u64> {
@@ -174,26 +174,28 @@ impl Loop {
         let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
         for k in 0..self.cycles {
             let published = self.publish_sample(k, k * self.period_ns, 0)?;
-            let waited = std::time::Instant::now();
-            let command = loop {
-                if let Some(c) = self.ports.command.receive()? {
+            // The answer cannot be there yet: sleep first, then look.
+            let command = 'answer: loop {
+                let (_, control_notified) = self
+                    .ports
+                    .command
+                    .wait_either(&self.ports.control, Duration::from_millis(50))?;
+                while let Some(c) = self.ports.command.receive()? {
                     if c.estimate_sequence == k {
-                        break Some(c);
+                        break 'answer Some(c);
                     }
-                    continue;
                 }
-                match poll_control(&mut self.ports.control)? {
-                    Some(RunCommand::Stop) => return Ok(End::Stopped),
-                    Some(RunCommand::Failsafe) => return Ok(End::Failsafe),
-                    _ => {}
+                if control_notified {
+                    if let Some(end) = self.run_control_end()? {
+                        return Ok(end);
+                    }
                 }
                 if self.ports.command.producer_gone() {
                     return Ok(End::ControllerGone);
                 }
-                if waited.elapsed() > LOCKSTEP_COMMAND_TIMEOUT {
+                if now_ns().saturating_sub(published) > LOCKSTEP_COMMAND_TIMEOUT.as_nanos() as u64 {
                     break None;
                 }
-                self.ports.command.wait(Duration::from_millis(50))?;
             };
             match command {
                 Some(c) => {
@@ -245,6 +247,13 @@ impl Loop {
             let next_tick = start + (k + 1) * self.period_ns;
             let mut answered = false;
             loop {
+                // Sleep first (the answer cannot be there yet); a zero timeout after a
+                // late wake-up still reports what is pending, the run control included.
+                let timeout = Duration::from_nanos(next_tick.saturating_sub(now_ns()));
+                let (_, control_notified) = self
+                    .ports
+                    .command
+                    .wait_either(&self.ports.control, timeout)?;
                 while let Some(c) = self.ports.command.receive()? {
                     if c.status == COMMAND_INFEASIBLE {
                         return Ok(End::ControllerInfeasible);
@@ -269,21 +278,17 @@ impl Loop {
                         self.latency.record_ns(received.saturating_sub(published));
                     }
                 }
-                match poll_control(&mut self.ports.control)? {
-                    Some(RunCommand::Stop) => return Ok(End::Stopped),
-                    Some(RunCommand::Failsafe) => return Ok(End::Failsafe),
-                    _ => {}
+                if control_notified {
+                    if let Some(end) = self.run_control_end()? {
+                        return Ok(end);
+                    }
                 }
-                let now = now_ns();
-                if answered || now >= next_tick {
+                if answered || now_ns() >= next_tick {
                     break;
                 }
                 if self.ports.command.producer_gone() {
                     return Ok(End::ControllerGone);
                 }
-                self.ports
-                    .command
-                    .wait(Duration::from_nanos(next_tick - now))?;
             }
             if !answered {
                 self.commands_late += 1;
@@ -374,7 +379,7 @@ fn run() -> anyhow::Result<ExitCode> {
     // Wait for the supervisor's go.
     let mut loop_allocations = None;
     let end = loop {
-        match poll_control(&mut lp.ports.control)? {
+        match lp.ports.control.latest_command()? {
             Some(RunCommand::Run) => {
                 let window = AllocationWindow::open();
                 let end = match node.mode {

@@ -294,20 +294,11 @@ const NODE_IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 /// How long A waits for the command answering its measurement.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// The run-control command received last, if any.
-fn poll_control(control: &mut Input<ControlFrame>) -> Result<Option<RunCommand>, BusError> {
-    let mut last = None;
-    while let Some(f) = control.receive()? {
-        last = RunCommand::from_u32(f.command);
-    }
-    Ok(last)
-}
-
 /// Waits for the go: `Ok(true)` on Run, `Ok(false)` on Stop or Failsafe.
 fn wait_for_run(control: &mut Input<ControlFrame>) -> Result<bool, BenchError> {
     let since = Instant::now();
     loop {
-        match poll_control(control)? {
+        match control.latest_command()? {
             Some(RunCommand::Run) => return Ok(true),
             Some(RunCommand::Stop | RunCommand::Failsafe) => return Ok(false),
             _ => {}
@@ -323,7 +314,7 @@ fn wait_for_run(control: &mut Input<ControlFrame>) -> Result<bool, BenchError> {
 
 fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
     Ok(matches!(
-        poll_control(control)?,
+        control.latest_command()?,
         Some(RunCommand::Stop | RunCommand::Failsafe)
     ))
 }

@@ -288,15 +288,23 @@ fn print_loop(r: &multiprocess::LoopReport) {
     if let Some(d) = &r.deadlines {
         let c = &d.counts;
         println!(
-            "  deadlines ({:.0} us): {} of {} cycles missed: stage late {:?} (plant->estimator, estimator->controller, controller->plant), host stall {} in {} episodes, lost {}",
+            "  deadlines ({:.0} us): {} of {} cycles missed: stage late {:?} (plant->estimator, estimator->controller, controller->plant), host stall {} in {} episodes, tick late {}, lost {}",
             d.deadline_us,
             c.misses(),
             c.cycles_checked,
             c.stage_late,
             c.host_stall,
             c.stall_episodes,
+            c.tick_late,
             c.lost
         );
+        if d.steal_monitored {
+            println!(
+                "  the hypervisor took {:.0} ms from the loop's cores (vCPU steal, read {} times)",
+                c.stolen_ns as f64 / 1e6,
+                c.steal_events
+            );
+        }
         let e = &d.histograms.end_to_end;
         println!(
             "  end to end (supervisor's view): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",

@@ -9,7 +9,9 @@
 //! - **host stall**: the whole machine stopped (this shared VM stalls for 5-45 ms about
 //!   once a second): the supervisor's own periodic wake-up, or the plant's tick, was
 //!   late by more than the stall threshold inside the cycle's window, so the processes
-//!   was late together. Consecutive stalled cycles form one *episode*.
+//!   were late together. Consecutive stalled cycles form one *episode*.
+//!   Or the hypervisor took the loop's own core away while the supervisor's kept
+//!   running: the loop cores' vCPU steal time ([`crate::steal`]) grew around the cycle.
 //! - **stage late**: otherwise, the stage furthest over its budget is blamed.
 //! - **lost**: the command did not reach the plant in time and no stage is known to
 //!   be over its budget (a frame dropped on the way).
@@ -111,6 +113,8 @@ pub struct CycleTiming {
     pub command_published: Option<u64>,
     /// When the plant received the command answering this measurement.
     pub command_received: Option<u64>,
+    /// How late the plant's tick that took this measurement woke up, ns.
+    pub tick_lateness: u64,
 }
 
 impl CycleTiming {
@@ -152,6 +156,12 @@ pub enum Verdict {
     HostStall {
         late_by_ns: u64,
     },
+    /// The chain answered within the deadline, but the plant's tick had woken up
+    /// `lateness_ns` late (timer latency below the stall threshold), so its next tick
+    /// came first and it held the previous command for that tick.
+    TickLate {
+        lateness_ns: u64,
+    },
     /// The command did not reach the plant in time, and no stage is over budget.
     Lost,
 }
@@ -179,17 +189,24 @@ pub struct MissCounts {
     pub on_time: u64,
     pub stage_late: [u64; 3],
     pub host_stall: u64,
+    /// Answered within the deadline, but after a late tick's successor (see
+    /// [`Verdict::TickLate`]).
+    pub tick_late: u64,
     pub lost: u64,
     /// Runs of consecutive host-stalled cycles.
     pub stall_episodes: u64,
     /// Host stalls seen (supervisor or plant wake-ups late beyond the threshold),
     /// whether or not a cycle missed during them.
     pub stalls_detected: u64,
+    /// Samples in which the loop's cores had lost time to the hypervisor (vCPU steal),
+    /// and the time stolen in all, whether or not a cycle missed meanwhile.
+    pub steal_events: u64,
+    pub stolen_ns: u64,
 }
 
 impl MissCounts {
     pub fn misses(&self) -> u64 {
-        self.stage_late.iter().sum::<u64>() + self.host_stall + self.lost
+        self.stage_late.iter().sum::<u64>() + self.host_stall + self.tick_late + self.lost
     }
 }
 
@@ -204,6 +221,10 @@ pub struct DeadlineMonitor {
     /// Recent host stalls as `[start, end]` ns (a ring).
     stalls: [(u64, u64); 64],
     stall_next: usize,
+    /// Steal readings that grew, as `(when, stolen so far)` ns (a ring).
+    steal: [(u64, u64); 64],
+    steal_next: usize,
+    period_ns: u64,
     consecutive: u32,
     in_episode: bool,
 }
@@ -219,6 +240,9 @@ impl DeadlineMonitor {
             counts: MissCounts::default(),
             stalls: [(0, 0); 64],
             stall_next: 0,
+            steal: [(0, 0); 64],
+            steal_next: 0,
+            period_ns,
             consecutive: 0,
             in_episode: false,
         }
@@ -232,6 +256,48 @@ impl DeadlineMonitor {
             self.stall_next = (self.stall_next + 1) % self.stalls.len();
             self.counts.stalls_detected += 1;
         }
+    }
+
+    /// `stolen_ns` of vCPU steal on the loop's cores read at `now`: time the
+    /// hypervisor took the loop's core away while the supervisor's may have kept
+    /// running. Its counter has a coarse resolution (10 ms) and steal here comes in
+    /// many short pieces, so it cannot tell which cycle was hit: it only excuses as
+    /// much of a silence as was stolen during it.
+    pub fn observe_steal(&mut self, now: u64, stolen_ns: u64) {
+        if stolen_ns == 0 {
+            return;
+        }
+        self.counts.steal_events += 1;
+        self.counts.stolen_ns += stolen_ns;
+        self.steal[self.steal_next] = (now, self.counts.stolen_ns);
+        self.steal_next = (self.steal_next + 1) % self.steal.len();
+    }
+
+    /// Steal counted in `(start, end]`, ns.
+    fn stolen_within(&self, start: u64, end: u64) -> u64 {
+        let readings = || self.steal.iter().filter(|&&(when, _)| when > 0);
+        let total_at = |t: u64| {
+            readings()
+                .filter(|&&(when, _)| when <= t)
+                .map(|&(_, total)| total)
+                .max()
+        };
+        let Some(at_end) = total_at(end) else {
+            return 0;
+        };
+        let at_start = match total_at(start) {
+            Some(total) => total,
+            // Nothing read before `start`: none was stolen then, unless the ring has
+            // dropped those readings; then count from the first one kept, which
+            // excuses less, never more.
+            None if readings().count() < self.steal.len() => 0,
+            None => readings()
+                .filter(|&&(when, _)| when > start)
+                .map(|&(_, total)| total)
+                .min()
+                .unwrap_or(at_end),
+        };
+        at_end - at_start
     }
 
     /// How much of `[start, end]` the recorded host stalls cover, ns.
@@ -274,10 +340,21 @@ impl DeadlineMonitor {
                     .zip(self.budgets_ns)
                     .filter_map(|((s, l), b)| l.filter(|l| *l > b).map(|l| (*s, l - b)))
                     .max_by_key(|(_, excess)| *excess);
+                let chain_within_deadline =
+                    reached.saturating_sub(t.measurement_published) <= self.deadline_ns;
                 if self.stalled_within(window.0, window.1) {
                     Verdict::HostStall { late_by_ns }
                 } else if let Some((stage, _)) = over_budget {
                     Verdict::StageLate { stage, late_by_ns }
+                } else if command_lost
+                    && chain_within_deadline
+                    && t.tick_lateness > 0
+                    && reached.saturating_sub(t.measurement_published) + t.tick_lateness
+                        >= self.period_ns
+                {
+                    Verdict::TickLate {
+                        lateness_ns: t.tick_lateness,
+                    }
                 } else {
                     Verdict::Lost
                 }
@@ -296,6 +373,9 @@ impl DeadlineMonitor {
                 }
                 self.in_episode = true;
             }
+            // The host's timer, not a process: like a stall, it neither counts towards
+            // nor breaks a run of misses.
+            Verdict::TickLate { .. } => self.counts.tick_late += 1,
             Verdict::StageLate { stage, .. } => {
                 self.counts.stage_late[stage as usize] += 1;
                 self.consecutive += 1;
@@ -318,9 +398,12 @@ impl DeadlineMonitor {
         for (name, seen) in names.iter().zip(last_seen) {
             // The part of a silence that host stalls explain is not the process's fault;
             // the rest is.
-            let silent = now
-                .saturating_sub(seen)
-                .saturating_sub(self.stalled_time_within(seen, now));
+            // A stall of the whole host and steal on the loop's core may be one and
+            // the same time: the larger of the two is excused.
+            let excused = self
+                .stalled_time_within(seen, now)
+                .max(self.stolen_within(seen, now));
+            let silent = now.saturating_sub(seen).saturating_sub(excused);
             if silent > limit {
                 return Some(FailsafeReason::Silence {
                     stage: name,
@@ -361,6 +444,7 @@ mod tests {
             estimate_published: Some(e),
             command_published: Some(c),
             command_received: Some(c + stages_us[2] * 1000),
+            tick_lateness: 0,
         }
     }
 
@@ -446,6 +530,78 @@ mod tests {
                 silent_ms: 60
             })
         );
+    }
+
+    #[test]
+    fn steal_on_the_loop_core_excuses_as_much_of_a_silence_as_was_stolen_in_it() {
+        let mut m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        m.observe_steal(1_010 * MS, 10 * MS);
+        m.observe_steal(1_030 * MS, 0);
+        m.observe_steal(1_040 * MS, 20 * MS);
+        let c = m.counts();
+        assert_eq!((c.steal_events, c.stolen_ns), (2, 30 * MS));
+        let now = 1_070 * MS;
+        // Silent since 1005 ms: 65 ms, of which 30 ms stolen -> 35 ms, within 50.
+        assert_eq!(m.failsafe_due(now, [now, now - 65 * MS, now]), None);
+        // Silent since 1015 ms: 55 ms, only the later 20 ms stolen in it -> 35 ms.
+        assert_eq!(m.failsafe_due(now, [now, now - 55 * MS, now]), None);
+        // Silent since 985 ms: 85 - 30 = 55 ms > 50.
+        assert_eq!(
+            m.failsafe_due(now, [now, now - 85 * MS, now]),
+            Some(FailsafeReason::Silence {
+                stage: "estimator",
+                silent_ms: 55
+            })
+        );
+        // Steal never classifies a cycle: it cannot say which one it hit.
+        let mut t = timing(30, [10, 5, 5]);
+        t.command_received = None;
+        assert_eq!(m.observe(&t, true), Verdict::Lost);
+    }
+
+    #[test]
+    fn steal_readings_dropped_from_the_ring_excuse_less_never_more() {
+        let mut m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        for i in 1..=100u64 {
+            m.observe_steal(i * 10 * MS, 10 * MS);
+        }
+        // Readings 37..=100 are kept (64 of them). A silence since 5 ms, at 1000 ms:
+        // all 1000 ms were stolen, but only 63 steps of the kept readings are counted.
+        assert_eq!(m.stolen_within(5 * MS, 1_000 * MS), 63 * 10 * MS);
+        assert_eq!(m.stolen_within(995 * MS, 1_000 * MS), 10 * MS);
+        assert_eq!(m.stolen_within(1_000 * MS, 2_000 * MS), 0);
+    }
+
+    #[test]
+    fn an_answer_in_time_after_a_late_tick_is_the_timers_not_a_process() {
+        let mut m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        // The tick woke 950 us late; the chain took 90 us: within the 1 ms deadline,
+        // but after the next tick, so the plant held the old command for it.
+        let mut t = timing(3, [30, 30, 30]);
+        t.command_received = None;
+        t.tick_lateness = 950_000;
+        assert_eq!(
+            m.observe(&t, true),
+            Verdict::TickLate {
+                lateness_ns: 950_000
+            }
+        );
+        // The same with an on-time tick is a real loss.
+        t.tick_lateness = 0;
+        assert_eq!(m.observe(&t, true), Verdict::Lost);
+        let c = m.counts();
+        assert_eq!((c.tick_late, c.lost, c.misses()), (1, 1, 2));
+        // Tick-late cycles do not build towards the failsafe; the lost one does.
+        let config = DeadlineConfig {
+            failsafe_consecutive_misses: 2,
+            ..DeadlineConfig::default()
+        };
+        let mut m = DeadlineMonitor::new(&config, MS);
+        t.tick_lateness = 950_000;
+        for _ in 0..5 {
+            m.observe(&t, true);
+        }
+        assert_eq!(m.failsafe_due(0, [0; 3]), None);
     }
 
     #[test]

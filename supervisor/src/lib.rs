@@ -15,6 +15,7 @@ pub mod progress;
 pub mod record;
 pub mod signals;
 pub mod sim;
+pub mod steal;
 pub mod summary;
 pub mod validate;
 pub mod watch;

@@ -367,8 +367,9 @@ const EXPECTED_PORTS: [ExpectedPorts; 9] = [
         topic: Topic::Command,
         port: "listener",
         count: |c| c.listeners,
-        expected: 2,
-        from: "plant and estimator",
+        // The estimator reads commands when a measurement wakes it: no listener.
+        expected: 1,
+        from: "plant",
     },
 ];
 
@@ -612,6 +613,13 @@ fn run_with_bus(
     let tick_ns = 1_000_000u64.min(scenario.period_ns.max(100_000));
     let mut next_tick = go_ns + tick_ns;
     let mut end = RunEnd::Completed;
+    // The loop's cores (every core if one of them floats): what the hypervisor takes
+    // from them is a host stall the supervisor's own wake-ups cannot see.
+    let loop_cores: Option<Vec<usize>> = options.cores[..3].iter().copied().collect();
+    let mut steal = crate::steal::StealClock::new(loop_cores);
+    if steal.is_none() {
+        eprintln!("warning: no vCPU steal time in /proc/stat: misses while the host takes only the loop's core away are not told apart");
+    }
     let mut progress = crate::progress::Progress::new(cycles as u64);
     let mut last_progress_ns = go_ns;
     loop {
@@ -619,6 +627,9 @@ fn run_with_bus(
         bus::node::sleep_until_ns(next_tick);
         let woke = bus::now_ns();
         watch.monitor.observe_wakeup(next_tick, woke);
+        if let Some(steal) = steal.as_mut() {
+            watch.monitor.observe_steal(woke, steal.sample());
+        }
         next_tick = (next_tick + tick_ns).max(woke + tick_ns / 2);
 
         while let Some(f) = measurements.receive()? {
@@ -803,7 +814,7 @@ fn run_with_bus(
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
-    let deadline_report = watch.deadline_report(&deadlines);
+    let deadline_report = watch.deadline_report(&deadlines, steal.is_some());
     let cycles_without_record = watch.cycles_without_record;
     let Watch {
         rows, statistics, ..

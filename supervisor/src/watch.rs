@@ -56,9 +56,10 @@ impl Slot {
 pub struct MissEvent {
     pub cycle: u64,
     pub t_s: f64,
-    /// "stage-late", "host-stall" or "lost".
+    /// "stage-late", "host-stall", "tick-late" or "lost".
     pub class: &'static str,
     pub stage: Option<&'static str>,
+    /// Past the deadline; for "tick-late", how late the plant's tick woke up.
     pub late_by_us: f64,
 }
 
@@ -83,6 +84,9 @@ pub struct DeadlineReport {
     pub config: DeadlineConfig,
     pub deadline_us: f64,
     pub counts: MissCounts,
+    /// Whether the loop cores' vCPU steal time was read (`/proc/stat`); without it a
+    /// stall of the loop's core alone counts as a stage miss or lost command.
+    pub steal_monitored: bool,
     pub misses_by_stage: std::collections::BTreeMap<&'static str, u64>,
     /// The first misses (at most 1000), in order.
     pub misses: Vec<MissEvent>,
@@ -293,6 +297,7 @@ impl<'a> Watch<'a> {
                 estimate_published: self.slots[k].estimate.map(|e| e.header.publish_time_ns),
                 command_published: self.slots[k].command.map(|c| c.header.publish_time_ns),
                 command_received: (received != 0).then_some(received),
+                tick_lateness: self.slots[k].truth.map_or(0, |t| t.tick_lateness_ns),
             };
             let lost = next.header.flags & FLAG_COMMAND_LATE != 0;
             for (h, l) in self
@@ -342,6 +347,7 @@ impl<'a> Watch<'a> {
                     Some(event("stage-late", Some(stage), late_by_ns))
                 }
                 Verdict::HostStall { late_by_ns } => Some(event("host-stall", None, late_by_ns)),
+                Verdict::TickLate { lateness_ns } => Some(event("tick-late", None, lateness_ns)),
                 Verdict::Lost => Some(event("lost", None, 0)),
             };
             if let Some(miss) = miss {
@@ -376,7 +382,11 @@ impl<'a> Watch<'a> {
         self.monitor.failsafe_due(now_ns, self.last_seen)
     }
 
-    pub fn deadline_report(&self, config: &DeadlineConfig) -> Option<DeadlineReport> {
+    pub fn deadline_report(
+        &self,
+        config: &DeadlineConfig,
+        steal_monitored: bool,
+    ) -> Option<DeadlineReport> {
         if !self.timed {
             return None;
         }
@@ -385,6 +395,7 @@ impl<'a> Watch<'a> {
             config: *config,
             deadline_us: self.monitor.deadline_ns() as f64 / 1e3,
             counts,
+            steal_monitored,
             misses_by_stage: Stage::ALL
                 .iter()
                 .map(|s| (s.name(), counts.stage_late[*s as usize]))
