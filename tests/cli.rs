@@ -191,6 +191,21 @@ fn bad_configuration_files_name_the_field() {
     let o = supervisor(&["config", "check", "--config", file.to_str().expect("utf8")]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("epsilon"), "{}", stderr(&o));
+    // A fault spec in the file is checked with the rest of it.
+    std::fs::write(
+        &file,
+        format!("{shown}\n[faults]\ninject = [\"drop:controller:every=250\", \"delay:pilot:3:every=10\"]\n"),
+    )
+    .expect("write");
+    let o = supervisor(&["config", "check", "--config", file.to_str().expect("utf8")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("`faults.inject[1]` = \"delay:pilot:3:every=10\"")
+            && stderr(&o).contains("role `pilot`")
+            && !stderr(&o).contains("faults.inject[0]"),
+        "{}",
+        stderr(&o)
+    );
     let o = supervisor(&["sim", "--rate=-5", "--no-plots"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(

@@ -16,8 +16,20 @@ use common::*;
 /// A realtime run of `paper` in which only silence and deaths trigger the failsafe (see
 /// `scenario_without_miss_failsafe`).
 fn run_realtime(out: &Path, duration: &str, faults: &[&str]) -> (Option<i32>, serde_json::Value) {
+    run_realtime_with(out, duration, faults, "")
+}
+
+/// [`run_realtime`] with `extra` appended to the scenario file.
+fn run_realtime_with(
+    out: &Path,
+    duration: &str,
+    faults: &[&str],
+    extra: &str,
+) -> (Option<i32>, serde_json::Value) {
     let parent = out.parent().expect("scratch dir");
     let scenario = scenario_without_miss_failsafe(parent);
+    let text = std::fs::read_to_string(&scenario).expect("read scenario") + extra;
+    std::fs::write(&scenario, text).expect("write scenario");
     let mut args = vec![
         "run",
         "--config",
@@ -104,10 +116,20 @@ fn an_injected_delay_produces_exactly_its_misses_on_the_right_stage() {
 fn dropped_frames_are_counted_by_every_consumer() {
     let _serial = serial();
     let scratch = Scratch::new("drop");
-    let (code, s) = run_realtime(&scratch.path("run"), "3", &["drop:controller:every=250"]);
+    // This fault comes from the configuration file's [faults] section, not --fault.
+    let (code, s) = run_realtime_with(
+        &scratch.path("run"),
+        "3",
+        &[],
+        "\n[faults]\ninject = [\"drop:controller:every=250\"]\n",
+    );
     assert_eq!(code, Some(0), "{s}");
     let dropped = 11; // cycles 250, 500, ..., 2750
     let l = &s["loop"];
+    assert_eq!(
+        l["faults"],
+        serde_json::json!(["drop:controller:every=250"])
+    );
     assert_eq!(
         l["processes"]["controller"]["faults_applied"][0][1],
         dropped

@@ -181,6 +181,12 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     for forced in &scenario.forced {
         eprintln!("warning: --allow-unstable overrides: {forced}");
     }
+    if !scenario.config.faults.is_empty() {
+        eprintln!(
+            "warning: [faults] is for `supervisor run` (the processes apply them); the in-process simulation ignores {:?}",
+            scenario.config.faults.inject
+        );
+    }
     let result = sim::simulate(&scenario).map_err(Failure::config)?;
     let summary = Summary::of_sim(&scenario, &result);
     let dir = match &args.out {
@@ -237,7 +243,9 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     for spec in &args.fault {
         bus::fault::Fault::parse(spec).map_err(Failure::config)?;
     }
-    options.faults = args.fault.clone();
+    // The configuration's faults (validated with it), then the command line's.
+    options.faults = scenario.config.faults.inject.clone();
+    options.faults.extend(args.fault.iter().cloned());
     options.plots = !args.no_plots;
     crate::signals::install();
     let dir = match &args.out {

@@ -26,6 +26,39 @@ pub struct ScenarioConfig {
     /// Deadlines and the failsafe policy of the multi-process loop.
     #[serde(default)]
     pub deadlines: crate::deadline::DeadlineConfig,
+    /// Faults to inject into a multi-process run (`supervisor run`), besides any given
+    /// with `--fault`.
+    #[serde(default, skip_serializing_if = "FaultConfig::is_empty")]
+    pub faults: FaultConfig,
+}
+
+/// The `[faults]` section: fault specs exactly as `--fault` takes them, e.g.
+/// `inject = ["delay:estimator:3:every=100", "kill:plant:t=2.5"]`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultConfig {
+    #[serde(default)]
+    pub inject: Vec<String>,
+}
+
+impl FaultConfig {
+    pub fn is_empty(&self) -> bool {
+        self.inject.is_empty()
+    }
+
+    /// Each spec must parse: the error names `faults.inject[i]`, the spec and the
+    /// forms accepted.
+    pub fn validate(&self, errors: &mut quadloop_core::field::FieldErrors) {
+        for (i, spec) in self.inject.iter().enumerate() {
+            if let Err(e) = bus::fault::Fault::parse(spec) {
+                errors.push(quadloop_core::field::FieldError::new(
+                    format!("faults.inject[{i}]"),
+                    spec,
+                    e.to_string(),
+                ));
+            }
+        }
+    }
 }
 
 /// The `[loop]` section.
@@ -132,6 +165,7 @@ fn paper() -> ScenarioConfig {
             divergence_m: 5.0,
         },
         deadlines: crate::deadline::DeadlineConfig::default(),
+        faults: FaultConfig::default(),
     }
 }
 

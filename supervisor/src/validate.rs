@@ -77,6 +77,7 @@ pub fn validate(
     fields.non_negative("evaluation.settle_s", config.evaluation.settle_s);
     fields.positive("evaluation.divergence_m", config.evaluation.divergence_m);
     config.deadlines.validate(&mut fields);
+    config.faults.validate(&mut fields);
     let trajectory = match config.trajectory.build("trajectory") {
         Ok(t) => Some(t),
         Err(errors) => {
