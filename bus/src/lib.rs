@@ -13,6 +13,7 @@
 
 pub mod fault;
 pub mod node;
+pub mod silence;
 
 use std::path::PathBuf;
 use std::time::Duration;

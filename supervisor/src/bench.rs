@@ -47,9 +47,9 @@ pub const MAX_LOOP_SECONDS: f64 = MAX_CYCLES as f64 / RATE_HZ;
 pub const MIN_LOOP_SECONDS: f64 = 1.0 / RATE_HZ;
 /// The project's goal: the real loop in lockstep within 10% of the bare ring.
 pub const GOAL_RATIO: f64 = 0.9;
-/// The ring's event deadline: what `supervisor run` sets at 1 kHz (20 periods, at
-/// least 100 ms).
-const RING_EVENT_DEADLINE: Duration = Duration::from_millis(100);
+/// The ring's event deadline: what `supervisor run` sets by default (the failsafe
+/// silence, 50 ms).
+const RING_EVENT_DEADLINE: Duration = Duration::from_millis(50);
 
 /// `supervisor bench`'s flags.
 #[derive(Debug, Clone, clap::Args)]
@@ -78,6 +78,10 @@ pub struct BenchArgs {
         allow_negative_numbers = true
     )]
     pub realtime_duration: f64,
+    /// Rounds of bare ring then lockstep, back to back: the goal is judged on the
+    /// median round, so that one burst of host load cannot decide it.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub rounds: u32,
     /// Skip the realtime run.
     #[arg(long)]
     pub skip_realtime: bool,
@@ -205,8 +209,17 @@ fn check_seconds(
     )))
 }
 
+/// The most rounds accepted.
+pub const MAX_ROUNDS: u32 = 100;
+
 /// Checks every flag before anything runs.
 pub fn check_args(args: &BenchArgs) -> Result<(), BenchError> {
+    if !(1..=MAX_ROUNDS).contains(&args.rounds) {
+        return Err(BenchError::BadFlag(format!(
+            "`--rounds` = {}: give a whole number from 1 to {MAX_ROUNDS}",
+            args.rounds
+        )));
+    }
     check_seconds(
         "ring-seconds",
         args.ring_seconds,
@@ -1139,6 +1152,7 @@ struct BenchOptions {
     ring_warmup_round_trips: u64,
     lockstep_duration_s: f64,
     realtime_duration_s: f64,
+    rounds: u32,
     skip_realtime: bool,
     preset: &'static str,
     rate_hz: f64,
@@ -1147,13 +1161,18 @@ struct BenchOptions {
     cores: [Option<usize>; 4],
 }
 
-/// The side-by-side numbers.
+/// The side-by-side numbers, from the median round.
 #[derive(Serialize)]
 struct Comparison {
+    /// Which round (0-based) is the median one by `lockstep_over_ring`.
+    median_round: Option<usize>,
     ring_round_trips_per_s: Option<f64>,
     lockstep_cycles_per_s: Option<f64>,
-    /// `lockstep_cycles_per_s / ring_round_trips_per_s`.
+    /// `lockstep_cycles_per_s / ring_round_trips_per_s` of the median round.
     lockstep_over_ring: Option<f64>,
+    /// The same with each rate counted per second the loop's core really had (the
+    /// hypervisor's steal time taken out of each phase's wall time).
+    lockstep_over_ring_unstolen: Option<f64>,
     goal: &'static str,
     goal_met: Option<bool>,
     ring_rtt_us: Option<Percentiles>,
@@ -1161,6 +1180,19 @@ struct Comparison {
     realtime_loop_latency_us: Option<Percentiles>,
     realtime_tick_jitter_us: Option<Percentiles>,
     realtime_commands_late: Option<u64>,
+}
+
+/// One round: the bare ring, then the lockstep loop, back to back.
+#[derive(Serialize)]
+struct RoundReport<'a> {
+    ring: Stage<'a, RingNumbers>,
+    lockstep: Stage<'a, LoopNumbers>,
+    /// Share of each phase's wall time the hypervisor took from the loop's core
+    /// (`/proc/stat` steal; null where it cannot be read).
+    ring_steal_fraction: Option<f64>,
+    lockstep_steal_fraction: Option<f64>,
+    lockstep_over_ring: Option<f64>,
+    lockstep_over_ring_unstolen: Option<f64>,
 }
 
 /// What `--out` receives.
@@ -1171,9 +1203,51 @@ struct BenchReport<'a> {
     cores: usize,
     options: BenchOptions,
     comparison: Comparison,
-    ring: Stage<'a, RingNumbers>,
-    lockstep: Stage<'a, LoopNumbers>,
+    rounds: Vec<RoundReport<'a>>,
     realtime: Stage<'a, LoopNumbers>,
+}
+
+/// One phase's outcome, its load average before and the steal during it.
+struct Phase<T> {
+    outcome: Result<T, BenchError>,
+    load: Option<[f64; 3]>,
+    steal_fraction: Option<f64>,
+}
+
+/// Runs `f` and measures the share of its wall time stolen from the loop's core.
+fn phase<T>(
+    steal: &mut Option<crate::steal::StealClock>,
+    f: impl FnOnce() -> Result<T, BenchError>,
+) -> Phase<T> {
+    let load = load_average();
+    if let Some(s) = steal.as_mut() {
+        s.sample();
+    }
+    let started = Instant::now();
+    let outcome = f();
+    let wall_s = started.elapsed().as_secs_f64();
+    let steal_fraction = steal
+        .as_mut()
+        .map(|s| s.sample() as f64 / 1e9 / wall_s.max(1e-9));
+    Phase {
+        outcome,
+        load,
+        steal_fraction,
+    }
+}
+
+/// A rate counted per second the core really had: `rate / (1 - stolen share)`.
+fn unstolen(rate: f64, steal_fraction: Option<f64>) -> Option<f64> {
+    steal_fraction
+        .filter(|f| *f < 1.0)
+        .map(|f| rate / (1.0 - f))
+}
+
+/// The index of the median of `values` (the lower one of an even count).
+fn median_index(values: &[(usize, f64)]) -> Option<usize> {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
+    sorted.get(sorted.len().saturating_sub(1) / 2).map(|v| v.0)
 }
 
 fn default_out() -> PathBuf {
@@ -1265,33 +1339,64 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         mode,
         ..ring_options.clone()
     };
+    let loop_cores: Option<Vec<usize>> = ring_options.cores[..3].iter().copied().collect();
+    let mut steal = crate::steal::StealClock::new(loop_cores);
 
     let started = std::time::SystemTime::now();
-    let ring_load = load_average();
-    eprintln!("bench: bare ring, {} s ...", args.ring_seconds);
-    let ring = run_ring(&ring_options, args.ring_seconds, &scratch.0.join("ring"));
-    let lockstep_load = load_average();
-    eprintln!(
-        "bench: lockstep loop, {} s simulated ...",
-        args.lockstep_duration
-    );
-    let lockstep = run_loop(&lockstep_scenario, &options_for(Mode::Lockstep), &scratch.0);
-    let realtime_load = load_average();
+    let mut rounds: Vec<(Phase<RingNumbers>, Phase<LoopNumbers>)> = Vec::new();
+    for round in 1..=args.rounds {
+        eprintln!(
+            "bench: round {round} of {}: bare ring, {} s ...",
+            args.rounds, args.ring_seconds
+        );
+        let ring = phase(&mut steal, || {
+            run_ring(&ring_options, args.ring_seconds, &scratch.0.join("ring"))
+        });
+        eprintln!(
+            "bench: round {round} of {}: lockstep loop, {} s simulated ...",
+            args.rounds, args.lockstep_duration
+        );
+        let lockstep = phase(&mut steal, || {
+            run_loop(&lockstep_scenario, &options_for(Mode::Lockstep), &scratch.0)
+        });
+        rounds.push((ring, lockstep));
+    }
     let realtime = realtime_scenario.as_ref().map(|s| {
         eprintln!("bench: realtime loop, {} s ...", args.realtime_duration);
-        run_loop(s, &options_for(Mode::Realtime), &scratch.0)
+        phase(&mut steal, || {
+            run_loop(s, &options_for(Mode::Realtime), &scratch.0)
+        })
     });
     drop(scratch);
 
-    let ring_ok = ring.as_ref().ok();
-    let lockstep_ok = lockstep.as_ref().ok();
-    let realtime_ok = realtime.as_ref().and_then(|r| r.as_ref().ok());
-    let ring_rate = ring_ok.map(|r| r.round_trips_per_s);
-    let lockstep_rate = lockstep_ok.map(|l| l.cycles_per_s);
-    let ratio = ring_rate
-        .zip(lockstep_rate)
-        .filter(|(r, _)| *r > 0.0)
-        .map(|(r, l)| l / r);
+    // Per round: the raw ratio, and the one per second the core really had.
+    let ratios: Vec<(Option<f64>, Option<f64>)> = rounds
+        .iter()
+        .map(|(ring, lockstep)| {
+            let (Ok(r), Ok(l)) = (&ring.outcome, &lockstep.outcome) else {
+                return (None, None);
+            };
+            if r.round_trips_per_s <= 0.0 {
+                return (None, None);
+            }
+            let raw = l.cycles_per_s / r.round_trips_per_s;
+            let fair = unstolen(l.cycles_per_s, lockstep.steal_fraction)
+                .zip(unstolen(r.round_trips_per_s, ring.steal_fraction))
+                .map(|(l, r)| l / r);
+            (Some(raw), fair)
+        })
+        .collect();
+    let valid: Vec<(usize, f64)> = ratios
+        .iter()
+        .enumerate()
+        .filter_map(|(i, (raw, _))| raw.map(|r| (i, r)))
+        .collect();
+    let median = median_index(&valid);
+    let median_ring = median.and_then(|i| rounds[i].0.outcome.as_ref().ok());
+    let median_lockstep = median.and_then(|i| rounds[i].1.outcome.as_ref().ok());
+    let ratio = median.and_then(|i| ratios[i].0);
+    let ratio_unstolen = median.and_then(|i| ratios[i].1);
+    let realtime_ok = realtime.as_ref().and_then(|r| r.outcome.as_ref().ok());
 
     // The table.
     let rt_text = match ring_options.rt_priority {
@@ -1304,16 +1409,45 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         core_text(ring_options.cores[0]),
         core_text(ring_options.cores[3]),
     );
+    let percent = |f: Option<f64>| f.map_or_else(|| "?".to_owned(), |f| format!("{:.1}%", f * 1e2));
+    let ratio_text = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
     println!(
-        "  load average before: ring {}, lockstep {}, realtime {}",
-        load_text(ring_load),
-        load_text(lockstep_load),
-        if realtime.is_some() {
-            load_text(realtime_load)
-        } else {
-            "-".to_owned()
-        }
+        "  {:<6} {:>12} {:>12} {:>7} {:>11} {:>15} {:>15} {:>6}",
+        "round",
+        "ring /s",
+        "lockstep /s",
+        "ratio",
+        "ring steal",
+        "lockstep steal",
+        "ratio unstolen",
+        "load"
     );
+    for (i, ((ring, lockstep), (raw, fair))) in rounds.iter().zip(&ratios).enumerate() {
+        let rate = |o: Option<f64>| o.map_or_else(|| "FAILED".to_owned(), thousands);
+        println!(
+            "  {:<6} {:>12} {:>12} {:>7} {:>11} {:>15} {:>15} {:>6}",
+            i + 1,
+            rate(ring.outcome.as_ref().ok().map(|r| r.round_trips_per_s)),
+            rate(lockstep.outcome.as_ref().ok().map(|l| l.cycles_per_s)),
+            ratio_text(*raw),
+            percent(ring.steal_fraction),
+            percent(lockstep.steal_fraction),
+            ratio_text(*fair),
+            load_text(ring.load),
+        );
+    }
+    for (label, e) in rounds
+        .iter()
+        .flat_map(|(r, l)| {
+            [
+                r.outcome.as_ref().err().map(|e| ("bare ring", e)),
+                l.outcome.as_ref().err().map(|e| ("lockstep loop", e)),
+            ]
+        })
+        .flatten()
+    {
+        println!("{}", failed_row(label, e));
+    }
     println!(
         "  latency: ring = A's measurement published -> A's command received; loops = measurement published -> command at the plant"
     );
@@ -1321,29 +1455,25 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         "  {:<28} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
         "", "per s", "p50 us", "p99 us", "p99.9 us", "max us", "samples"
     );
-    match &ring {
-        Ok(r) => println!(
+    if let (Some(r), Some(l)) = (median_ring, median_lockstep) {
+        println!(
             "{}",
             table_row(
-                &format!("bare ring, {} s", args.ring_seconds),
+                &format!("bare ring, {} s (median)", args.ring_seconds),
                 Some(r.round_trips_per_s),
                 Some(&r.rtt_us)
             )
-        ),
-        Err(e) => println!("{}", failed_row("bare ring", e)),
-    }
-    match &lockstep {
-        Ok(l) => println!(
+        );
+        println!(
             "{}",
             table_row(
-                &loop_label("lockstep", l),
+                &format!("{} (median)", loop_label("lockstep", l)),
                 Some(l.cycles_per_s),
                 l.loop_latency_us.as_ref()
             )
-        ),
-        Err(e) => println!("{}", failed_row("lockstep loop", e)),
+        );
     }
-    match &realtime {
+    match realtime.as_ref().map(|r| &r.outcome) {
         Some(Ok(l)) => println!(
             "{}",
             table_row(
@@ -1357,22 +1487,24 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     }
     if let Some(ratio) = ratio {
         println!(
-            "  lockstep cycles/s over ring round trips/s: {ratio:.3} (goal: within 10%, >= {GOAL_RATIO}): {}",
+            "  lockstep cycles/s over ring round trips/s, median of {} rounds: {ratio:.3} (per unstolen second: {}; goal: within 10%, >= {GOAL_RATIO}): {}",
+            valid.len(),
+            ratio_text(ratio_unstolen),
             if ratio >= GOAL_RATIO { "met" } else { "NOT met" }
         );
     }
-    if let Some(r) = ring_ok {
+    if let Some(r) = median_ring {
         println!(
-            "  ring: {} round trips in {:.3} s, {} of them over 1 ms ({:.1} ms together)",
+            "  median ring: {} round trips in {:.3} s, {} of them over 1 ms ({:.1} ms together)",
             thousands(r.round_trips as f64),
             r.measured_s,
             r.stalls_over_1ms,
             r.stalled_s * 1e3
         );
     }
-    if let Some(l) = lockstep_ok {
+    if let Some(l) = median_lockstep {
         println!(
-            "  lockstep: {} cycles in {:.3} s of wall time",
+            "  median lockstep: {} cycles in {:.3} s of wall time",
             thousands(l.cycles_completed as f64),
             l.wall_time_s
         );
@@ -1380,20 +1512,24 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     if let Some(l) = realtime_ok {
         if let Some(j) = &l.tick_jitter_us {
             println!(
-                "  realtime tick jitter: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us; commands late: {} of {} cycles",
+                "  realtime tick jitter: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us; commands late: {} of {} cycles; steal {}",
                 j.p50_us,
                 j.p99_us,
                 j.p999_us,
                 j.max_us,
                 l.commands_late.map_or_else(|| "?".to_owned(), |n| n.to_string()),
-                l.cycles_completed
+                l.cycles_completed,
+                percent(realtime.as_ref().and_then(|r| r.steal_fraction)),
             );
         }
     }
-    for (label, numbers) in [("lockstep", lockstep_ok), ("realtime", realtime_ok)] {
-        if let Some(l) = numbers.filter(|l| l.end != "completed") {
-            println!("  {label} loop did not complete: {}", l.end);
-        }
+    let incomplete = rounds
+        .iter()
+        .filter_map(|(_, l)| l.outcome.as_ref().ok())
+        .chain(realtime_ok)
+        .filter(|l| l.end != "completed");
+    for l in incomplete {
+        println!("  {} loop did not complete: {}", l.mode.as_str(), l.end);
     }
 
     // The JSON.
@@ -1406,6 +1542,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             ring_warmup_round_trips: RING_WARMUP_ROUND_TRIPS,
             lockstep_duration_s: args.lockstep_duration,
             realtime_duration_s: args.realtime_duration,
+            rounds: args.rounds,
             skip_realtime: args.skip_realtime,
             preset: "paper",
             rate_hz: RATE_HZ,
@@ -1413,21 +1550,33 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             cores: ring_options.cores,
         },
         comparison: Comparison {
-            ring_round_trips_per_s: ring_rate,
-            lockstep_cycles_per_s: lockstep_rate,
+            median_round: median,
+            ring_round_trips_per_s: median_ring.map(|r| r.round_trips_per_s),
+            lockstep_cycles_per_s: median_lockstep.map(|l| l.cycles_per_s),
             lockstep_over_ring: ratio,
-            goal: "lockstep cycles/s within 10% of the bare ring's round trips/s (ratio >= 0.9)",
+            lockstep_over_ring_unstolen: ratio_unstolen,
+            goal: "lockstep cycles/s within 10% of the bare ring's round trips/s (median round's ratio >= 0.9)",
             goal_met: ratio.map(|r| r >= GOAL_RATIO),
-            ring_rtt_us: ring_ok.map(|r| r.rtt_us),
-            lockstep_loop_latency_us: lockstep_ok.and_then(|l| l.loop_latency_us),
+            ring_rtt_us: median_ring.map(|r| r.rtt_us),
+            lockstep_loop_latency_us: median_lockstep.and_then(|l| l.loop_latency_us),
             realtime_loop_latency_us: realtime_ok.and_then(|l| l.loop_latency_us),
             realtime_tick_jitter_us: realtime_ok.and_then(|l| l.tick_jitter_us),
             realtime_commands_late: realtime_ok.and_then(|l| l.commands_late),
         },
-        ring: stage(&ring, ring_load),
-        lockstep: stage(&lockstep, lockstep_load),
+        rounds: rounds
+            .iter()
+            .zip(&ratios)
+            .map(|((ring, lockstep), (raw, fair))| RoundReport {
+                ring: stage(&ring.outcome, ring.load),
+                lockstep: stage(&lockstep.outcome, lockstep.load),
+                ring_steal_fraction: ring.steal_fraction,
+                lockstep_steal_fraction: lockstep.steal_fraction,
+                lockstep_over_ring: *raw,
+                lockstep_over_ring_unstolen: *fair,
+            })
+            .collect(),
         realtime: match &realtime {
-            Some(outcome) => stage(outcome, realtime_load),
+            Some(p) => stage(&p.outcome, p.load),
             None => Stage::Skipped { skipped: true },
         },
     };
@@ -1436,9 +1585,11 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     std::fs::write(&out, text + "\n").map_err(io_error(&out))?;
     println!("  wrote {}", out.display());
 
-    let completed = |l: Option<&LoopNumbers>| l.is_some_and(|l| l.end == "completed");
-    let all_ok =
-        ring.is_ok() && completed(lockstep_ok) && (realtime.is_none() || completed(realtime_ok));
+    let completed = |l: &Phase<LoopNumbers>| l.outcome.as_ref().is_ok_and(|l| l.end == "completed");
+    let all_ok = rounds
+        .iter()
+        .all(|(r, l)| r.outcome.is_ok() && completed(l))
+        && realtime.as_ref().is_none_or(completed);
     Ok(if all_ok {
         exit::COMPLETED
     } else {
@@ -1455,10 +1606,38 @@ mod tests {
             ring_seconds: 5.0,
             lockstep_duration: 10.0,
             realtime_duration: 10.0,
+            rounds: 3,
             skip_realtime: false,
             no_rt: false,
             out: None,
         }
+    }
+
+    #[test]
+    fn rounds_outside_1_to_100_are_refused_by_name() {
+        for rounds in [0, MAX_ROUNDS + 1] {
+            let a = BenchArgs { rounds, ..args() };
+            let message = check_args(&a)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(
+                message.contains(&format!("`--rounds` = {rounds}")),
+                "{message}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_median_round_is_the_middle_ratio() {
+        assert_eq!(median_index(&[(0, 0.9), (1, 0.7), (2, 0.8)]), Some(2));
+        assert_eq!(median_index(&[(0, 0.9), (3, 0.7)]), Some(3));
+        assert_eq!(median_index(&[]), None);
+        // A phase that lost a fifth of its time to the hypervisor ran at 5/4 the rate
+        // per second it really had.
+        assert_eq!(unstolen(80.0, Some(0.2)), Some(100.0));
+        assert_eq!(unstolen(80.0, None), None);
+        assert_eq!(unstolen(80.0, Some(1.0)), None);
     }
 
     #[test]

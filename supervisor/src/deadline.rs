@@ -393,9 +393,26 @@ impl DeadlineMonitor {
     /// Whether the failsafe is due, given the consecutive misses so far and how long
     /// ago (`now - last_seen[stage]`) each stage last produced a frame.
     pub fn failsafe_due(&self, now: u64, last_seen: [u64; 3]) -> Option<FailsafeReason> {
+        self.failsafe_due_reported(now, last_seen, [true; 3])
+    }
+
+    /// [`DeadlineMonitor::failsafe_due`] where a stage counts as silent only if the
+    /// transport has also reported it (`reported[stage]`: iceoryx2's deadline on its
+    /// event service was missed and it has not notified since).
+    pub fn failsafe_due_reported(
+        &self,
+        now: u64,
+        last_seen: [u64; 3],
+        reported: [bool; 3],
+    ) -> Option<FailsafeReason> {
         let limit = (self.config.failsafe_silence_ms * 1e6) as u64;
         let names = ["plant", "estimator", "controller"];
-        for (name, seen) in names.iter().zip(last_seen) {
+        for ((name, seen), _) in names
+            .iter()
+            .zip(last_seen)
+            .zip(reported)
+            .filter(|(_, reported)| *reported)
+        {
             // The part of a silence that host stalls explain is not the process's fault;
             // the rest is.
             // A stall of the whole host and steal on the loop's core may be one and
@@ -557,6 +574,24 @@ mod tests {
         let mut t = timing(30, [10, 5, 5]);
         t.command_received = None;
         assert_eq!(m.observe(&t, true), Verdict::Lost);
+    }
+
+    #[test]
+    fn a_silence_the_transport_has_not_reported_is_not_judged() {
+        let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        let now = 10_000 * MS;
+        let seen = [now, now - 60 * MS, now];
+        assert_eq!(
+            m.failsafe_due_reported(now, seen, [true, false, true]),
+            None
+        );
+        assert_eq!(
+            m.failsafe_due_reported(now, seen, [false, true, false]),
+            Some(FailsafeReason::Silence {
+                stage: "estimator",
+                silent_ms: 60
+            })
+        );
     }
 
     #[test]

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use bus::fault::Fault;
 use bus::node::{apply_scheduling, Mode, Scheduling};
+use bus::silence::SilenceWatch;
 use bus::{Bus, Connections, RunId, ServiceSet, Topic, MAX_SUBSCRIBER_BUFFER};
 use frames::{CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, RunCommand, TruthFrame};
 use quadloop_core::clock::ns_to_s;
@@ -146,6 +147,22 @@ pub struct LoopReport {
     pub faults_injected_by_supervisor: Vec<InjectedFault>,
     /// Children that died during the run, and how fast the supervisor acted.
     pub deaths: Vec<DeathReport>,
+    /// iceoryx2's own silence detection (realtime runs; `None` in lockstep, or when it
+    /// could not start, which the log says).
+    pub silence_watch: Option<SilenceWatchReport>,
+}
+
+/// What iceoryx2's deadlines reported.
+#[derive(Debug, Clone, Serialize)]
+pub struct SilenceWatchReport {
+    /// "iceoryx2 WaitSet::attach_deadline on the event services".
+    pub mechanism: &'static str,
+    pub deadline_ms: f64,
+    /// Deadline misses iceoryx2 reported, per topic (a stage silent for the deadline,
+    /// and again for every further deadline it stays silent).
+    pub missed_deadlines: BTreeMap<&'static str, u64>,
+    /// Why the watch stopped early, if it did.
+    pub failure: Option<String>,
 }
 
 /// A fault the supervisor applied.
@@ -304,6 +321,11 @@ struct ExpectedPorts {
     expected: usize,
     from: &'static str,
 }
+
+/// The stages whose silence iceoryx2's deadlines watch, in the order of
+/// [`Watch::last_seen`]: the plant's measurements, the estimator's estimates, the
+/// controller's commands.
+const SILENCE_TOPICS: [Topic; 3] = [Topic::Measurement, Topic::Estimate, Topic::Command];
 
 const EXPECTED_PORTS: [ExpectedPorts; 9] = [
     ExpectedPorts {
@@ -502,9 +524,24 @@ fn run_with_bus(
     stale_removed: usize,
 ) -> Result<MultiProcessResult, RunError> {
     let bus = Bus::join(run, "supervisor")?;
-    // Event deadline: the longest silence expected on a data service.
-    let deadline = Duration::from_nanos((20 * scenario.period_ns).max(100_000_000));
+    // Event deadline: the longest silence allowed on a data service.
+    let deadline = Duration::from_secs_f64(scenario.config.deadlines.failsafe_silence_ms / 1e3);
     let services = bus.create_services(deadline)?;
+    // iceoryx2 tells of a silent stage (WaitSet deadlines, in a thread of its own), in
+    // real time. Not in lockstep: its listeners make every notify send one more
+    // datagram, which cost lockstep a quarter of its throughput (measured: 37k against
+    // 49k cycles/s); there the frames' times, polled every 1 ms, judge silence alone.
+    let silence = if options.mode == Mode::Realtime {
+        match SilenceWatch::start(run, &SILENCE_TOPICS, deadline, options.cores[3]) {
+            Ok(w) => Some(w),
+            Err(e) => {
+                eprintln!("warning: no iceoryx2 silence watch ({e}); silence is judged from the frames' times alone");
+                None
+            }
+        }
+    } else {
+        None
+    };
     let mut measurements =
         bus.polled_input::<MeasurementFrame>(Topic::Measurement, MAX_SUBSCRIBER_BUFFER)?;
     let mut truth = bus.polled_input::<TruthFrame>(Topic::Truth, MAX_SUBSCRIBER_BUFFER)?;
@@ -586,6 +623,11 @@ fn run_with_bus(
     }
     let connect_time_s = spawned.elapsed().as_secs_f64();
     control.publish(&mut ControlFrame::new(0, RunCommand::Run, 0))?;
+    // Deadlines missed while the processes were starting are not the run's.
+    let missed_before_go = silence
+        .as_ref()
+        .map(SilenceWatch::missed_deadlines)
+        .unwrap_or_default();
 
     let cycles = scenario.cycles as usize;
     let plant_params = scenario.config.plant.true_params(&scenario.config.vehicle);
@@ -723,7 +765,10 @@ fn run_with_bus(
             };
             break;
         }
-        if let Some(reason) = watch.failsafe_due(now) {
+        let silence_reported = silence
+            .as_ref()
+            .map(|w| SILENCE_TOPICS.map(|topic| w.silent_since_report(topic).is_some()));
+        if let Some(reason) = watch.failsafe_due(now, silence_reported) {
             end = RunEnd::Failsafe {
                 reason: reason.to_string(),
                 t_s,
@@ -743,6 +788,24 @@ fn run_with_bus(
     }
     progress.finish();
     let wall_time_s = started.elapsed().as_secs_f64();
+    // What iceoryx2 reported during the run (stopping the processes silences all).
+    let silence_report = silence.as_ref().map(|w| SilenceWatchReport {
+        mechanism: "iceoryx2 WaitSet::attach_deadline on the event services",
+        deadline_ms: deadline.as_secs_f64() * 1e3,
+        missed_deadlines: w
+            .missed_deadlines()
+            .into_iter()
+            .map(|(t, n)| {
+                let before = missed_before_go
+                    .iter()
+                    .find(|(b, _)| *b == t)
+                    .map_or(0, |(_, n)| *n);
+                (t.short_name(), n - before)
+            })
+            .collect(),
+        failure: w.failure(),
+    });
+    drop(silence);
     let command = match end {
         RunEnd::Failsafe { .. } => RunCommand::Failsafe,
         _ => RunCommand::Stop,
@@ -839,6 +902,7 @@ fn run_with_bus(
             faults: options.faults.clone(),
             faults_injected_by_supervisor: injected,
             deaths,
+            silence_watch: silence_report,
         },
     })
 }

@@ -378,8 +378,18 @@ impl<'a> Watch<'a> {
         self.misses.iter().map(|m| (m.t_s, m.class)).collect()
     }
 
-    pub fn failsafe_due(&self, now_ns: u64) -> Option<FailsafeReason> {
-        self.monitor.failsafe_due(now_ns, self.last_seen)
+    /// `silence_reported`: which stages iceoryx2's deadlines report silent (`None`
+    /// without the silence watch: the frames' times alone decide).
+    pub fn failsafe_due(
+        &self,
+        now_ns: u64,
+        silence_reported: Option<[bool; 3]>,
+    ) -> Option<FailsafeReason> {
+        self.monitor.failsafe_due_reported(
+            now_ns,
+            self.last_seen,
+            silence_reported.unwrap_or([true; 3]),
+        )
     }
 
     pub fn deadline_report(
