@@ -279,14 +279,14 @@ fn a_frozen_estimator_is_caught_by_the_deadline() {
     let (code, s) = run_realtime(&scratch.path("run"), "3", &["freeze:estimator:t=1"]);
     assert_eq!(code, Some(4), "{s}");
     // The miss failsafe is off in this scenario: silence, which names the frozen stage,
-    // is what ends the run, and iceoryx2's own deadline on the estimate service is what
-    // reported it.
+    // is what ends the run, and iceoryx2's own deadline on the command service (the end
+    // of the chain the frozen estimator stopped) is what reported it.
     let reason = s["reason"].as_str().expect("reason");
     assert!(reason.contains("estimator silent"), "{reason}");
     assert!(num(&s, "/t_s") >= 1.0);
     let missed = &s["loop"]["silence_watch"]["missed_deadlines"];
     assert!(
-        missed["estimate"].as_u64().expect("estimate") >= 1,
+        missed["command"].as_u64().expect("command") >= 1,
         "{missed}"
     );
     // The frozen process was resumed so that it could stop in order.

@@ -322,10 +322,11 @@ struct ExpectedPorts {
     from: &'static str,
 }
 
-/// The stages whose silence iceoryx2's deadlines watch, in the order of
-/// [`Watch::last_seen`]: the plant's measurements, the estimator's estimates, the
-/// controller's commands.
-const SILENCE_TOPICS: [Topic; 3] = [Topic::Measurement, Topic::Estimate, Topic::Command];
+/// The service whose silence iceoryx2's deadline watches: the commands, the end of the
+/// chain, which stop whichever stage goes silent. One listener, so one more datagram
+/// per cycle (a listener per stage cost the realtime loop about 10 us of latency at
+/// p50 here); which stage went silent the frames' own times tell.
+const SILENCE_TOPIC: Topic = Topic::Command;
 
 const EXPECTED_PORTS: [ExpectedPorts; 9] = [
     ExpectedPorts {
@@ -532,7 +533,7 @@ fn run_with_bus(
     // datagram, which cost lockstep a quarter of its throughput (measured: 37k against
     // 49k cycles/s); there the frames' times, polled every 1 ms, judge silence alone.
     let silence = if options.mode == Mode::Realtime {
-        match SilenceWatch::start(run, &SILENCE_TOPICS, deadline, options.cores[3]) {
+        match SilenceWatch::start(run, &[SILENCE_TOPIC], deadline, options.cores[3]) {
             Ok(w) => Some(w),
             Err(e) => {
                 eprintln!("warning: no iceoryx2 silence watch ({e}); silence is judged from the frames' times alone");
@@ -767,7 +768,7 @@ fn run_with_bus(
         }
         let silence_reported = silence
             .as_ref()
-            .map(|w| SILENCE_TOPICS.map(|topic| w.silent_since_report(topic).is_some()));
+            .map(|w| [w.silent_since_report(SILENCE_TOPIC).is_some(); 3]);
         if let Some(reason) = watch.failsafe_due(now, silence_reported) {
             end = RunEnd::Failsafe {
                 reason: reason.to_string(),
