@@ -390,6 +390,18 @@ impl Bus {
         self.open_input(topic, buffer, false)
     }
 
+    /// A listener on `topic`'s event service (`what`: for the error).
+    fn listener(&self, topic: Topic, what: &str) -> Result<Listener<ipc::Service>, BusError> {
+        self.node
+            .service_builder(&topic.service_name(&self.run)?)
+            .event()
+            .open()
+            .map_err(iox(what))?
+            .listener_builder()
+            .create()
+            .map_err(iox(what))
+    }
+
     fn open_input<F: Frame>(
         &self,
         topic: Topic,
@@ -409,16 +421,7 @@ impl Bus {
             .create()
             .map_err(iox(what.clone()))?;
         let listener = if listen {
-            Some(
-                self.node
-                    .service_builder(&name)
-                    .event()
-                    .open()
-                    .map_err(iox(what.clone()))?
-                    .listener_builder()
-                    .create()
-                    .map_err(iox(what))?,
-            )
+            Some(self.listener(topic, &what)?)
         } else {
             None
         };

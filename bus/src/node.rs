@@ -429,6 +429,16 @@ pub fn write_hlog(
     std::fs::write(path, out)
 }
 
+/// Why [`RunControl::wait_for_input`] returned without input.
+#[derive(Debug, thiserror::Error)]
+pub enum RunControlStop {
+    /// The run control says stop: "stopped" or "failsafe".
+    #[error("run control: {0}")]
+    End(&'static str),
+    #[error(transparent)]
+    Bus(#[from] crate::BusError),
+}
+
 /// The supervisor's run control as an event-driven process (estimator, controller)
 /// follows it: waits for `run`, stops on `stop` or `failsafe`, and counts the loop's
 /// allocations from the go.
@@ -455,6 +465,34 @@ impl RunControl {
             Some(frames::RunCommand::Failsafe) => Ok(Some("failsafe")),
             _ => Ok(None),
         }
+    }
+
+    /// One turn of an event-driven process's loop: before the go, waits for it (up to
+    /// `timeout`; `Ok(None)`); after it, sleeps until `input` is notified (`Ok(Some)`:
+    /// read it), looking at the run control only when that was notified.
+    /// `Err(RunControlStop::End(end))`: the process must stop ("stopped" or "failsafe").
+    pub fn wait_for_input<F: frames::Frame>(
+        &mut self,
+        input: &mut crate::Input<F>,
+        control: &mut crate::Input<frames::ControlFrame>,
+        timeout: std::time::Duration,
+    ) -> Result<Option<crate::Wake>, RunControlStop> {
+        if !self.running {
+            if let Some(end) = self.update(control)? {
+                return Err(RunControlStop::End(end));
+            }
+            if !self.running {
+                control.wait(timeout)?;
+            }
+            return Ok(None);
+        }
+        let (wake, control_notified) = input.wait_either(control, timeout)?;
+        if control_notified {
+            if let Some(end) = self.update(control)? {
+                return Err(RunControlStop::End(end));
+            }
+        }
+        Ok(Some(wake))
     }
 
     /// Allocations since the go (`None` before it, or when not counted).

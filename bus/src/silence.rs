@@ -144,16 +144,10 @@ fn watch(
     let listeners = topics
         .iter()
         .map(|&topic| {
-            let name = topic.service_name(run)?;
-            let what = format!("open {} for its deadline", topic.short_name());
-            bus.node
-                .service_builder(&name)
-                .event()
-                .open()
-                .map_err(iox(what.clone()))?
-                .listener_builder()
-                .create()
-                .map_err(iox(what))
+            bus.listener(
+                topic,
+                &format!("open {} for its deadline", topic.short_name()),
+            )
         })
         .collect::<Result<Vec<_>, BusError>>()?;
     let waitset = WaitSetBuilder::new()

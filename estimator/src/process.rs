@@ -12,7 +12,7 @@ use anyhow::Context;
 use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, write_hgrm, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
-    RunControl, Scheduling,
+    RunControl, RunControlStop, Scheduling,
 };
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
@@ -104,23 +104,16 @@ fn run() -> anyhow::Result<ExitCode> {
     let (mut published, mut unknown, mut refused) = (0u64, 0u64, 0u64);
     let mut run_control = RunControl::default();
     let end = 'run: loop {
-        if !run_control.running {
-            if let Some(end) = run_control.update(&mut control)? {
-                break 'run end;
-            }
-            if !run_control.running {
-                control.wait(Duration::from_millis(20))?;
-            }
-            continue;
-        }
-        // The run control is read only when it was notified, not every cycle.
-        let (wake, control_notified) =
-            measurements.wait_either(&control, Duration::from_millis(20))?;
-        if control_notified {
-            if let Some(end) = run_control.update(&mut control)? {
-                break 'run end;
-            }
-        }
+        let wake = match run_control.wait_for_input(
+            &mut measurements,
+            &mut control,
+            Duration::from_millis(20),
+        ) {
+            Ok(Some(wake)) => wake,
+            Ok(None) => continue,
+            Err(RunControlStop::End(end)) => break 'run end,
+            Err(RunControlStop::Bus(e)) => return Err(e.into()),
+        };
         // Commands first: the one that drove the interval ending at the next
         // measurement was published before that measurement.
         while let Some(c) = commands.receive()? {

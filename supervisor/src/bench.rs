@@ -15,7 +15,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use bus::node::{
@@ -28,6 +28,7 @@ use frames::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::children::ChildExit;
 use crate::config;
 use crate::exit;
 use crate::multiprocess::{self, RunOptions};
@@ -660,88 +661,11 @@ pub struct RingNumbers {
     pub connect_time_s: f64,
     /// Each node's report.
     pub processes: BTreeMap<String, serde_json::Value>,
-    pub exits: Vec<NodeExit>,
+    pub exits: Vec<ChildExit>,
     /// iceoryx2 files of the ring left after cleanup (0 on a clean run).
     pub resources_left: usize,
 }
 
-/// How one ring node ended.
-#[derive(Debug, Clone, Serialize)]
-pub struct NodeExit {
-    pub role: String,
-    pub pid: u32,
-    /// Exit code, when it exited.
-    pub code: Option<i32>,
-    /// Signal number, when a signal ended it.
-    pub signal: Option<i32>,
-    /// The bench had to kill it.
-    pub killed_by_bench: bool,
-}
-
-/// The bench's children, killed and reaped at the latest when this is dropped.
-struct Nodes {
-    running: Vec<(RingRole, Child)>,
-    exits: Vec<NodeExit>,
-}
-
-impl Nodes {
-    /// Reaps every child that has ended.
-    fn reap(&mut self) -> Vec<NodeExit> {
-        let mut ended = Vec::new();
-        let mut i = 0;
-        while i < self.running.len() {
-            match self.running[i].1.try_wait() {
-                Ok(Some(status)) => {
-                    let (role, child) = self.running.remove(i);
-                    let exit = child_exit(role, child.id(), status, false);
-                    ended.push(exit.clone());
-                    self.exits.push(exit);
-                }
-                _ => i += 1,
-            }
-        }
-        ended
-    }
-
-    /// Waits up to `grace` for every child to exit, then kills and reaps the rest.
-    fn finish(&mut self, grace: Duration) {
-        let until = Instant::now() + grace;
-        while !self.running.is_empty() && Instant::now() < until {
-            self.reap();
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        for (role, mut child) in self.running.drain(..) {
-            let _ = child.kill();
-            if let Ok(status) = child.wait() {
-                self.exits.push(child_exit(role, child.id(), status, true));
-            }
-        }
-    }
-}
-
-impl Drop for Nodes {
-    fn drop(&mut self) {
-        self.finish(Duration::from_millis(500));
-    }
-}
-
-fn child_exit(
-    role: RingRole,
-    pid: u32,
-    status: std::process::ExitStatus,
-    killed: bool,
-) -> NodeExit {
-    use std::os::unix::process::ExitStatusExt;
-    NodeExit {
-        role: role.node_name().to_owned(),
-        pid,
-        code: status.code(),
-        signal: status.signal(),
-        killed_by_bench: killed,
-    }
-}
-
-/// The last lines of a log, for an error message.
 fn log_tail(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -850,10 +774,7 @@ fn ring_with_bus(
     let services = bus.create_services(RING_EVENT_DEADLINE)?;
     let control = bus.output::<ControlFrame>(Topic::Control)?;
     // Declared after the services: dropped (children killed and reaped) before them.
-    let mut nodes = Nodes {
-        running: Vec::new(),
-        exits: Vec::new(),
-    };
+    let mut nodes = crate::children::Children::default();
     let report_path = |role: RingRole| scratch.join(format!("ring-{}.json", role.as_str()));
     let log_path = |role: RingRole| scratch.join(format!("ring-{}.log", role.as_str()));
     let spawned = Instant::now();
@@ -886,12 +807,12 @@ fn ring_with_bus(
                 exe.display()
             ))
         })?;
-        nodes.running.push((role, child));
+        nodes.push(role.node_name(), child);
     }
     // The parent only watches: off the loop's core, without real-time priority.
     apply_scheduling("bench", options.cores[3], None);
 
-    let failed = |exit: &NodeExit, when: &str| {
+    let failed = |exit: &ChildExit, when: &str| {
         let role = RingRole::ALL
             .into_iter()
             .find(|r| r.node_name() == exit.role)
@@ -932,7 +853,7 @@ fn ring_with_bus(
     let limit = Duration::from_secs_f64(seconds) + Duration::from_secs(30);
     let started = Instant::now();
     let mut stop_sent = false;
-    while !nodes.running.is_empty() {
+    while !nodes.pids().is_empty() {
         let ended = nodes.reap();
         if let Some(bad) = ended.iter().find(|e| e.code != Some(0)) {
             let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
@@ -940,7 +861,7 @@ fn ring_with_bus(
             return Err(failed(bad, "ended"));
         }
         // A is done: B and C end on its final frame; the stop is for safety.
-        if !stop_sent && nodes.running.iter().all(|(r, _)| *r != RingRole::A) {
+        if !stop_sent && nodes.pid_of(RingRole::A.node_name()).is_none() {
             let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
             stop_sent = true;
         }

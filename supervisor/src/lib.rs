@@ -4,6 +4,7 @@
 //! The command line ([`cli`]) is a thin layer over these modules.
 
 pub mod bench;
+pub mod children;
 pub mod cli;
 pub mod config;
 pub mod deadline;

@@ -9,7 +9,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use bus::fault::Fault;
@@ -20,6 +20,8 @@ use frames::{CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, RunCom
 use quadloop_core::clock::ns_to_s;
 use serde::Serialize;
 
+pub use crate::children::ChildExit;
+use crate::children::Children;
 use crate::record::TrajectoryRow;
 use crate::sim::{RecordContext, RunEnd};
 use crate::summary::RunStatistics;
@@ -106,19 +108,6 @@ pub enum RunError {
         path: String,
         source: std::io::Error,
     },
-}
-
-/// How one child ended.
-#[derive(Debug, Clone, Serialize)]
-pub struct ChildExit {
-    pub role: String,
-    pub pid: u32,
-    /// Exit code, when it exited.
-    pub code: Option<i32>,
-    /// Signal number, when a signal ended it.
-    pub signal: Option<i32>,
-    /// The supervisor had to kill it at the end.
-    pub killed_by_supervisor: bool,
 }
 
 /// What the run's loop looked like, for summary.json's "loop" section.
@@ -241,68 +230,6 @@ pub struct MultiProcessResult {
     pub statistics: RunStatistics,
     pub wall_time_s: f64,
     pub report: LoopReport,
-}
-
-struct Children {
-    running: Vec<(String, Child)>,
-    exits: Vec<ChildExit>,
-}
-
-impl Children {
-    /// Reaps every child that has ended (an unreaped child is never seen as dead).
-    fn reap(&mut self) -> Vec<ChildExit> {
-        let mut ended = Vec::new();
-        let mut i = 0;
-        while i < self.running.len() {
-            let status = self.running[i].1.try_wait().ok().flatten();
-            if let Some(status) = status {
-                let (role, child) = self.running.remove(i);
-                let exit = child_exit(&role, child.id(), status, false);
-                ended.push(exit.clone());
-                self.exits.push(exit);
-            } else {
-                i += 1;
-            }
-        }
-        ended
-    }
-
-    fn pid_of(&self, role: &str) -> Option<u32> {
-        self.running
-            .iter()
-            .find(|(r, _)| r == role)
-            .map(|(_, c)| c.id())
-    }
-
-    fn pids(&self) -> Vec<u32> {
-        self.running.iter().map(|(_, c)| c.id()).collect()
-    }
-
-    /// Waits up to `grace` for all to exit, then kills and reaps the rest.
-    fn finish(&mut self, grace: Duration) {
-        let until = Instant::now() + grace;
-        while !self.running.is_empty() && Instant::now() < until {
-            self.reap();
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        for (role, mut child) in self.running.drain(..) {
-            let _ = child.kill();
-            if let Ok(status) = child.wait() {
-                self.exits.push(child_exit(&role, child.id(), status, true));
-            }
-        }
-    }
-}
-
-fn child_exit(role: &str, pid: u32, status: ExitStatus, killed: bool) -> ChildExit {
-    use std::os::unix::process::ExitStatusExt;
-    ChildExit {
-        role: role.to_owned(),
-        pid,
-        code: status.code(),
-        signal: status.signal(),
-        killed_by_supervisor: killed,
-    }
 }
 
 fn new_run_id() -> String {
@@ -551,10 +478,7 @@ fn run_with_bus(
     let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
     let control = bus.output::<ControlFrame>(Topic::Control)?;
 
-    let mut children = Children {
-        running: Vec::new(),
-        exits: Vec::new(),
-    };
+    let mut children = Children::default();
     let spawned = Instant::now();
     for role in ROLES {
         if options.external.iter().any(|e| e == role) {
@@ -568,7 +492,7 @@ fn run_with_bus(
             out_dir,
             scenario.initial_thrust_n,
         ) {
-            Ok(child) => children.running.push((role.to_owned(), child)),
+            Ok(child) => children.push(role, child),
             Err(e) => {
                 children.finish(Duration::from_millis(500));
                 return Err(e);
@@ -895,7 +819,7 @@ fn run_with_bus(
             connect_time_s,
             observed,
             processes,
-            exits: children.exits,
+            exits: std::mem::take(&mut children.exits),
             supervisor_scheduling,
             resources_left: 0,
             deadlines: deadline_report,
