@@ -916,7 +916,7 @@ pub struct NamedHistogram<'a> {
 pub struct LatencySeries<'a> {
     /// (sample time s, end-to-end latency us) per judged cycle, in order; may be long (100k+).
     pub end_to_end: &'a [(f64, f64)],
-    /// (sample time s, class) per missed cycle: class is "stage-late", "host-stall" or "lost".
+    /// (sample time s, class) per missed cycle: class is "stage-late", "host-stall", "tick-late" or "lost".
     pub misses: &'a [(f64, &'a str)],
     /// The deadline, us (drawn as a horizontal line).
     pub deadline_us: f64,
@@ -1243,9 +1243,10 @@ fn draw_note<DB: DrawingBackend>(
 
 /// The miss classes the loop reports, top row first, with their colours. Other
 /// classes get rows below them.
-const MISS_CLASSES: [(&str, RGBColor); 3] = [
+const MISS_CLASSES: [(&str, RGBColor); 4] = [
     ("stage-late", RGBColor(255, 127, 14)),
     ("host-stall", RGBColor(148, 103, 189)),
+    ("tick-late", RGBColor(44, 160, 44)),
     ("lost", RGBColor(214, 39, 40)),
 ];
 
