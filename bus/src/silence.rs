@@ -27,6 +27,8 @@ struct StageState {
 struct Shared {
     stages: Vec<StageState>,
     stop: AtomicBool,
+    /// Cleared when the thread ends, whatever the reason.
+    alive: AtomicBool,
     /// Set when the thread ended (an iceoryx2 error ends it): why.
     failed: std::sync::Mutex<Option<String>>,
 }
@@ -55,6 +57,7 @@ impl SilenceWatch {
         let shared = Arc::new(Shared {
             stages: topics.iter().map(|_| StageState::default()).collect(),
             stop: AtomicBool::new(false),
+            alive: AtomicBool::new(true),
             failed: std::sync::Mutex::new(None),
         });
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), BusError>>();
@@ -74,6 +77,7 @@ impl SilenceWatch {
                         }
                         let _ = ready_tx.send(Err(e));
                     }
+                    shared.alive.store(false, Ordering::Release);
                 })
                 .map_err(|e| BusError::Iceoryx {
                     what: "start the silence watch thread".into(),
@@ -116,6 +120,12 @@ impl SilenceWatch {
             .zip(&self.shared.stages)
             .map(|(t, s)| (*t, s.missed_deadlines.load(Ordering::Acquire)))
             .collect()
+    }
+
+    /// Whether the watch is still watching: if its thread has ended (an iceoryx2 error,
+    /// see [`SilenceWatch::failure`]), its reports are stale and must not be relied on.
+    pub fn is_watching(&self) -> bool {
+        self.shared.alive.load(Ordering::Acquire) && !self.shared.stop.load(Ordering::Acquire)
     }
 
     /// Why the watch thread stopped early, if it did.

@@ -61,6 +61,7 @@ fn a_topic_that_stops_is_reported_silent_and_recovers_when_it_notifies_again() {
             std::thread::sleep(Duration::from_millis(1));
             recovered = watch.silent_since_report(Topic::Measurement).is_none();
         }
+        let watching = watch.is_watching();
         let missed = watch.missed_deadlines();
         (
             reported_while_notifying,
@@ -69,12 +70,14 @@ fn a_topic_that_stops_is_reported_silent_and_recovers_when_it_notifies_again() {
             recovered,
             missed,
             watch.failure(),
+            watching,
         )
     });
     let _ = bus::remove_run_resources(&run);
-    let (while_notifying, stopped_after, going_on_reported, recovered, missed, failure) =
+    let (while_notifying, stopped_after, going_on_reported, recovered, missed, failure, watching) =
         result.expect("no panic");
     assert_eq!(failure, None);
+    assert!(watching);
     assert!(!while_notifying, "reported while notifying every 2 ms");
     let after = stopped_after.expect("a stopped topic is reported");
     assert!(

@@ -690,8 +690,11 @@ fn run_with_bus(
             };
             break;
         }
+        // A watch whose thread has ended reports nothing: then the frames' times
+        // alone judge silence, as in lockstep.
         let silence_reported = silence
             .as_ref()
+            .filter(|w| w.is_watching())
             .map(|w| [w.silent_since_report(SILENCE_TOPIC).is_some(); 3]);
         if let Some(reason) = watch.failsafe_due(now, silence_reported) {
             end = RunEnd::Failsafe {
