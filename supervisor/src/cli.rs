@@ -114,7 +114,8 @@ struct RunArgs {
     no_plots: bool,
     /// Inject a fault (repeatable): delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>,
     /// corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>,
-    /// freeze:<role>:t=<s>; <role> is plant, estimator or controller.
+    /// freeze:<role>:t=<s>; <role> is plant, estimator or controller. Added to the
+    /// configuration's own `[faults] inject = [...]`.
     #[arg(long)]
     fault: Vec<String>,
 }
