@@ -163,6 +163,40 @@ pub fn write_report(path: &Path, report: &impl Serialize) -> std::io::Result<()>
     std::fs::write(path, text + "\n")
 }
 
+/// Writes a process's report to `path` and its histograms beside it
+/// (`<stem>_<name>.hgrm`), naming the file that could not be written.
+pub fn write_process_report(
+    path: &Path,
+    report: &impl Serialize,
+    histograms: &[(&str, &LatencyHistogram)],
+) -> Result<(), String> {
+    write_report(path, report).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    for (name, hist) in histograms {
+        write_hgrm(path, name, hist).map_err(|e| {
+            format!(
+                "cannot write the {name} histogram beside {}: {e}",
+                path.display()
+            )
+        })?;
+    }
+    Ok(())
+}
+
+/// A role process's entry point around its `run`: an error is printed as
+/// `<role>: error: ...` (with its causes) and exits with code 1.
+pub fn process_main<E: std::fmt::Display>(
+    role: &str,
+    run: impl FnOnce() -> Result<std::process::ExitCode, E>,
+) -> std::process::ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{role}: error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
 /// How a process paces its loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -429,14 +463,20 @@ pub fn write_hlog(
     std::fs::write(path, out)
 }
 
-/// Why [`RunControl::wait_for_input`] returned without input.
-#[derive(Debug, thiserror::Error)]
-pub enum RunControlStop {
+/// How long an event-driven process sleeps on its input before it looks again (at
+/// whether its producer is gone): short enough to stop promptly, long enough to cost
+/// nothing.
+pub const INPUT_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// What one [`RunControl::wait_for_input`] turn brought.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Turn {
+    /// Still waiting for the go.
+    Waiting,
+    /// Running: read the input (it may have nothing, on a timeout).
+    Input(crate::Wake),
     /// The run control says stop: "stopped" or "failsafe".
-    #[error("run control: {0}")]
     End(&'static str),
-    #[error(transparent)]
-    Bus(#[from] crate::BusError),
 }
 
 /// The supervisor's run control as an event-driven process (estimator, controller)
@@ -468,31 +508,30 @@ impl RunControl {
     }
 
     /// One turn of an event-driven process's loop: before the go, waits for it (up to
-    /// `timeout`; `Ok(None)`); after it, sleeps until `input` is notified (`Ok(Some)`:
-    /// read it), looking at the run control only when that was notified.
-    /// `Err(RunControlStop::End(end))`: the process must stop ("stopped" or "failsafe").
+    /// [`INPUT_WAIT`]); after it, sleeps until `input` is notified (or `INPUT_WAIT`
+    /// passes), looking at the run control only when that was notified.
     pub fn wait_for_input<F: frames::Frame>(
         &mut self,
         input: &mut crate::Input<F>,
         control: &mut crate::Input<frames::ControlFrame>,
-        timeout: std::time::Duration,
-    ) -> Result<Option<crate::Wake>, RunControlStop> {
+    ) -> Result<Turn, crate::BusError> {
+        let timeout = INPUT_WAIT;
         if !self.running {
             if let Some(end) = self.update(control)? {
-                return Err(RunControlStop::End(end));
+                return Ok(Turn::End(end));
             }
             if !self.running {
                 control.wait(timeout)?;
             }
-            return Ok(None);
+            return Ok(Turn::Waiting);
         }
         let (wake, control_notified) = input.wait_either(control, timeout)?;
         if control_notified {
             if let Some(end) = self.update(control)? {
-                return Err(RunControlStop::End(end));
+                return Ok(Turn::End(end));
             }
         }
-        Ok(Some(wake))
+        Ok(Turn::Input(wake))
     }
 
     /// Allocations since the go (`None` before it, or when not counted).

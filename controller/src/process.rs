@@ -5,14 +5,13 @@
 //! command marked `COMMAND_INFEASIBLE` (the run must end) and computes nothing more.
 
 use std::process::ExitCode;
-use std::time::Duration;
 
 use crate::{ControllerConfig, FlatnessController};
 use anyhow::Context;
 use bus::fault::FaultPlan;
 use bus::node::{
-    apply_scheduling, write_hgrm, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
-    RunControl, RunControlStop, Scheduling,
+    apply_scheduling, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles, RunControl,
+    Scheduling, Turn,
 };
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
@@ -88,15 +87,10 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut published = 0u64;
     let mut run_control = RunControl::default();
     let end = 'run: loop {
-        let wake = match run_control.wait_for_input(
-            &mut estimates,
-            &mut control,
-            Duration::from_millis(20),
-        ) {
-            Ok(Some(wake)) => wake,
-            Ok(None) => continue,
-            Err(RunControlStop::End(end)) => break 'run end,
-            Err(RunControlStop::Bus(e)) => return Err(e.into()),
+        let wake = match run_control.wait_for_input(&mut estimates, &mut control)? {
+            Turn::Input(wake) => wake,
+            Turn::Waiting => continue,
+            Turn::End(end) => break 'run end,
         };
         while let Some(e) = estimates.receive()? {
             if infeasible.is_some() {
@@ -183,20 +177,13 @@ fn run() -> anyhow::Result<ExitCode> {
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_report(path, &report)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        write_hgrm(path, "compute", &compute)?;
+        bus::node::write_process_report(path, &report, &[("compute", &compute)])
+            .map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// The process's entry point (the `controller` executable is this function).
 pub fn main() -> ExitCode {
-    match run() {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("controller: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    bus::node::process_main("controller", run)
 }

@@ -15,8 +15,8 @@ use std::time::Duration;
 use anyhow::Context;
 use bus::fault::FaultPlan;
 use bus::node::{
-    apply_scheduling, write_hgrm, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs,
-    Percentiles, Scheduling,
+    apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
+    Scheduling,
 };
 use bus::{now_ns, Bus, Input, Output, RunId, Topic};
 use clap::Parser;
@@ -418,21 +418,17 @@ fn run() -> anyhow::Result<ExitCode> {
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_report(path, &report)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        write_hgrm(path, "compute", &lp.compute)?;
-        write_hgrm(path, "tick_jitter", &lp.jitter)?;
+        bus::node::write_process_report(
+            path,
+            &report,
+            &[("compute", &lp.compute), ("tick_jitter", &lp.jitter)],
+        )
+        .map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// The process's entry point (the `plant` executable is this function).
 pub fn main() -> ExitCode {
-    match run() {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("plant: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    bus::node::process_main("plant", run)
 }
