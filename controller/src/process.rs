@@ -7,7 +7,6 @@
 use std::process::ExitCode;
 
 use crate::{ControllerConfig, FlatnessController};
-use anyhow::Context;
 use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles, RunControl,
@@ -59,9 +58,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
     let node = &args.node;
     let scheduling = apply_scheduling("controller", node.core, node.rt_priority);
-    let text = std::fs::read_to_string(&node.scenario)
-        .with_context(|| format!("cannot read scenario {}", node.scenario.display()))?;
-    let file = ScenarioFile::parse(&text, &node.scenario.display().to_string())?;
+    let file = ScenarioFile::read(&node.scenario)?;
     let vehicle: VehicleParams = file.section("vehicle")?;
     let config: ControllerConfig = file.section("controller")?;
     let trajectory = file

@@ -9,6 +9,8 @@ use serde::de::DeserializeOwned;
 /// Why a section could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum SectionError {
+    #[error("cannot read scenario {origin}: {message}")]
+    Unreadable { origin: String, message: String },
     #[error("{origin}: not valid TOML: {message}")]
     Syntax { origin: String, message: String },
     #[error("{origin}: has no [{section}] section")]
@@ -39,6 +41,16 @@ impl ScenarioFile {
             origin: origin.to_owned(),
             table,
         })
+    }
+
+    /// Reads and parses the scenario file at `path` (what each process starts with).
+    pub fn read(path: &std::path::Path) -> Result<Self, SectionError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| SectionError::Unreadable {
+            origin: origin.clone(),
+            message: e.to_string(),
+        })?;
+        Self::parse(&text, &origin)
     }
 
     /// Deserializes `[name]` (a dotted path such as `loop` or `plant.noise`).

@@ -7,7 +7,6 @@
 use std::process::ExitCode;
 
 use crate::{HighGainObserver, ObserverConfig};
-use anyhow::Context;
 use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles, RunControl,
@@ -80,9 +79,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
     let node = &args.node;
     let scheduling = apply_scheduling("estimator", node.core, node.rt_priority);
-    let text = std::fs::read_to_string(&node.scenario)
-        .with_context(|| format!("cannot read scenario {}", node.scenario.display()))?;
-    let file = ScenarioFile::parse(&text, &node.scenario.display().to_string())?;
+    let file = ScenarioFile::read(&node.scenario)?;
     let config: ObserverConfig = file.section("observer")?;
     let rate_hz: f64 = file.section("loop.rate_hz")?;
     let mut observer = HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz)))

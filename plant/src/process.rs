@@ -12,7 +12,6 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::Context;
 use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
@@ -320,9 +319,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
     let node = &args.node;
     let scheduling = apply_scheduling("plant", node.core, node.rt_priority);
-    let text = std::fs::read_to_string(&node.scenario)
-        .with_context(|| format!("cannot read scenario {}", node.scenario.display()))?;
-    let file = ScenarioFile::parse(&text, &node.scenario.display().to_string())?;
+    let file = ScenarioFile::read(&node.scenario)?;
     let vehicle: VehicleParams = file.section("vehicle")?;
     let config: PlantConfig = file.section("plant")?;
     let trajectory = file
