@@ -126,19 +126,11 @@ fn run() -> anyhow::Result<ExitCode> {
                             "t = {:.4} s: {err}",
                             ns_to_s(e.header.sample_time_ns)
                         ));
-                        let mut hold = last_good.unwrap_or(CommandFrame {
+                        let mut hold = last_good.unwrap_or(CommandFrame::thrust_only(
                             header,
-                            tau1: initial,
-                            tau1_dot: 0.0,
-                            tau1_ddot: 0.0,
-                            tau2: 0.0,
-                            tau3: 0.0,
-                            snap_command: [0.0; 3],
-                            attitude_estimate: [0.0; 4],
-                            estimate_sequence: e.header.sequence,
-                            saturation: 0,
-                            status: COMMAND_OK,
-                        });
+                            initial,
+                            e.header.sequence,
+                        ));
                         hold.header = header;
                         hold.estimate_sequence = e.header.sequence;
                         hold.status = COMMAND_INFEASIBLE;

@@ -316,6 +316,26 @@ impl MeasurementFrame {
     }
 }
 
+impl CommandFrame {
+    /// A command of thrust `tau1` alone (no thrust rate, no torque, no snap), status
+    /// OK, answering estimate `estimate_sequence`.
+    pub fn thrust_only(header: FrameHeader, tau1: f64, estimate_sequence: u64) -> Self {
+        Self {
+            header,
+            tau1,
+            tau1_dot: 0.0,
+            tau1_ddot: 0.0,
+            tau2: 0.0,
+            tau3: 0.0,
+            snap_command: [0.0; 3],
+            attitude_estimate: [0.0; 4],
+            estimate_sequence,
+            saturation: 0,
+            status: COMMAND_OK,
+        }
+    }
+}
+
 impl ControlFrame {
     pub fn new(sequence: u64, command: RunCommand, reason: u32) -> Self {
         Self {

@@ -24,7 +24,7 @@ use bus::node::{
 use bus::{now_ns, Bus, BusError, Connections, Input, Output, RunId, ServiceSet, Topic};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
-    RunCommand, COMMAND_OK, FLAG_FINAL, NO_SEQUENCE,
+    RunCommand, FLAG_FINAL, NO_SEQUENCE,
 };
 use serde::{Deserialize, Serialize};
 
@@ -503,24 +503,13 @@ fn estimate_for(m: &MeasurementFrame) -> EstimateFrame {
 }
 
 fn command_for(e: &EstimateFrame) -> CommandFrame {
-    CommandFrame {
-        header: FrameHeader::new(
-            FrameKind::Command,
-            e.header.sequence,
-            e.header.sample_time_ns,
-            e.header.flags,
-        ),
-        tau1: 0.0,
-        tau1_dot: 0.0,
-        tau1_ddot: 0.0,
-        tau2: 0.0,
-        tau3: 0.0,
-        snap_command: [0.0; 3],
-        attitude_estimate: [0.0; 4],
-        estimate_sequence: e.header.sequence,
-        saturation: 0,
-        status: COMMAND_OK,
-    }
+    let header = FrameHeader::new(
+        FrameKind::Command,
+        e.header.sequence,
+        e.header.sample_time_ns,
+        e.header.flags,
+    );
+    CommandFrame::thrust_only(header, 0.0, e.header.sequence)
 }
 
 /// `supervisor ring-node`: one node of the bare ring.
