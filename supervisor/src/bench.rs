@@ -376,6 +376,32 @@ fn forward<I: Frame, O: Frame>(
     }
 }
 
+/// B or C as a whole: opens `from` and `to`, waits for the go, then forwards with
+/// `answer` to the end. Returns how it ended, the frames it published, its input's
+/// counters and the loop's allocations.
+fn forward_node<I: Frame, O: Frame>(
+    bus: &Bus,
+    control: &mut Input<ControlFrame>,
+    from: Topic,
+    to: Topic,
+    answer: impl Fn(&I) -> O,
+) -> Result<(&'static str, u64, InputReport, Option<u64>), BenchError> {
+    let mut input = bus.input::<I>(from, 64)?;
+    let output = bus.output::<O>(to)?;
+    let (mut end, mut published, mut allocations) = ("stopped", 0, None);
+    if wait_for_run(control)? {
+        let window = AllocationWindow::open();
+        (end, published) = forward(&mut input, &output, control, answer)?;
+        allocations = window.close();
+    }
+    Ok((
+        end,
+        published,
+        InputReport::from(&input.counters),
+        allocations,
+    ))
+}
+
 /// A round trip longer than this counts as a stall (the host took the core away).
 pub const STALL_NS: u64 = 1_000_000;
 
@@ -575,35 +601,21 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
         }
         RingRole::B | RingRole::C => {
             let (end, published, input, allocations) = if role == RingRole::B {
-                let mut input = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
-                let output = bus.output::<EstimateFrame>(Topic::Estimate)?;
-                let (mut end, mut published, mut allocations) = ("stopped", 0, None);
-                if wait_for_run(&mut control)? {
-                    let window = AllocationWindow::open();
-                    (end, published) = forward(&mut input, &output, &mut control, estimate_for)?;
-                    allocations = window.close();
-                }
-                (
-                    end,
-                    published,
-                    InputReport::from(&input.counters),
-                    allocations,
-                )
+                forward_node(
+                    &bus,
+                    &mut control,
+                    Topic::Measurement,
+                    Topic::Estimate,
+                    estimate_for,
+                )?
             } else {
-                let mut input = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
-                let output = bus.output::<CommandFrame>(Topic::Command)?;
-                let (mut end, mut published, mut allocations) = ("stopped", 0, None);
-                if wait_for_run(&mut control)? {
-                    let window = AllocationWindow::open();
-                    (end, published) = forward(&mut input, &output, &mut control, command_for)?;
-                    allocations = window.close();
-                }
-                (
-                    end,
-                    published,
-                    InputReport::from(&input.counters),
-                    allocations,
-                )
+                forward_node(
+                    &bus,
+                    &mut control,
+                    Topic::Estimate,
+                    Topic::Command,
+                    command_for,
+                )?
             };
             RingNodeReport {
                 role,
