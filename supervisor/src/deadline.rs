@@ -330,9 +330,8 @@ impl DeadlineMonitor {
                     .or(t.command_published)
                     .or(t.estimate_published)
                     .unwrap_or(t.measurement_published);
-                let late_by_ns = reached
-                    .saturating_sub(t.measurement_published)
-                    .saturating_sub(self.deadline_ns);
+                let chain_ns = reached.saturating_sub(t.measurement_published);
+                let late_by_ns = chain_ns.saturating_sub(self.deadline_ns);
                 // The stage furthest over its budget, among those whose ends are known.
                 let over_budget = Stage::ALL
                     .iter()
@@ -340,17 +339,14 @@ impl DeadlineMonitor {
                     .zip(self.budgets_ns)
                     .filter_map(|((s, l), b)| l.filter(|l| *l > b).map(|l| (*s, l - b)))
                     .max_by_key(|(_, excess)| *excess);
-                let chain_within_deadline =
-                    reached.saturating_sub(t.measurement_published) <= self.deadline_ns;
                 if self.stalled_within(window.0, window.1) {
                     Verdict::HostStall { late_by_ns }
                 } else if let Some((stage, _)) = over_budget {
                     Verdict::StageLate { stage, late_by_ns }
                 } else if command_lost
-                    && chain_within_deadline
+                    && late_by_ns == 0
                     && t.tick_lateness > 0
-                    && reached.saturating_sub(t.measurement_published) + t.tick_lateness
-                        >= self.period_ns
+                    && chain_ns + t.tick_lateness >= self.period_ns
                 {
                     Verdict::TickLate {
                         lateness_ns: t.tick_lateness,
