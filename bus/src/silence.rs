@@ -170,7 +170,8 @@ fn watch(
         .map(|l| waitset.attach_deadline(l, deadline))
         .collect::<Result<Vec<_>, _>>()
         .map_err(iox("attach a deadline"))?;
-    let tick = waitset
+    // Only wakes the loop to look at the stop flag; kept alive for the whole wait.
+    let _stop_tick = waitset
         .attach_interval(STOP_POLL)
         .map_err(iox("attach the stop interval"))?;
     let _ = ready.send(Ok(()));
@@ -192,7 +193,6 @@ fn watch(
                     stage.missed_deadlines.fetch_add(1, Ordering::AcqRel);
                 }
             }
-            let _ = id.has_event_from(&tick);
             if shared.stop.load(Ordering::Acquire) {
                 CallbackProgression::Stop
             } else {
