@@ -33,6 +33,15 @@ pub const EVENT_DATA: usize = 1;
 pub const EVENT_NOTIFIER_CREATED: usize = 2;
 pub const EVENT_NOTIFIER_DROPPED: usize = 3;
 pub const EVENT_NOTIFIER_DEAD: usize = 4;
+/// Sent by the supervisor on the loop's data event services (measurement, estimate,
+/// command) when it publishes a run command: every loop process then sleeps on the one
+/// descriptor of its input's listener, as a bare ring does, and reads the run control
+/// only when this id arrives.
+pub const EVENT_CONTROL: usize = 5;
+
+/// The event services a run command wakes (with [`EVENT_CONTROL`]): each is the input
+/// a loop process sleeps on.
+pub const CONTROL_WAKES: [Topic; 3] = [Topic::Measurement, Topic::Estimate, Topic::Command];
 
 /// Where the per-run iceoryx2 roots live.
 pub const RUNS_ROOT: &str = "/tmp/quadloop-iox2";
@@ -295,7 +304,7 @@ impl Bus {
         &self,
         topic: Topic,
         history: usize,
-        deadline: Duration,
+        deadline: Option<Duration>,
     ) -> Result<(PubSubFactory<F>, EventFactory), BusError> {
         let name = topic.service_name(&self.run)?;
         let what = format!("create service {}", topic.short_name());
@@ -322,55 +331,98 @@ impl Bus {
             .max_listeners(6)
             .max_nodes(8)
             .event_id_max_value(8)
-            .deadline(deadline)
             .notifier_created_event(EventId::new(EVENT_NOTIFIER_CREATED))
             .notifier_dropped_event(EventId::new(EVENT_NOTIFIER_DROPPED))
-            .notifier_dead_event(EventId::new(EVENT_NOTIFIER_DEAD))
-            .create()
-            .map_err(iox(what))?;
+            .notifier_dead_event(EventId::new(EVENT_NOTIFIER_DEAD));
+        let event = match deadline {
+            Some(deadline) => event.deadline(deadline),
+            None => event,
+        }
+        .create()
+        .map_err(iox(what))?;
         Ok((pubsub, event))
     }
 
     /// Creates every service of the run (the supervisor does this, once, before any
-    /// process starts). `deadline`: the longest silence an event service expects.
-    pub fn create_services(&self, deadline: Duration) -> Result<ServiceSet, BusError> {
+    /// process starts). `deadline`: the longest silence a data event service expects,
+    /// for a [`silence::SilenceWatch`]; `None` sets none, and then a notify does not
+    /// read the clock (iceoryx2 times every notification of a service with a deadline).
+    pub fn create_services(&self, deadline: Option<Duration>) -> Result<ServiceSet, BusError> {
         Ok(ServiceSet {
             measurement: self.create_pair(Topic::Measurement, 0, deadline)?,
             estimate: self.create_pair(Topic::Estimate, 0, deadline)?,
             command: self.create_pair(Topic::Command, 0, deadline)?,
-            truth: self.create_pair(Topic::Truth, 0, deadline)?,
+            truth: self.create_pair(Topic::Truth, 0, None)?,
             // The last run command stays readable for a process that connects late.
-            control: self.create_pair(Topic::Control, 1, Duration::from_secs(3600))?,
+            control: self.create_pair(Topic::Control, 1, None)?,
         })
     }
 
-    /// Opens `topic` for publishing frames of type `F`.
+    /// Opens `topic` for publishing frames of type `F`; every frame notifies the
+    /// topic's listeners.
     pub fn output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
-        let name = topic.service_name(&self.run)?;
         let what = format!("open {} for publishing", topic.short_name());
-        let publisher = self
-            .node
-            .service_builder(&name)
+        Ok(Output {
+            publisher: self.publisher(topic, &what)?,
+            notifier: Some(self.notifier(topic, EVENT_DATA, &what)?),
+        })
+    }
+
+    /// Like [`Bus::output`] but without notifications: for a topic nobody sleeps on
+    /// (the truth, which the supervisor polls on its own clock). Saves the notify's
+    /// work on every frame.
+    pub fn polled_output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
+        let what = format!("open {} for publishing", topic.short_name());
+        Ok(Output {
+            publisher: self.publisher(topic, &what)?,
+            notifier: None,
+        })
+    }
+
+    /// The run control's publisher (the supervisor's, or the bench's): the control
+    /// frames, and a wake-up ([`EVENT_CONTROL`]) on each of [`CONTROL_WAKES`].
+    pub fn run_control_output(&self) -> Result<RunControlOutput, BusError> {
+        let what = "open the run control's wake-ups";
+        Ok(RunControlOutput {
+            frames: self.output(Topic::Control)?,
+            wakes: CONTROL_WAKES
+                .iter()
+                .map(|&t| self.notifier(t, EVENT_CONTROL, what))
+                .collect::<Result<_, _>>()?,
+            sequence: std::cell::Cell::new(0),
+        })
+    }
+
+    fn publisher<F: Frame>(
+        &self,
+        topic: Topic,
+        what: &str,
+    ) -> Result<Publisher<ipc::Service, F, ()>, BusError> {
+        self.node
+            .service_builder(&topic.service_name(&self.run)?)
             .publish_subscribe::<F>()
             .open()
-            .map_err(iox(what.clone()))?
+            .map_err(iox(what))?
             .publisher_builder()
             .create()
-            .map_err(iox(what.clone()))?;
-        let notifier = self
-            .node
-            .service_builder(&name)
+            .map_err(iox(what))
+    }
+
+    fn notifier(
+        &self,
+        topic: Topic,
+        event: usize,
+        what: &str,
+    ) -> Result<Notifier<ipc::Service>, BusError> {
+        self.node
+            .service_builder(&topic.service_name(&self.run)?)
             .event()
             .open()
-            .map_err(iox(what.clone()))?
+            .map_err(iox(what))?
             .notifier_builder()
-            .default_event_id(EventId::new(EVENT_DATA))
+            .default_event_id(EventId::new(event))
             .create()
-            .map_err(iox(what))?;
-        Ok(Output {
-            publisher,
-            notifier,
-        })
+            .map_err(iox(what))
     }
 
     /// Opens `topic` for receiving frames of type `F`, buffering up to `buffer` frames,
@@ -438,7 +490,8 @@ impl Bus {
 /// Publishes frames of one type and wakes their consumers.
 pub struct Output<F: Frame> {
     publisher: Publisher<ipc::Service, F, ()>,
-    notifier: Notifier<ipc::Service>,
+    /// `None` for a polled topic ([`Bus::polled_output`]).
+    notifier: Option<Notifier<ipc::Service>>,
 }
 
 impl<F: Frame> Output<F> {
@@ -453,12 +506,42 @@ impl<F: Frame> Output<F> {
     pub fn publish_as_is(&self, frame: &F) -> Result<usize, BusError> {
         let sample = self.publisher.loan_uninit().map_err(iox("loan"))?;
         let reached = sample.write_payload(*frame).send().map_err(iox("send"))?;
-        match self.notifier.notify() {
-            // Delivered; only the service's deadline between notifications was exceeded,
-            // which the supervisor's own deadline accounting reports.
-            Ok(_) | Err(NotifierNotifyError::MissedDeadline) => Ok(reached),
-            Err(e) => Err(iox::<NotifierNotifyError, _>("notify")(e)),
+        if let Some(notifier) = &self.notifier {
+            notify(notifier)?;
         }
+        Ok(reached)
+    }
+}
+
+fn notify(notifier: &Notifier<ipc::Service>) -> Result<(), BusError> {
+    match notifier.notify() {
+        // Delivered; only the service's deadline between notifications was exceeded,
+        // which the supervisor's own deadline accounting reports.
+        Ok(_) | Err(NotifierNotifyError::MissedDeadline) => Ok(()),
+        Err(e) => Err(iox::<NotifierNotifyError, _>("notify")(e)),
+    }
+}
+
+/// The run control as the supervisor sends it: each command is a control frame (the
+/// last one stays readable for a late reader) and an [`EVENT_CONTROL`] wake-up on the
+/// input every loop process sleeps on, so a process has one descriptor to sleep on
+/// and reads the control only when told to.
+pub struct RunControlOutput {
+    frames: Output<frames::ControlFrame>,
+    wakes: Vec<Notifier<ipc::Service>>,
+    sequence: std::cell::Cell<u64>,
+}
+
+impl RunControlOutput {
+    pub fn send(&self, command: frames::RunCommand) -> Result<(), BusError> {
+        let sequence = self.sequence.get();
+        self.sequence.set(sequence + 1);
+        self.frames
+            .publish(&mut frames::ControlFrame::new(sequence, command, 0))?;
+        for wake in &self.wakes {
+            notify(wake)?;
+        }
+        Ok(())
     }
 }
 
@@ -469,6 +552,8 @@ pub struct Wake {
     pub data: bool,
     /// The producer's notifier was dropped (it stopped) or found dead.
     pub producer_gone: bool,
+    /// The supervisor published a run command ([`EVENT_CONTROL`]): read the control.
+    pub control: bool,
 }
 
 /// Receives and validates frames of one type.
@@ -481,21 +566,6 @@ pub struct Input<F: Frame> {
 }
 
 impl<F: Frame> Input<F> {
-    fn on_event(&mut self, wake: &mut Wake, id: usize) {
-        match id {
-            EVENT_DATA => wake.data = true,
-            EVENT_NOTIFIER_DEAD => {
-                self.upstream_dead = true;
-                wake.producer_gone = true;
-            }
-            EVENT_NOTIFIER_DROPPED => {
-                self.upstream_dropped = true;
-                wake.producer_gone = true;
-            }
-            _ => {}
-        }
-    }
-
     /// Sleeps until a notification arrives or `timeout` passes, then drains the
     /// notifications (frames are then read with [`Input::receive`]).
     ///
@@ -507,21 +577,6 @@ impl<F: Frame> Input<F> {
         let mut fds = [self.pollfd()];
         ppoll(&mut fds, timeout);
         self.poll()
-    }
-
-    /// Like [`Input::wait`], but also wakes when `other` is notified; returns whether
-    /// it was (its notifications are left for `other`'s own [`Input::poll`]). This lets a
-    /// loop sleep on its data and the run control together and look at the run control
-    /// only when something arrived there, instead of receiving from it every cycle.
-    pub fn wait_either<G: Frame>(
-        &mut self,
-        other: &Input<G>,
-        timeout: Duration,
-    ) -> Result<(Wake, bool), BusError> {
-        let mut fds = [self.pollfd(), other.pollfd()];
-        ppoll(&mut fds, timeout);
-        let other_ready = fds[1].revents != 0;
-        Ok((self.poll()?, other_ready))
     }
 
     /// The listener's descriptor to poll for input; -1 (ignored by `ppoll`) without one.
@@ -545,20 +600,20 @@ impl<F: Frame> Input<F> {
         let Some(listener) = &self.listener else {
             return Ok(Wake::default());
         };
-        let mut ids = [0usize; 8];
-        let mut n = 0;
+        let mut wake = Wake::default();
+        let (mut dead, mut dropped) = (false, false);
         listener
-            .try_wait(|e| {
-                if n < ids.len() {
-                    ids[n] = e.id.as_value();
-                    n += 1;
-                }
+            .try_wait(|e| match e.id.as_value() {
+                EVENT_DATA => wake.data = true,
+                EVENT_CONTROL => wake.control = true,
+                EVENT_NOTIFIER_DEAD => dead = true,
+                EVENT_NOTIFIER_DROPPED => dropped = true,
+                _ => {}
             })
             .map_err(iox("wait"))?;
-        let mut wake = Wake::default();
-        for &id in &ids[..n] {
-            self.on_event(&mut wake, id);
-        }
+        self.upstream_dead |= dead;
+        self.upstream_dropped |= dropped;
+        wake.producer_gone = dead || dropped;
         Ok(wake)
     }
 
@@ -587,9 +642,7 @@ impl<F: Frame> Input<F> {
 }
 
 impl Input<frames::ControlFrame> {
-    /// The last run command received since the previous call, if any. Drains the
-    /// control notifications first, so that one arriving meanwhile stays pending for the
-    /// next [`Input::wait_either`] rather than being lost.
+    /// The last run command received since the previous call, if any.
     pub fn latest_command(&mut self) -> Result<Option<frames::RunCommand>, BusError> {
         self.poll()?;
         let mut last = None;

@@ -507,26 +507,27 @@ impl RunControl {
         }
     }
 
-    /// One turn of an event-driven process's loop: before the go, waits for it (up to
-    /// [`INPUT_WAIT`]); after it, sleeps until `input` is notified (or `INPUT_WAIT`
-    /// passes), looking at the run control only when that was notified.
+    /// One turn of an event-driven process's loop: sleeps until `input` is notified
+    /// (or [`INPUT_WAIT`] passes) and reads the run control (a polled input) when the
+    /// wake-up says a run command came ([`crate::EVENT_CONTROL`]), or on every turn
+    /// before the go.
     pub fn wait_for_input<F: frames::Frame>(
         &mut self,
         input: &mut crate::Input<F>,
         control: &mut crate::Input<frames::ControlFrame>,
     ) -> Result<Turn, crate::BusError> {
-        let timeout = INPUT_WAIT;
         if !self.running {
+            // The go may have come before this process connected: the control keeps it.
             if let Some(end) = self.update(control)? {
                 return Ok(Turn::End(end));
             }
             if !self.running {
-                control.wait(timeout)?;
+                input.wait(INPUT_WAIT)?;
+                return Ok(Turn::Waiting);
             }
-            return Ok(Turn::Waiting);
         }
-        let (wake, control_notified) = input.wait_either(control, timeout)?;
-        if control_notified {
+        let wake = input.wait(INPUT_WAIT)?;
+        if wake.control {
             if let Some(end) = self.update(control)? {
                 return Ok(Turn::End(end));
             }

@@ -76,7 +76,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "controller")?;
     let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
-    let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
+    // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
+    let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
     let commands = bus.output::<CommandFrame>(Topic::Command)?;
 
     let mut last_good: Option<CommandFrame> = None;

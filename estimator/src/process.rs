@@ -92,7 +92,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
     // Read when a measurement arrives: no listener, so the controller notifies only the plant.
     let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, 64)?;
-    let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
+    // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
+    let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
     let estimates = bus.output::<EstimateFrame>(Topic::Estimate)?;
 
     let mut history = CommandHistory::new();

@@ -175,16 +175,13 @@ impl Loop {
             let published = self.publish_sample(k, k * self.period_ns, 0)?;
             // The answer cannot be there yet: sleep first, then look.
             let command = 'answer: loop {
-                let (_, control_notified) = self
-                    .ports
-                    .command
-                    .wait_either(&self.ports.control, Duration::from_millis(50))?;
+                let wake = self.ports.command.wait(Duration::from_millis(50))?;
                 while let Some(c) = self.ports.command.receive()? {
                     if c.estimate_sequence == k {
                         break 'answer Some(c);
                     }
                 }
-                if control_notified {
+                if wake.control {
                     if let Some(end) = self.run_control_end()? {
                         return Ok(end);
                     }
@@ -249,10 +246,7 @@ impl Loop {
                 // Sleep first (the answer cannot be there yet); a zero timeout after a
                 // late wake-up still reports what is pending, the run control included.
                 let timeout = Duration::from_nanos(next_tick.saturating_sub(now_ns()));
-                let (_, control_notified) = self
-                    .ports
-                    .command
-                    .wait_either(&self.ports.control, timeout)?;
+                let wake = self.ports.command.wait(timeout)?;
                 while let Some(c) = self.ports.command.receive()? {
                     if c.status == COMMAND_INFEASIBLE {
                         return Ok(End::ControllerInfeasible);
@@ -277,7 +271,7 @@ impl Loop {
                         self.latency.record_ns(received.saturating_sub(published));
                     }
                 }
-                if control_notified {
+                if wake.control {
                     if let Some(end) = self.run_control_end()? {
                         return Ok(end);
                     }
@@ -350,9 +344,11 @@ fn run() -> anyhow::Result<ExitCode> {
     let bus = Bus::join(&run, "plant")?;
     let ports = Ports {
         measurement: bus.output(Topic::Measurement)?,
-        truth: bus.output(Topic::Truth)?,
+        // Polled by the supervisor on its own clock: no notification.
+        truth: bus.polled_output(Topic::Truth)?,
         command: bus.input(Topic::Command, 64)?,
-        control: bus.input(Topic::Control, 8)?,
+        // Polled: a run command wakes the plant through its command input.
+        control: bus.polled_input(Topic::Control, 8)?,
     };
     let mut lp = Loop {
         plant,
@@ -389,7 +385,8 @@ fn run() -> anyhow::Result<ExitCode> {
             Some(RunCommand::Stop) => break End::Stopped,
             Some(RunCommand::Failsafe) => break End::Failsafe,
             _ => {
-                lp.ports.control.wait(Duration::from_millis(20))?;
+                // The go wakes the command input (`EVENT_CONTROL`).
+                lp.ports.command.wait(bus::node::INPUT_WAIT)?;
             }
         }
     };

@@ -48,9 +48,6 @@ pub const MAX_LOOP_SECONDS: f64 = MAX_CYCLES as f64 / RATE_HZ;
 pub const MIN_LOOP_SECONDS: f64 = 1.0 / RATE_HZ;
 /// The project's goal: the real loop in lockstep within 10% of the bare ring.
 pub const GOAL_RATIO: f64 = 0.9;
-/// The ring's event deadline: what `supervisor run` sets by default (the failsafe
-/// silence, 50 ms).
-const RING_EVENT_DEADLINE: Duration = Duration::from_millis(50);
 
 /// `supervisor bench`'s flags.
 #[derive(Debug, Clone, clap::Args)]
@@ -308,8 +305,12 @@ const NODE_IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 /// How long A waits for the command answering its measurement.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// Waits for the go: `Ok(true)` on Run, `Ok(false)` on Stop or Failsafe.
-fn wait_for_run(control: &mut Input<ControlFrame>) -> Result<bool, BenchError> {
+/// Waits for the go (which wakes `input`): `Ok(true)` on Run, `Ok(false)` on Stop or
+/// Failsafe.
+fn wait_for_run<F: Frame>(
+    input: &mut Input<F>,
+    control: &mut Input<ControlFrame>,
+) -> Result<bool, BenchError> {
     let since = Instant::now();
     loop {
         match control.latest_command()? {
@@ -322,7 +323,7 @@ fn wait_for_run(control: &mut Input<ControlFrame>) -> Result<bool, BenchError> {
                 "no run command within {NODE_GO_TIMEOUT:?}"
             )));
         }
-        control.wait(Duration::from_millis(20))?;
+        input.wait(Duration::from_millis(20))?;
     }
 }
 
@@ -389,7 +390,7 @@ fn forward_node<I: Frame, O: Frame>(
     let mut input = bus.input::<I>(from, 64)?;
     let output = bus.output::<O>(to)?;
     let (mut end, mut published, mut allocations) = ("stopped", 0, None);
-    if wait_for_run(control)? {
+    if wait_for_run(&mut input, control)? {
         let window = AllocationWindow::open();
         (end, published) = forward(&mut input, &output, control, answer)?;
         allocations = window.close();
@@ -553,7 +554,8 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
     let scheduling = apply_scheduling(role.node_name(), args.core, args.rt_priority);
     let run = RunId::new(&args.run_id)?;
     let bus = Bus::join(&run, role.node_name())?;
-    let mut control = bus.input::<ControlFrame>(Topic::Control, 8)?;
+    // Polled, as in the loop: a run command wakes a node through its input.
+    let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
     let report = match role {
         RingRole::A => {
             let measurements = bus.output::<MeasurementFrame>(Topic::Measurement)?;
@@ -568,7 +570,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
                 stalled_ns: 0,
             };
             let mut allocations = None;
-            if wait_for_run(&mut control)? {
+            if wait_for_run(&mut commands, &mut control)? {
                 let window = AllocationWindow::open();
                 timing = originate(
                     &measurements,
@@ -687,7 +689,7 @@ type ExpectedPort = (
     &'static str,
 );
 
-const RING_PORTS: [ExpectedPort; 14] = [
+const RING_PORTS: [ExpectedPort; 13] = [
     (Topic::Measurement, "publisher", |c| c.publishers, 1, "a"),
     (Topic::Measurement, "notifier", |c| c.notifiers, 1, "a"),
     (Topic::Measurement, "subscriber", |c| c.subscribers, 1, "b"),
@@ -707,7 +709,6 @@ const RING_PORTS: [ExpectedPort; 14] = [
         3,
         "a, b and c",
     ),
-    (Topic::Control, "listener", |c| c.listeners, 3, "a, b and c"),
 ];
 
 /// Every port of the ring connected, or who is missing.
@@ -772,8 +773,9 @@ fn ring_with_bus(
     run: &RunId,
 ) -> Result<RingNumbers, BenchError> {
     let bus = Bus::join(run, "bench")?;
-    let services = bus.create_services(RING_EVENT_DEADLINE)?;
-    let control = bus.output::<ControlFrame>(Topic::Control)?;
+    // Bare: no event deadline (which the lockstep loop does not set either).
+    let services = bus.create_services(None)?;
+    let control = bus.run_control_output()?;
     // Declared after the services: dropped (children killed and reaped) before them.
     let mut nodes = crate::children::Children::default();
     let report_path = |role: RingRole| scratch.join(format!("ring-{}.json", role.as_str()));
@@ -848,7 +850,7 @@ fn ring_with_bus(
         }
     }
     let connect_time_s = spawned.elapsed().as_secs_f64();
-    control.publish(&mut ControlFrame::new(0, RunCommand::Run, 0))?;
+    control.send(RunCommand::Run)?;
 
     // Warm-up plus window, with a generous margin for a loaded machine.
     let limit = Duration::from_secs_f64(seconds) + Duration::from_secs(30);
@@ -857,18 +859,18 @@ fn ring_with_bus(
     while !nodes.pids().is_empty() {
         let ended = nodes.reap();
         if let Some(bad) = ended.iter().find(|e| e.code != Some(0)) {
-            let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+            let _ = control.send(RunCommand::Stop);
             nodes.finish(Duration::from_secs(2));
             return Err(failed(bad, "ended"));
         }
         // A is done: B and C end on its final frame; the stop is for safety.
         if !stop_sent && nodes.pid_of(RingRole::A.node_name()).is_none() {
-            let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+            let _ = control.send(RunCommand::Stop);
             stop_sent = true;
         }
         if started.elapsed() > limit {
             if !stop_sent {
-                let _ = control.publish(&mut ControlFrame::new(1, RunCommand::Stop, 0));
+                let _ = control.send(RunCommand::Stop);
             }
             nodes.finish(Duration::from_secs(2));
             return Err(BenchError::Failed(format!(

@@ -16,7 +16,7 @@ use bus::fault::Fault;
 use bus::node::{apply_scheduling, Mode, Scheduling};
 use bus::silence::SilenceWatch;
 use bus::{Bus, Connections, RunId, ServiceSet, Topic, MAX_SUBSCRIBER_BUFFER};
-use frames::{CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, RunCommand, TruthFrame};
+use frames::{CommandFrame, EstimateFrame, MeasurementFrame, RunCommand, TruthFrame};
 use quadloop_core::clock::ns_to_s;
 use serde::Serialize;
 
@@ -255,7 +255,7 @@ struct ExpectedPorts {
 /// p50 here); which stage went silent the frames' own times tell.
 const SILENCE_TOPIC: Topic = Topic::Command;
 
-const EXPECTED_PORTS: [ExpectedPorts; 9] = [
+const EXPECTED_PORTS: [ExpectedPorts; 11] = [
     ExpectedPorts {
         topic: Topic::Measurement,
         port: "publisher",
@@ -313,6 +313,22 @@ const EXPECTED_PORTS: [ExpectedPorts; 9] = [
         expected: 3,
         from: "plant, estimator and controller",
     },
+    // Each loop process sleeps on its input's listener, which the run control wakes
+    // too.
+    ExpectedPorts {
+        topic: Topic::Measurement,
+        port: "listener",
+        count: |c| c.listeners,
+        expected: 1,
+        from: "estimator",
+    },
+    ExpectedPorts {
+        topic: Topic::Estimate,
+        port: "listener",
+        count: |c| c.listeners,
+        expected: 1,
+        from: "controller",
+    },
     ExpectedPorts {
         topic: Topic::Command,
         port: "listener",
@@ -324,15 +340,19 @@ const EXPECTED_PORTS: [ExpectedPorts; 9] = [
 ];
 
 /// Checks that every port of the run is connected; otherwise says who is missing.
-fn readiness(services: &ServiceSet, external: &[String]) -> Result<(), String> {
+/// `watched`: the topics the supervisor's silence watch already listens on.
+fn readiness(services: &ServiceSet, external: &[String], watched: &[Topic]) -> Result<(), String> {
     let missing: Vec<String> = EXPECTED_PORTS
         .iter()
         .filter_map(|e| {
             let have = (e.count)(&services.connections(e.topic));
-            (have < e.expected).then(|| {
+            let own = usize::from(e.port == "listener" && watched.contains(&e.topic));
+            let expected = e.expected + own;
+            (have < expected).then(|| {
                 format!(
-                    "{} has {have} of {} {}s (from {})",
+                    "{} has {} of {} {}s (from {})",
                     e.topic.short_name(),
+                    have.saturating_sub(own),
                     e.expected,
                     e.port,
                     e.from
@@ -454,7 +474,8 @@ fn run_with_bus(
     let bus = Bus::join(run, "supervisor")?;
     // Event deadline: the longest silence allowed on a data service.
     let deadline = Duration::from_secs_f64(scenario.config.deadlines.failsafe_silence_ms / 1e3);
-    let services = bus.create_services(deadline)?;
+    // The deadline serves the silence watch alone, so only real time sets one.
+    let services = bus.create_services((options.mode == Mode::Realtime).then_some(deadline))?;
     // iceoryx2 tells of a silent stage (WaitSet deadlines, in a thread of its own), in
     // real time. Not in lockstep: its listeners make every notify send one more
     // datagram, which cost lockstep a quarter of its throughput (measured: 37k against
@@ -476,7 +497,7 @@ fn run_with_bus(
     let mut estimates =
         bus.polled_input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
     let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
-    let control = bus.output::<ControlFrame>(Topic::Control)?;
+    let control = bus.run_control_output()?;
 
     let mut children = Children::default();
     let spawned = Instant::now();
@@ -521,7 +542,12 @@ fn run_with_bus(
 
     // Handshake: iceoryx2 connects lazily, so go only once every port is there.
     loop {
-        match readiness(&services, &options.external) {
+        let watched: &[Topic] = if silence.is_some() {
+            &[SILENCE_TOPIC]
+        } else {
+            &[]
+        };
+        match readiness(&services, &options.external, watched) {
             Ok(()) => break,
             Err(missing) => {
                 let ended = children.reap();
@@ -547,7 +573,7 @@ fn run_with_bus(
         }
     }
     let connect_time_s = spawned.elapsed().as_secs_f64();
-    control.publish(&mut ControlFrame::new(0, RunCommand::Run, 0))?;
+    control.send(RunCommand::Run)?;
     // Deadlines missed while the processes were starting are not the run's.
     let missed_before_go = silence
         .as_ref()
@@ -738,7 +764,7 @@ fn run_with_bus(
         RunEnd::Failsafe { .. } => RunCommand::Failsafe,
         _ => RunCommand::Stop,
     };
-    let _ = control.publish(&mut ControlFrame::new(1, command, 0));
+    let _ = control.send(command);
     // A frozen child cannot stop: let it continue so that it can, or be killed.
     for pid in children.pids() {
         // SAFETY: signalling our own child by pid.
