@@ -9,6 +9,10 @@ use frames::{CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, RunCom
 
 const LONG: Duration = Duration::from_secs(2);
 
+fn measurement(sequence: u64) -> MeasurementFrame {
+    MeasurementFrame::new(sequence, 0, [0.0; 3], frames::NO_SEQUENCE, 0)
+}
+
 #[test]
 fn a_run_command_wakes_each_loop_input_and_data_does_not_look_like_one() {
     let run = RunId::new(&format!("ctlwake-{}", std::process::id())).expect("run id");
@@ -35,7 +39,7 @@ fn a_run_command_wakes_each_loop_input_and_data_does_not_look_like_one() {
 
         // Data alone: a data wake-up, no control.
         measurement_out
-            .publish(&mut MeasurementFrame::new(0, 0, [0.0; 3], frames::NO_SEQUENCE, 0))
+            .publish(&mut measurement(0))
             .expect("publish");
         let wake = measurements.wait(LONG).expect("wait");
         assert!(wake.data && !wake.control, "{wake:?}");
@@ -58,7 +62,7 @@ fn a_run_command_wakes_each_loop_input_and_data_does_not_look_like_one() {
 
         // Both at once: one wake-up reports both.
         measurement_out
-            .publish(&mut MeasurementFrame::new(1, 0, [0.0; 3], frames::NO_SEQUENCE, 0))
+            .publish(&mut measurement(1))
             .expect("publish");
         run_control.send(RunCommand::Stop).expect("send");
         let wake = measurements.wait(LONG).expect("wait");
