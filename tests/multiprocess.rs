@@ -41,22 +41,28 @@ fn assert_clean_frames(s: &serde_json::Value) {
 }
 
 /// The loop's own code allocates nothing per cycle: what each process allocated
-/// between go and end is iceoryx2's one block per published frame (see
-/// bus/tests/hot_path_allocations.rs) plus a fixed start-up and shutdown amount
-/// (measured: under 300), far less than one per cycle.
+/// between go and end is iceoryx2's one block per sample it sent (frames and tap
+/// batches; see bus/tests/hot_path_allocations.rs) plus a fixed start-up and shutdown
+/// amount (measured: under 300), far less than one per cycle. A lockstep stage sends
+/// one tap batch per 32 frames at most, a frame per cycle at least.
 fn assert_no_per_cycle_allocations(s: &serde_json::Value, cycles: f64) {
     let p = &s["loop"]["processes"];
     let published = [
-        ("plant", 2.0 * num(p, "/plant/cycles_completed")),
+        ("plant", num(p, "/plant/cycles_completed")),
         ("estimator", num(p, "/estimator/estimates_published")),
         ("controller", num(p, "/controller/commands_published")),
     ];
     for (role, frames) in published {
         let allocations = num(p, &format!("/{role}/loop_allocations"));
-        let extra = allocations - frames;
+        let samples = num(p, &format!("/{role}/samples_sent"));
+        assert!(
+            samples >= frames,
+            "{role}: {samples} samples for {frames} frames"
+        );
+        let extra = allocations - samples;
         assert!(
             (0.0..cycles / 10.0).contains(&extra),
-            "{role}: {allocations} allocations for {frames} published frames over {cycles} cycles"
+            "{role}: {allocations} allocations for {samples} samples sent over {cycles} cycles"
         );
     }
 }

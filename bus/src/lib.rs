@@ -19,7 +19,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, Frame, FrameCounters, MeasurementFrame, TruthFrame,
+    CommandFrame, ControlFrame, EstimateFrame, Frame, FrameCounters, MeasurementFrame, TapBatch,
+    Tappable, TruthFrame,
 };
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
@@ -160,7 +161,21 @@ impl Topic {
         let name = format!("quadloop/{}/{}", run.as_str(), self.short_name());
         ServiceName::new(&name).map_err(iox(format!("service name {name}")))
     }
+
+    /// The topic's tap service: its frames in [`TapBatch`]es, for the supervisor.
+    pub fn tap_service_name(self, run: &RunId) -> Result<ServiceName, BusError> {
+        let name = format!("quadloop/{}/tap/{}", run.as_str(), self.short_name());
+        ServiceName::new(&name).map_err(iox(format!("service name {name}")))
+    }
 }
+
+/// Batches a tap's subscriber (the supervisor) may fall behind by: 16,384 frames.
+pub const TAP_BUFFER: usize = 512;
+
+/// The longest a frame waits in a stage's tap batch while the loop runs: a slow loop's
+/// frames still reach the supervisor promptly. A stage that stops sends what it holds
+/// when its wait for input times out ([`Output::flush_tap`]).
+pub const TAP_MAX_AGE_NS: u64 = 2_000_000;
 
 /// Removes everything iceoryx2 left for `run`: its root directory and its
 /// shared-memory files. Call only when no process of the run is alive.
@@ -252,6 +267,15 @@ pub struct ServiceSet {
     command: (PubSubFactory<CommandFrame>, EventFactory),
     truth: (PubSubFactory<TruthFrame>, EventFactory),
     control: (PubSubFactory<ControlFrame>, EventFactory),
+    taps: Option<Taps>,
+}
+
+/// The tap services of a lockstep run.
+struct Taps {
+    measurement: PubSubFactory<TapBatch<MeasurementFrame>>,
+    estimate: PubSubFactory<TapBatch<EstimateFrame>>,
+    command: PubSubFactory<TapBatch<CommandFrame>>,
+    truth: PubSubFactory<TapBatch<TruthFrame>>,
 }
 
 impl ServiceSet {
@@ -270,6 +294,25 @@ impl ServiceSet {
             Topic::Command => of(&self.command),
             Topic::Truth => of(&self.truth),
             Topic::Control => of(&self.control),
+        }
+    }
+
+    /// Who is connected to `topic`'s tap service (all zero without taps).
+    pub fn tap_connections(&self, topic: Topic) -> Connections {
+        fn of<F: Tappable>(f: &PubSubFactory<TapBatch<F>>) -> Connections {
+            Connections {
+                publishers: f.dynamic_config().number_of_publishers(),
+                subscribers: f.dynamic_config().number_of_subscribers(),
+                notifiers: 0,
+                listeners: 0,
+            }
+        }
+        match (&self.taps, topic) {
+            (Some(t), Topic::Measurement) => of(&t.measurement),
+            (Some(t), Topic::Estimate) => of(&t.estimate),
+            (Some(t), Topic::Command) => of(&t.command),
+            (Some(t), Topic::Truth) => of(&t.truth),
+            _ => Connections::default(),
         }
     }
 }
@@ -343,11 +386,44 @@ impl Bus {
         Ok((pubsub, event))
     }
 
+    fn create_tap<F: Tappable>(
+        &self,
+        topic: Topic,
+    ) -> Result<PubSubFactory<TapBatch<F>>, BusError> {
+        self.node
+            .service_builder(&topic.tap_service_name(&self.run)?)
+            .publish_subscribe::<TapBatch<F>>()
+            .max_publishers(2)
+            .max_subscribers(2)
+            .max_nodes(8)
+            .history_size(0)
+            .subscriber_max_buffer_size(TAP_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(iox(format!("create tap service {}", topic.short_name())))
+    }
+
     /// Creates every service of the run (the supervisor does this, once, before any
     /// process starts). `deadline`: the longest silence a data event service expects,
     /// for a [`silence::SilenceWatch`]; `None` sets none, and then a notify does not
     /// read the clock (iceoryx2 times every notification of a service with a deadline).
-    pub fn create_services(&self, deadline: Option<Duration>) -> Result<ServiceSet, BusError> {
+    /// `taps`: also the tap services (lockstep runs).
+    pub fn create_services(
+        &self,
+        deadline: Option<Duration>,
+        taps: bool,
+    ) -> Result<ServiceSet, BusError> {
+        let taps = if taps {
+            Some(Taps {
+                measurement: self.create_tap(Topic::Measurement)?,
+                estimate: self.create_tap(Topic::Estimate)?,
+                command: self.create_tap(Topic::Command)?,
+                truth: self.create_tap(Topic::Truth)?,
+            })
+        } else {
+            None
+        };
         Ok(ServiceSet {
             measurement: self.create_pair(Topic::Measurement, 0, deadline)?,
             estimate: self.create_pair(Topic::Estimate, 0, deadline)?,
@@ -355,6 +431,7 @@ impl Bus {
             truth: self.create_pair(Topic::Truth, 0, None)?,
             // The last run command stays readable for a process that connects late.
             control: self.create_pair(Topic::Control, 1, None)?,
+            taps,
         })
     }
 
@@ -363,8 +440,82 @@ impl Bus {
     pub fn output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
         let what = format!("open {} for publishing", topic.short_name());
         Ok(Output {
-            publisher: self.publisher(topic, &what)?,
+            publisher: Some(self.publisher(topic, &what)?),
             notifier: Some(self.notifier(topic, EVENT_DATA, &what)?),
+            tap: None,
+            sent: Default::default(),
+        })
+    }
+
+    /// Like [`Bus::output`], and every frame is also copied into the topic's tap
+    /// (lockstep runs: the supervisor reads the taps, not the data topics).
+    pub fn tapped_output<F: Tappable>(&self, topic: Topic) -> Result<Output<F>, BusError> {
+        Ok(Output {
+            tap: Some(Box::new(self.tap(topic)?)),
+            ..self.output(topic)?
+        })
+    }
+
+    /// Frames for the supervisor alone, through the topic's tap only (the truth in
+    /// lockstep runs).
+    pub fn tap_output<F: Tappable>(&self, topic: Topic) -> Result<Output<F>, BusError> {
+        Ok(Output {
+            publisher: None,
+            notifier: None,
+            tap: Some(Box::new(self.tap(topic)?)),
+            sent: Default::default(),
+        })
+    }
+
+    fn tap<F: Tappable>(&self, topic: Topic) -> Result<Tap<F>, BusError> {
+        let what = format!("open the {} tap for publishing", topic.short_name());
+        let publisher = self
+            .node
+            .service_builder(&topic.tap_service_name(&self.run)?)
+            .publish_subscribe::<TapBatch<F>>()
+            .open()
+            .map_err(iox(what.clone()))?
+            .publisher_builder()
+            .create()
+            .map_err(iox(what))?;
+        Ok(Tap {
+            publisher,
+            batch: std::cell::RefCell::new(Box::new(TapBatch::empty())),
+        })
+    }
+
+    /// How the supervisor watches `topic`: through its tap (`tapped`, lockstep runs)
+    /// or by subscribing to the topic itself, without a listener either way.
+    pub fn observer<F: Tappable>(
+        &self,
+        topic: Topic,
+        tapped: bool,
+    ) -> Result<Observer<F>, BusError> {
+        if !tapped {
+            return Ok(Observer::Direct(
+                self.polled_input(topic, MAX_SUBSCRIBER_BUFFER)?,
+            ));
+        }
+        let what = format!("open the {} tap for receiving", topic.short_name());
+        let subscriber = self
+            .node
+            .service_builder(&topic.tap_service_name(&self.run)?)
+            .publish_subscribe::<TapBatch<F>>()
+            .open()
+            .map_err(iox(what.clone()))?
+            .subscriber_builder()
+            .buffer_size(TAP_BUFFER)
+            .create()
+            .map_err(iox(what))?;
+        Ok(Observer::Tapped {
+            batches: Input {
+                subscriber,
+                listener: None,
+                counters: FrameCounters::default(),
+                upstream_dead: false,
+                upstream_dropped: false,
+            },
+            frames: FrameCounters::default(),
         })
     }
 
@@ -374,8 +525,10 @@ impl Bus {
     pub fn polled_output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
         let what = format!("open {} for publishing", topic.short_name());
         Ok(Output {
-            publisher: self.publisher(topic, &what)?,
+            publisher: Some(self.publisher(topic, &what)?),
             notifier: None,
+            tap: None,
+            sent: Default::default(),
         })
     }
 
@@ -489,9 +642,13 @@ impl Bus {
 
 /// Publishes frames of one type and wakes their consumers.
 pub struct Output<F: Frame> {
-    publisher: Publisher<ipc::Service, F, ()>,
+    /// `None` for a frame that goes to the tap alone ([`Bus::tap_output`]).
+    publisher: Option<Publisher<ipc::Service, F, ()>>,
     /// `None` for a polled topic ([`Bus::polled_output`]).
     notifier: Option<Notifier<ipc::Service>>,
+    tap: Option<Box<dyn TapSink<F>>>,
+    /// Samples handed to iceoryx2 on the topic itself.
+    sent: std::cell::Cell<u64>,
 }
 
 impl<F: Frame> Output<F> {
@@ -504,12 +661,125 @@ impl<F: Frame> Output<F> {
 
     /// Publishes `frame` without touching it (fault injection: corrupt frames).
     pub fn publish_as_is(&self, frame: &F) -> Result<usize, BusError> {
-        let sample = self.publisher.loan_uninit().map_err(iox("loan"))?;
-        let reached = sample.write_payload(*frame).send().map_err(iox("send"))?;
+        let mut reached = 0;
+        if let Some(publisher) = &self.publisher {
+            let sample = publisher.loan_uninit().map_err(iox("loan"))?;
+            reached = sample.write_payload(*frame).send().map_err(iox("send"))?;
+            self.sent.set(self.sent.get() + 1);
+        }
         if let Some(notifier) = &self.notifier {
             notify(notifier)?;
         }
+        if let Some(tap) = &self.tap {
+            tap.push(frame)?;
+        }
         Ok(reached)
+    }
+
+    /// Sends the frames waiting in the tap, if any: for a stage whose input has gone
+    /// quiet, so that the supervisor sees its last frames (and no one else's later).
+    pub fn flush_tap(&self) -> Result<(), BusError> {
+        self.tap.as_ref().map_or(Ok(()), |t| t.flush())
+    }
+
+    /// Samples handed to iceoryx2 so far: frames on the topic plus tap batches (each
+    /// costs iceoryx2 one small allocation: docs/architecture.md, Allocation).
+    pub fn samples_sent(&self) -> u64 {
+        self.sent.get() + self.tap.as_ref().map_or(0, |t| t.sent())
+    }
+}
+
+/// Where an [`Output`] copies its frames for the supervisor.
+trait TapSink<F> {
+    fn push(&self, frame: &F) -> Result<(), BusError>;
+    fn flush(&self) -> Result<(), BusError>;
+    /// Batches sent.
+    fn sent(&self) -> u64;
+}
+
+/// A topic's tap: frames gathered into a [`TapBatch`], sent as one sample when it is
+/// full, holds the final frame, or is [`TAP_MAX_AGE_NS`] old. The batch lives on the
+/// heap from the start (no allocation per frame).
+struct Tap<F: Tappable> {
+    publisher: Publisher<ipc::Service, TapBatch<F>, ()>,
+    batch: std::cell::RefCell<Box<TapBatch<F>>>,
+}
+
+impl<F: Tappable> TapSink<F> for Tap<F> {
+    fn push(&self, frame: &F) -> Result<(), BusError> {
+        let due = self.batch.borrow_mut().push(frame, TAP_MAX_AGE_NS);
+        if due {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&self) -> Result<(), BusError> {
+        let mut batch = self.batch.borrow_mut();
+        if batch.count == 0 {
+            return Ok(());
+        }
+        batch.header.publish_time_ns = now_ns();
+        let sample = self.publisher.loan_uninit().map_err(iox("loan tap"))?;
+        sample
+            .write_payload(**batch)
+            .send()
+            .map_err(iox("send tap"))?;
+        batch.restart();
+        Ok(())
+    }
+
+    fn sent(&self) -> u64 {
+        // The batch's number is the count of batches sent before it.
+        self.batch.borrow().header.sequence
+    }
+}
+
+impl<F: Tappable> Drop for Tap<F> {
+    fn drop(&mut self) {
+        // Whatever the end, what was published reaches the supervisor.
+        let _ = self.flush();
+    }
+}
+
+/// How the supervisor reads one topic: subscribed to it, or through its tap.
+pub enum Observer<F: Tappable> {
+    Direct(Input<F>),
+    Tapped {
+        batches: Input<TapBatch<F>>,
+        /// The frames inside the batches, checked as a direct subscriber checks them.
+        frames: FrameCounters,
+    },
+}
+
+impl<F: Tappable> Observer<F> {
+    /// Hands every accepted frame received since the last call to `each`, in order.
+    pub fn drain(&mut self, mut each: impl FnMut(F)) -> Result<(), BusError> {
+        match self {
+            Observer::Direct(input) => {
+                while let Some(f) = input.receive()? {
+                    each(f);
+                }
+            }
+            Observer::Tapped { batches, frames } => {
+                while let Some(batch) = batches.receive()? {
+                    for f in batch.frames().unwrap_or(&[]) {
+                        if frames.check(f).is_ok() {
+                            each(*f);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The topic's frame counts (for a tap: of the frames inside its batches).
+    pub fn counters(&self) -> &FrameCounters {
+        match self {
+            Observer::Direct(input) => &input.counters,
+            Observer::Tapped { frames, .. } => frames,
+        }
     }
 }
 

@@ -208,6 +208,22 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// A loop stage's output in this mode: in lockstep every frame is also copied into
+    /// the topic's tap, which the supervisor reads instead of the topic itself
+    /// (docs/architecture.md: reading every frame from the other core cost the lockstep
+    /// loop about a tenth of its cycles); in real time the supervisor subscribes to the
+    /// topic and the frame goes out alone.
+    pub fn stage_output<F: frames::Tappable>(
+        self,
+        bus: &crate::Bus,
+        topic: crate::Topic,
+    ) -> Result<crate::Output<F>, crate::BusError> {
+        match self {
+            Mode::Lockstep => bus.tapped_output(topic),
+            Mode::Realtime => bus.output(topic),
+        }
+    }
+
     /// The name on the command line and in reports.
     pub fn as_str(self) -> &'static str {
         match self {

@@ -18,7 +18,7 @@ fn waiting_and_receiving_allocate_nothing_publishing_only_iceoryx2s_loan() {
     let result = std::panic::catch_unwind(|| {
         let bus = Bus::join(&run, "probe").expect("node");
         let _services = bus
-            .create_services(Some(Duration::from_secs(1)))
+            .create_services(Some(Duration::from_secs(1)), false)
             .expect("services");
         let output = bus
             .output::<MeasurementFrame>(Topic::Measurement)

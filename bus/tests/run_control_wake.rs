@@ -18,7 +18,7 @@ fn a_run_command_wakes_each_loop_input_and_data_does_not_look_like_one() {
     let run = RunId::new(&format!("ctlwake-{}", std::process::id())).expect("run id");
     let result = std::panic::catch_unwind(|| {
         let bus = Bus::join(&run, "probe").expect("node");
-        let _services = bus.create_services(None).expect("services");
+        let _services = bus.create_services(None, false).expect("services");
         let mut measurements = bus
             .input::<MeasurementFrame>(Topic::Measurement, 16)
             .expect("measurement input");

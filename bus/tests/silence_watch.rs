@@ -17,7 +17,9 @@ fn a_topic_that_stops_is_reported_silent_and_recovers_when_it_notifies_again() {
     let run = RunId::new(&format!("silence-{}", std::process::id())).expect("run id");
     let result = std::panic::catch_unwind(|| {
         let bus = Bus::join(&run, "probe").expect("node");
-        let _services = bus.create_services(Some(DEADLINE)).expect("services");
+        let _services = bus
+            .create_services(Some(DEADLINE), false)
+            .expect("services");
         // Two topics: one that will stop (measurements), one that never does (control).
         let stopping = bus
             .output::<MeasurementFrame>(Topic::Measurement)

@@ -17,7 +17,7 @@ fn short_waits_are_shorter_than_long_ones() {
     let result = std::panic::catch_unwind(|| {
         let bus = Bus::join(&run, "probe").expect("node");
         let _services = bus
-            .create_services(Some(Duration::from_secs(1)))
+            .create_services(Some(Duration::from_secs(1)), false)
             .expect("services");
         let _output = bus
             .output::<MeasurementFrame>(Topic::Measurement)

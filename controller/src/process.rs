@@ -41,6 +41,8 @@ struct Report {
     role: &'static str,
     mode: Mode,
     commands_published: u64,
+    /// Samples handed to iceoryx2: commands and their tap batches.
+    samples_sent: u64,
     /// Why the controller stopped computing, if it did.
     infeasible: Option<String>,
     /// Time of one controller step (reference, law, inversion).
@@ -78,7 +80,9 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
     // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
     let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
-    let commands = bus.output::<CommandFrame>(Topic::Command)?;
+    let commands = node
+        .mode
+        .stage_output::<CommandFrame>(&bus, Topic::Command)?;
 
     let mut last_good: Option<CommandFrame> = None;
     let mut infeasible: Option<String> = None;
@@ -149,6 +153,10 @@ fn run() -> anyhow::Result<ExitCode> {
                 last_good = Some(frame);
             }
         }
+        if !wake.data {
+            // Quiet: what the tap holds goes to the supervisor now.
+            commands.flush_tap()?;
+        }
         if wake.producer_gone && estimates.producer_gone() {
             break 'run "estimator-gone";
         }
@@ -157,6 +165,7 @@ fn run() -> anyhow::Result<ExitCode> {
         role: "controller",
         mode: node.mode,
         commands_published: published,
+        samples_sent: commands.samples_sent(),
         infeasible,
         compute: compute.percentiles_us(),
         faults_applied: faults.report(),

@@ -59,6 +59,8 @@ struct Report {
     role: &'static str,
     mode: Mode,
     estimates_published: u64,
+    /// Samples handed to iceoryx2: estimates and their tap batches.
+    samples_sent: u64,
     /// Measurements whose driving command was not (yet) known: zero snap assumed.
     unknown_commands: u64,
     /// Measurements the observer refused (non-increasing sample time).
@@ -94,7 +96,9 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, 64)?;
     // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
     let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
-    let estimates = bus.output::<EstimateFrame>(Topic::Estimate)?;
+    let estimates = node
+        .mode
+        .stage_output::<EstimateFrame>(&bus, Topic::Estimate)?;
 
     let mut history = CommandHistory::new();
     let mut previous_ns: Option<u64> = None;
@@ -151,6 +155,10 @@ fn run() -> anyhow::Result<ExitCode> {
                 published += 1;
             }
         }
+        if !wake.data {
+            // Quiet: what the tap holds goes to the supervisor now.
+            estimates.flush_tap()?;
+        }
         if wake.producer_gone && measurements.producer_gone() {
             break 'run "plant-gone";
         }
@@ -159,6 +167,7 @@ fn run() -> anyhow::Result<ExitCode> {
         role: "estimator",
         mode: node.mode,
         estimates_published: published,
+        samples_sent: estimates.samples_sent(),
         unknown_commands: unknown,
         refused_samples: refused,
         compute: compute.percentiles_us(),

@@ -34,6 +34,7 @@ pub enum FrameKind {
     Command = 3,
     Truth = 4,
     Control = 5,
+    TapBatch = 6,
 }
 
 /// Header flag: the last frame of the run from this publisher.
@@ -208,6 +209,93 @@ pub struct ControlFrame {
     pub reason: u32,
 }
 
+/// The most frames one [`TapBatch`] holds.
+pub const TAP_BATCH_CAPACITY: usize = 32;
+
+/// A frame type the supervisor can watch through a stage's tap: a stage in lockstep
+/// copies each frame it publishes into a [`TapBatch`] and publishes the batch on the
+/// topic's tap service, so the supervisor, on another core, reads one sample per
+/// batch instead of subscribing to the data topic itself.
+pub trait Tappable: Frame {
+    /// The iceoryx2 type name of `TapBatch<Self>`.
+    const TAP_TYPE_NAME: &'static str;
+    /// An all-zero frame, to fill a batch's unused slots.
+    fn blank() -> Self;
+}
+
+/// Up to [`TAP_BATCH_CAPACITY`] frames of one stage, in publish order, as that stage
+/// published them (each with its own header and times).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct TapBatch<F> {
+    /// Kind 6; `sequence`: the batch's number (per publisher, from 0); `sample_time_ns`:
+    /// the first frame's; `publish_time_ns`: when the batch was sent; `flags`: `FINAL`
+    /// when it holds the stage's final frame.
+    pub header: FrameHeader,
+    /// How many of `frames` hold frames (1 ..= capacity).
+    pub count: u32,
+    /// The [`FrameKind`] of the frames, as a number.
+    pub frame_kind: u16,
+    pub reserved: u16,
+    pub frames: [F; TAP_BATCH_CAPACITY],
+}
+
+// SAFETY: `#[repr(C)]` of fixed-size numbers and frames that are themselves
+// `ZeroCopySend`; the type name names the frame type and the layout version.
+unsafe impl<F: Tappable> ZeroCopySend for TapBatch<F> {
+    unsafe fn type_name() -> &'static str {
+        F::TAP_TYPE_NAME
+    }
+}
+
+impl<F: Tappable> TapBatch<F> {
+    /// An empty batch (sequence 0).
+    pub fn empty() -> Self {
+        Self {
+            header: FrameHeader::new(FrameKind::TapBatch, 0, 0, 0),
+            count: 0,
+            frame_kind: F::KIND as u16,
+            reserved: 0,
+            frames: [F::blank(); TAP_BATCH_CAPACITY],
+        }
+    }
+
+    /// The frames it holds; `None` if `count` is out of range (a corrupt batch).
+    pub fn frames(&self) -> Option<&[F]> {
+        self.frames.get(..self.count as usize)
+    }
+
+    /// Adds `frame`; returns whether the batch must be sent now: it is full, `frame` is
+    /// the stage's final one, or the batch's first frame was published `max_age_ns` or
+    /// more before `frame` (so that a slow loop's frames still reach the supervisor
+    /// soon). Call only on a batch that is not full.
+    pub fn push(&mut self, frame: &F, max_age_ns: u64) -> bool {
+        let n = self.count as usize;
+        self.frames[n.min(TAP_BATCH_CAPACITY - 1)] = *frame;
+        self.count = (n + 1).min(TAP_BATCH_CAPACITY) as u32;
+        let h = frame.header();
+        if n == 0 {
+            self.header.sample_time_ns = h.sample_time_ns;
+        }
+        if h.flags & FLAG_FINAL != 0 {
+            self.header.flags |= FLAG_FINAL;
+        }
+        let age = h
+            .publish_time_ns
+            .saturating_sub(self.frames[0].header().publish_time_ns);
+        self.count as usize == TAP_BATCH_CAPACITY
+            || self.header.flags & FLAG_FINAL != 0
+            || age >= max_age_ns
+    }
+
+    /// After sending: empty, with the next batch number.
+    pub fn restart(&mut self) {
+        self.header.sequence += 1;
+        self.header.flags = 0;
+        self.count = 0;
+    }
+}
+
 // The contract, checked at compile time. docs/frames.md lists the same numbers.
 const _: () = {
     assert!(size_of::<FrameHeader>() == 40);
@@ -245,6 +333,15 @@ const _: () = {
 
     assert!(size_of::<ControlFrame>() == 48);
     assert!(offset_of!(ControlFrame, command) == 40);
+
+    assert!(offset_of!(TapBatch<MeasurementFrame>, count) == 40);
+    assert!(offset_of!(TapBatch<MeasurementFrame>, frame_kind) == 44);
+    assert!(offset_of!(TapBatch<MeasurementFrame>, frames) == 48);
+    assert!(TAP_BATCH_CAPACITY == 32);
+    assert!(size_of::<TapBatch<MeasurementFrame>>() == 48 + 32 * 128);
+    assert!(size_of::<TapBatch<EstimateFrame>>() == 48 + 32 * 152);
+    assert!(size_of::<TapBatch<CommandFrame>>() == 48 + 32 * 152);
+    assert!(size_of::<TapBatch<TruthFrame>>() == 48 + 32 * 160);
 };
 
 /// A frame type of the contract: its kind and the numbers validation checks.
@@ -254,6 +351,10 @@ pub trait Frame: Copy + core::fmt::Debug + ZeroCopySend + 'static {
     fn header_mut(&mut self) -> &mut FrameHeader;
     /// Every floating-point field is finite.
     fn is_finite(&self) -> bool;
+    /// Counts and kinds inside the frame are consistent (a batch's `count`).
+    fn shape_ok(&self) -> bool {
+        true
+    }
 }
 
 fn all_finite<'a>(values: impl IntoIterator<Item = &'a f64>) -> bool {
@@ -295,6 +396,41 @@ frame_impl!(CommandFrame, FrameKind::Command, |s| {
 frame_impl!(TruthFrame, FrameKind::Truth, |s| all_finite(&s.state)
     && s.tau4.is_finite());
 frame_impl!(ControlFrame, FrameKind::Control, |_s| true);
+
+impl<F: Tappable> Frame for TapBatch<F> {
+    const KIND: FrameKind = FrameKind::TapBatch;
+    fn header(&self) -> &FrameHeader {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut FrameHeader {
+        &mut self.header
+    }
+    /// The frames inside are checked one by one, as their own topic's.
+    fn is_finite(&self) -> bool {
+        true
+    }
+    fn shape_ok(&self) -> bool {
+        self.count >= 1 && self.frames().is_some() && self.frame_kind == F::KIND as u16
+    }
+}
+
+macro_rules! tappable {
+    ($t:ty, $name:literal) => {
+        impl Tappable for $t {
+            const TAP_TYPE_NAME: &'static str = $name;
+            fn blank() -> Self {
+                // SAFETY: the frame is `#[repr(C)]` of integers and floats only, for
+                // which all-zero bytes are a valid value.
+                unsafe { core::mem::zeroed() }
+            }
+        }
+    };
+}
+
+tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>/v1");
+tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>/v1");
+tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>/v1");
+tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>/v1");
 
 impl MeasurementFrame {
     pub fn new(
@@ -343,5 +479,75 @@ impl ControlFrame {
             command: command as u32,
             reason,
         }
+    }
+}
+
+#[cfg(test)]
+mod tap_batch_tests {
+    use super::*;
+
+    fn measurement(seq: u64, published_ns: u64, flags: u32) -> MeasurementFrame {
+        let mut m =
+            MeasurementFrame::new(seq, seq * 1000, [seq as f64, 0.0, 0.0], NO_SEQUENCE, flags);
+        m.header.publish_time_ns = published_ns;
+        m
+    }
+
+    #[test]
+    fn a_batch_is_due_when_full_final_or_old_and_keeps_order() {
+        let mut b = TapBatch::<MeasurementFrame>::empty();
+        for k in 0..TAP_BATCH_CAPACITY as u64 - 1 {
+            assert!(
+                !b.push(&measurement(k, 100 + k, 0), 1_000_000),
+                "due at {k}"
+            );
+        }
+        assert!(b.push(&measurement(31, 131, 0), 1_000_000), "full");
+        let frames = b.frames().expect("count in range");
+        assert_eq!(frames.len(), TAP_BATCH_CAPACITY);
+        assert!(frames
+            .iter()
+            .enumerate()
+            .all(|(i, f)| f.header.sequence == i as u64));
+        assert_eq!(b.header.sample_time_ns, 0);
+        assert!(b.shape_ok());
+
+        b.restart();
+        assert_eq!((b.count, b.header.sequence, b.header.flags), (0, 1, 0));
+        assert!(!b.push(&measurement(32, 1_000, 0), 1_000_000));
+        assert_eq!(b.header.sample_time_ns, 32_000);
+        // The final frame sends at once, and marks the batch.
+        assert!(b.push(&measurement(33, 1_001, FLAG_FINAL), 1_000_000));
+        assert_ne!(b.header.flags & FLAG_FINAL, 0);
+
+        b.restart();
+        assert!(!b.push(&measurement(34, 5_000, 0), 1_000_000));
+        // A frame published max_age after the batch's first sends it.
+        assert!(b.push(&measurement(35, 1_005_000, 0), 1_000_000));
+        assert_eq!(b.frames().map(<[_]>::len), Some(2));
+    }
+
+    #[test]
+    fn a_corrupt_count_or_kind_is_refused_by_the_checks() {
+        let mut counters = FrameCounters::default();
+        let mut b = TapBatch::<MeasurementFrame>::empty();
+        b.push(&measurement(0, 1, 0), 1_000_000);
+        assert!(counters.check(&b).is_ok());
+        for corrupt in [0u32, TAP_BATCH_CAPACITY as u32 + 1] {
+            let mut bad = b;
+            bad.header.sequence += 1 + u64::from(corrupt);
+            bad.count = corrupt;
+            assert!(bad.frames().is_none() || corrupt == 0);
+            assert_eq!(
+                counters.check(&bad),
+                Err(Rejection::BadShape),
+                "count {corrupt}"
+            );
+        }
+        let mut bad = b;
+        bad.header.sequence = 10;
+        bad.frame_kind = FrameKind::Command as u16;
+        assert_eq!(counters.check(&bad), Err(Rejection::BadShape));
+        assert_eq!(counters.rejected_total(), 3);
     }
 }

@@ -15,15 +15,18 @@ pub enum Rejection {
     NonFinite,
     #[error("sequence not after the previous one")]
     StaleSequence,
+    #[error("count or kind inside the frame inconsistent")]
+    BadShape,
 }
 
 impl Rejection {
-    pub const ALL: [Rejection; 5] = [
+    pub const ALL: [Rejection; 6] = [
         Rejection::BadMagic,
         Rejection::BadVersion,
         Rejection::WrongKind,
         Rejection::NonFinite,
         Rejection::StaleSequence,
+        Rejection::BadShape,
     ];
 
     pub fn name(self) -> &'static str {
@@ -33,6 +36,7 @@ impl Rejection {
             Rejection::WrongKind => "wrong_kind",
             Rejection::NonFinite => "non_finite",
             Rejection::StaleSequence => "stale_sequence",
+            Rejection::BadShape => "bad_shape",
         }
     }
 
@@ -57,7 +61,7 @@ pub enum SequenceCheck {
 pub struct FrameCounters {
     pub received: u64,
     pub accepted: u64,
-    pub rejected: [u64; 5],
+    pub rejected: [u64; 6],
     /// Frames missing between accepted ones.
     pub missing: u64,
     /// Gaps (each of one or more missing frames).
@@ -107,6 +111,9 @@ impl FrameCounters {
         }
         if h.kind != F::KIND as u16 {
             return Err(Rejection::WrongKind);
+        }
+        if !frame.shape_ok() {
+            return Err(Rejection::BadShape);
         }
         if !frame.is_finite() {
             return Err(Rejection::NonFinite);

@@ -71,6 +71,8 @@ struct Report {
     end: End,
     cycles_planned: u64,
     cycles_completed: u64,
+    /// Samples handed to iceoryx2: measurements, truths and their tap batches.
+    samples_sent: u64,
     /// Measurement published -> command answering it received, by the plant.
     loop_latency: Percentiles,
     /// Actual minus intended wake-up of each tick (realtime only).
@@ -180,6 +182,11 @@ impl Loop {
                     if c.estimate_sequence == k {
                         break 'answer Some(c);
                     }
+                }
+                if !wake.data {
+                    // Quiet: what the taps hold goes to the supervisor now.
+                    self.ports.measurement.flush_tap()?;
+                    self.ports.truth.flush_tap()?;
                 }
                 if wake.control {
                     if let Some(end) = self.run_control_end()? {
@@ -343,9 +350,13 @@ fn run() -> anyhow::Result<ExitCode> {
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "plant")?;
     let ports = Ports {
-        measurement: bus.output(Topic::Measurement)?,
-        // Polled by the supervisor on its own clock: no notification.
-        truth: bus.polled_output(Topic::Truth)?,
+        measurement: node.mode.stage_output(&bus, Topic::Measurement)?,
+        // For the supervisor alone, no notification: in lockstep through the tap
+        // only, in real time on its topic (which the supervisor polls).
+        truth: match node.mode {
+            Mode::Lockstep => bus.tap_output(Topic::Truth)?,
+            Mode::Realtime => bus.polled_output(Topic::Truth)?,
+        },
         command: bus.input(Topic::Command, 64)?,
         // Polled: a run command wakes the plant through its command input.
         control: bus.polled_input(Topic::Control, 8)?,
@@ -400,6 +411,7 @@ fn run() -> anyhow::Result<ExitCode> {
         end,
         cycles_planned: lp.cycles,
         cycles_completed: lp.completed,
+        samples_sent: lp.ports.measurement.samples_sent() + lp.ports.truth.samples_sent(),
         loop_latency: lp.latency.percentiles_us(),
         tick_jitter: lp.jitter.percentiles_us(),
         compute: lp.compute.percentiles_us(),

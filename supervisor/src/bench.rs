@@ -774,7 +774,7 @@ fn ring_with_bus(
 ) -> Result<RingNumbers, BenchError> {
     let bus = Bus::join(run, "bench")?;
     // Bare: no event deadline (which the lockstep loop does not set either).
-    let services = bus.create_services(None)?;
+    let services = bus.create_services(None, false)?;
     let control = bus.run_control_output()?;
     // Declared after the services: dropped (children killed and reaped) before them.
     let mut nodes = crate::children::Children::default();

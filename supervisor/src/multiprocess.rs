@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use bus::fault::Fault;
 use bus::node::{apply_scheduling, Mode, Scheduling};
 use bus::silence::SilenceWatch;
-use bus::{Bus, Connections, RunId, ServiceSet, Topic, MAX_SUBSCRIBER_BUFFER};
+use bus::{Bus, Connections, RunId, ServiceSet, Topic};
 use frames::{CommandFrame, EstimateFrame, MeasurementFrame, RunCommand, TruthFrame};
 use quadloop_core::clock::ns_to_s;
 use serde::Serialize;
@@ -239,10 +239,12 @@ fn new_run_id() -> String {
     format!("r{}-{millis}", std::process::id())
 }
 
-/// A port count the handshake waits for: on `topic`, at least `expected` ports of
-/// kind `port`, which `from` opens.
+/// A port count the handshake waits for: on `topic` (its tap service if `tap`), at
+/// least `expected` ports of kind `port`, which `from` opens; `only` a mode's, if set.
 struct ExpectedPorts {
     topic: Topic,
+    tap: bool,
+    only: Option<Mode>,
     port: &'static str,
     count: fn(&Connections) -> usize,
     expected: usize,
@@ -255,100 +257,138 @@ struct ExpectedPorts {
 /// p50 here); which stage went silent the frames' own times tell.
 const SILENCE_TOPIC: Topic = Topic::Command;
 
-const EXPECTED_PORTS: [ExpectedPorts; 11] = [
+const fn ports(
+    topic: Topic,
+    port: &'static str,
+    count: fn(&Connections) -> usize,
+    expected: usize,
+    from: &'static str,
+) -> ExpectedPorts {
     ExpectedPorts {
-        topic: Topic::Measurement,
-        port: "publisher",
-        count: |c| c.publishers,
-        expected: 1,
-        from: "plant",
-    },
+        topic,
+        tap: false,
+        only: None,
+        port,
+        count,
+        expected,
+        from,
+    }
+}
+
+const fn tap_publisher(topic: Topic, from: &'static str) -> ExpectedPorts {
     ExpectedPorts {
-        topic: Topic::Truth,
-        port: "publisher",
-        count: |c| c.publishers,
-        expected: 1,
-        from: "plant",
-    },
+        tap: true,
+        only: Some(Mode::Lockstep),
+        ..ports(topic, "tap publisher", |c| c.publishers, 1, from)
+    }
+}
+
+/// The other processes' ports (the supervisor's own are added by [`readiness`]).
+const EXPECTED_PORTS: [ExpectedPorts; 15] = [
+    ports(
+        Topic::Measurement,
+        "publisher",
+        |c| c.publishers,
+        1,
+        "plant",
+    ),
+    ports(
+        Topic::Estimate,
+        "publisher",
+        |c| c.publishers,
+        1,
+        "estimator",
+    ),
+    ports(
+        Topic::Command,
+        "publisher",
+        |c| c.publishers,
+        1,
+        "controller",
+    ),
+    // In lockstep the truth goes through its tap alone.
     ExpectedPorts {
-        topic: Topic::Estimate,
-        port: "publisher",
-        count: |c| c.publishers,
-        expected: 1,
-        from: "estimator",
+        only: Some(Mode::Realtime),
+        ..ports(Topic::Truth, "publisher", |c| c.publishers, 1, "plant")
     },
-    ExpectedPorts {
-        topic: Topic::Command,
-        port: "publisher",
-        count: |c| c.publishers,
-        expected: 1,
-        from: "controller",
-    },
-    ExpectedPorts {
-        topic: Topic::Measurement,
-        port: "subscriber",
-        count: |c| c.subscribers,
-        expected: 2,
-        from: "estimator",
-    },
-    // The supervisor's own subscriptions count here too.
-    ExpectedPorts {
-        topic: Topic::Estimate,
-        port: "subscriber",
-        count: |c| c.subscribers,
-        expected: 2,
-        from: "controller",
-    },
-    ExpectedPorts {
-        topic: Topic::Command,
-        port: "subscriber",
-        count: |c| c.subscribers,
-        expected: 3,
-        from: "plant and estimator",
-    },
-    ExpectedPorts {
-        topic: Topic::Control,
-        port: "subscriber",
-        count: |c| c.subscribers,
-        expected: 3,
-        from: "plant, estimator and controller",
-    },
+    tap_publisher(Topic::Measurement, "plant"),
+    tap_publisher(Topic::Truth, "plant"),
+    tap_publisher(Topic::Estimate, "estimator"),
+    tap_publisher(Topic::Command, "controller"),
+    ports(
+        Topic::Measurement,
+        "subscriber",
+        |c| c.subscribers,
+        1,
+        "estimator",
+    ),
+    ports(
+        Topic::Estimate,
+        "subscriber",
+        |c| c.subscribers,
+        1,
+        "controller",
+    ),
+    ports(
+        Topic::Command,
+        "subscriber",
+        |c| c.subscribers,
+        2,
+        "plant and estimator",
+    ),
+    ports(
+        Topic::Control,
+        "subscriber",
+        |c| c.subscribers,
+        3,
+        "plant, estimator and controller",
+    ),
     // Each loop process sleeps on its input's listener, which the run control wakes
-    // too.
-    ExpectedPorts {
-        topic: Topic::Measurement,
-        port: "listener",
-        count: |c| c.listeners,
-        expected: 1,
-        from: "estimator",
-    },
-    ExpectedPorts {
-        topic: Topic::Estimate,
-        port: "listener",
-        count: |c| c.listeners,
-        expected: 1,
-        from: "controller",
-    },
-    ExpectedPorts {
-        topic: Topic::Command,
-        port: "listener",
-        count: |c| c.listeners,
-        // The estimator reads commands when a measurement wakes it: no listener.
-        expected: 1,
-        from: "plant",
-    },
+    // too. The estimator reads commands when a measurement wakes it: no listener.
+    ports(
+        Topic::Measurement,
+        "listener",
+        |c| c.listeners,
+        1,
+        "estimator",
+    ),
+    ports(
+        Topic::Estimate,
+        "listener",
+        |c| c.listeners,
+        1,
+        "controller",
+    ),
+    ports(Topic::Command, "listener", |c| c.listeners, 1, "plant"),
 ];
 
 /// Checks that every port of the run is connected; otherwise says who is missing.
-/// `watched`: the topics the supervisor's silence watch already listens on.
-fn readiness(services: &ServiceSet, external: &[String], watched: &[Topic]) -> Result<(), String> {
+/// The supervisor's own ports are counted apart: in real time a subscriber on each
+/// data topic and the silence watch's listener (`watched`), in lockstep a subscriber
+/// on each tap.
+fn readiness(
+    services: &ServiceSet,
+    mode: Mode,
+    external: &[String],
+    watched: &[Topic],
+) -> Result<(), String> {
     let missing: Vec<String> = EXPECTED_PORTS
         .iter()
+        .filter(|e| e.only.is_none_or(|m| m == mode))
         .filter_map(|e| {
-            let have = (e.count)(&services.connections(e.topic));
-            let own = usize::from(e.port == "listener" && watched.contains(&e.topic));
-            let expected = e.expected + own;
-            (have < expected).then(|| {
+            let connections = if e.tap {
+                services.tap_connections(e.topic)
+            } else {
+                services.connections(e.topic)
+            };
+            let have = (e.count)(&connections);
+            let observed = e.topic != Topic::Control && (e.tap == (mode == Mode::Lockstep));
+            let own = match e.port {
+                "subscriber" => usize::from(observed && mode == Mode::Realtime),
+                "listener" => usize::from(watched.contains(&e.topic)),
+                _ => 0,
+            };
+            (have < e.expected + own).then(|| {
                 format!(
                     "{} has {} of {} {}s (from {})",
                     e.topic.short_name(),
@@ -475,7 +515,8 @@ fn run_with_bus(
     // Event deadline: the longest silence allowed on a data service.
     let deadline = Duration::from_secs_f64(scenario.config.deadlines.failsafe_silence_ms / 1e3);
     // The deadline serves the silence watch alone, so only real time sets one.
-    let services = bus.create_services((options.mode == Mode::Realtime).then_some(deadline))?;
+    let realtime = options.mode == Mode::Realtime;
+    let services = bus.create_services(realtime.then_some(deadline), !realtime)?;
     // iceoryx2 tells of a silent stage (WaitSet deadlines, in a thread of its own), in
     // real time. Not in lockstep: its listeners make every notify send one more
     // datagram, which cost lockstep a quarter of its throughput (measured: 37k against
@@ -491,12 +532,13 @@ fn run_with_bus(
     } else {
         None
     };
-    let mut measurements =
-        bus.polled_input::<MeasurementFrame>(Topic::Measurement, MAX_SUBSCRIBER_BUFFER)?;
-    let mut truth = bus.polled_input::<TruthFrame>(Topic::Truth, MAX_SUBSCRIBER_BUFFER)?;
-    let mut estimates =
-        bus.polled_input::<EstimateFrame>(Topic::Estimate, MAX_SUBSCRIBER_BUFFER)?;
-    let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, MAX_SUBSCRIBER_BUFFER)?;
+    // In lockstep through the stages' taps (batches: one sample per 32 frames to read
+    // from the other core); in real time by subscribing to each topic itself.
+    let tapped = options.mode == Mode::Lockstep;
+    let mut measurements = bus.observer::<MeasurementFrame>(Topic::Measurement, tapped)?;
+    let mut truth = bus.observer::<TruthFrame>(Topic::Truth, tapped)?;
+    let mut estimates = bus.observer::<EstimateFrame>(Topic::Estimate, tapped)?;
+    let mut commands = bus.observer::<CommandFrame>(Topic::Command, tapped)?;
     let control = bus.run_control_output()?;
 
     let mut children = Children::default();
@@ -547,7 +589,7 @@ fn run_with_bus(
         } else {
             &[]
         };
-        match readiness(&services, &options.external, watched) {
+        match readiness(&services, options.mode, &options.external, watched) {
             Ok(()) => break,
             Err(missing) => {
                 let ended = children.reap();
@@ -625,18 +667,10 @@ fn run_with_bus(
         }
         next_tick = (next_tick + tick_ns).max(woke + tick_ns / 2);
 
-        while let Some(f) = measurements.receive()? {
-            watch.put_measurement(f);
-        }
-        while let Some(f) = truth.receive()? {
-            watch.put_truth(f);
-        }
-        while let Some(f) = estimates.receive()? {
-            watch.put_estimate(f);
-        }
-        while let Some(f) = commands.receive()? {
-            watch.put_command(f);
-        }
+        measurements.drain(|f| watch.put_measurement(f))?;
+        truth.drain(|f| watch.put_truth(f))?;
+        estimates.drain(|f| watch.put_estimate(f))?;
+        commands.drain(|f| watch.put_command(f))?;
         let now = bus::now_ns();
         if let Some(e) = watch.record_ready(now) {
             end = e;
@@ -819,14 +853,14 @@ fn run_with_bus(
     let observed = [
         (
             "measurement",
-            bus::node::InputReport::from(&measurements.counters),
+            bus::node::InputReport::from(measurements.counters()),
         ),
-        ("truth", bus::node::InputReport::from(&truth.counters)),
+        ("truth", bus::node::InputReport::from(truth.counters())),
         (
             "estimate",
-            bus::node::InputReport::from(&estimates.counters),
+            bus::node::InputReport::from(estimates.counters()),
         ),
-        ("command", bus::node::InputReport::from(&commands.counters)),
+        ("command", bus::node::InputReport::from(commands.counters())),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
