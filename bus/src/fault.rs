@@ -242,23 +242,28 @@ impl FaultPlan {
     /// Publishes cycle `k`'s `frame` as this plan says: after its delay, not at all if
     /// dropped (returns false), preceded by a corrupt copy (made with `poison` for a
     /// NaN) if corrupted. The one place every process applies its faults.
+    /// `computed_ns`: the clock reading that ended the frame's computation, its publish
+    /// time; after a delay the clock is read again, so the delay is in the frame's time.
     pub fn publish<F: frames::Frame>(
         &mut self,
         output: &crate::Output<F>,
         frame: &mut F,
         k: u64,
+        computed_ns: u64,
         poison: impl FnOnce(&mut F),
     ) -> Result<bool, crate::BusError> {
+        let mut stamp = computed_ns;
         if let Some(delay) = self.delay(k) {
             std::thread::sleep(delay);
+            stamp = crate::now_ns();
         }
         if self.drop(k) {
             return Ok(false);
         }
         if let Some(kind) = self.corrupt(k) {
-            output.publish(&mut corrupted(frame, kind, poison))?;
+            output.publish_at(&mut corrupted(frame, kind, poison), stamp)?;
         }
-        output.publish(frame)?;
+        output.publish_at(frame, stamp)?;
         Ok(true)
     }
 }

@@ -655,7 +655,15 @@ impl<F: Frame> Output<F> {
     /// Stamps `publish_time_ns`, publishes and notifies. Returns the number of
     /// subscribers the frame reached.
     pub fn publish(&self, frame: &mut F) -> Result<usize, BusError> {
-        frame.header_mut().publish_time_ns = now_ns();
+        self.publish_at(frame, now_ns())
+    }
+
+    /// Like [`Output::publish`], stamped `now_ns`: a clock reading the caller has just
+    /// taken (the end of the computation that made the frame), so that a loop stage
+    /// reads the clock once for its compute time and its publish time (each reading
+    /// is about 40 ns here, several per cycle).
+    pub fn publish_at(&self, frame: &mut F, now_ns: u64) -> Result<usize, BusError> {
+        frame.header_mut().publish_time_ns = now_ns;
         self.publish_as_is(frame)
     }
 

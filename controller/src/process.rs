@@ -142,8 +142,9 @@ fn run() -> anyhow::Result<ExitCode> {
                         hold
                     }
                 };
-            compute.record_ns(bus::now_ns() - begun);
-            if !faults.publish(&commands, &mut frame, e.header.sequence, |f| {
+            let computed = bus::now_ns();
+            compute.record_ns(computed - begun);
+            if !faults.publish(&commands, &mut frame, e.header.sequence, computed, |f| {
                 f.tau1 = f64::NAN
             })? {
                 continue;

@@ -129,7 +129,8 @@ fn run() -> anyhow::Result<ExitCode> {
             };
             let begun = bus::now_ns();
             let stepped = observer.step(m.position, interval, v);
-            compute.record_ns(bus::now_ns() - begun);
+            let computed = bus::now_ns();
+            compute.record_ns(computed - begun);
             let estimate = match stepped {
                 Ok(e) => e,
                 Err(_) => {
@@ -149,7 +150,7 @@ fn run() -> anyhow::Result<ExitCode> {
                 measurement_sequence: m.header.sequence,
                 interval_s: interval,
             };
-            if faults.publish(&estimates, &mut frame, m.header.sequence, |f| {
+            if faults.publish(&estimates, &mut frame, m.header.sequence, computed, |f| {
                 f.chains[0][1] = f64::NAN
             })? {
                 published += 1;

@@ -64,7 +64,8 @@ pub struct FrameHeader {
     pub sequence: u64,
     /// Physical time of the measurement this frame derives from, ns since the run's start.
     pub sample_time_ns: u64,
-    /// CLOCK_MONOTONIC at publication, ns.
+    /// CLOCK_MONOTONIC at publication, ns (a loop stage: the reading that ended its
+    /// computation, just before publishing).
     pub publish_time_ns: u64,
 }
 

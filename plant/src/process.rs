@@ -138,9 +138,16 @@ impl Loop {
         })
     }
 
-    /// Publishes truth and measurement for cycle `k` at physical time `t_ns`; returns
-    /// the measurement's publish time.
-    fn publish_sample(&mut self, k: u64, t_ns: u64, tick_lateness_ns: u64) -> anyhow::Result<u64> {
+    /// Publishes measurement and truth for cycle `k` at physical time `t_ns`, stamped
+    /// `computed_ns` (the clock reading that ended the step before); returns the
+    /// measurement's publish time.
+    fn publish_sample(
+        &mut self,
+        k: u64,
+        t_ns: u64,
+        tick_lateness_ns: u64,
+        computed_ns: u64,
+    ) -> anyhow::Result<u64> {
         let late = if k > 0 && self.previous_command_received_ns == 0 {
             FLAG_COMMAND_LATE
         } else {
@@ -154,15 +161,16 @@ impl Loop {
             tick_lateness_ns,
             previous_command_received_ns: self.previous_command_received_ns,
         };
-        self.ports.truth.publish(&mut truth)?;
         self.previous_command_received_ns = 0;
         let y = self.plant.measure();
         let mut m = MeasurementFrame::new(k, t_ns, y, self.last_command_sequence, flags);
-        let published = self
-            .faults
-            .publish(&self.ports.measurement, &mut m, k, |f| {
-                f.position[0] = f64::NAN
-            })?;
+        // The measurement first: it is what the loop waits for.
+        let published =
+            self.faults
+                .publish(&self.ports.measurement, &mut m, k, computed_ns, |f| {
+                    f.position[0] = f64::NAN
+                })?;
+        self.ports.truth.publish_at(&mut truth, computed_ns)?;
         Ok(if published {
             m.header.publish_time_ns
         } else {
@@ -173,8 +181,10 @@ impl Loop {
     fn lockstep(&mut self) -> anyhow::Result<End> {
         let dt = ns_to_s(self.period_ns);
         let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
+        // One clock reading ends each step and stamps the next cycle's frames.
+        let mut computed = now_ns();
         for k in 0..self.cycles {
-            let published = self.publish_sample(k, k * self.period_ns, 0)?;
+            let published = self.publish_sample(k, k * self.period_ns, 0, computed)?;
             // The answer cannot be there yet: sleep first, then look.
             let command = 'answer: loop {
                 let wake = self.ports.command.wait(Duration::from_millis(50))?;
@@ -200,11 +210,11 @@ impl Loop {
                     break None;
                 }
             };
+            let received = now_ns();
             match command {
                 Some(c) => {
-                    self.previous_command_received_ns = now_ns();
-                    self.latency
-                        .record_ns(self.previous_command_received_ns.saturating_sub(published));
+                    self.previous_command_received_ns = received;
+                    self.latency.record_ns(received.saturating_sub(published));
                     if c.status == COMMAND_INFEASIBLE {
                         return Ok(End::ControllerInfeasible);
                     }
@@ -213,9 +223,9 @@ impl Loop {
                 }
                 None => self.commands_late += 1,
             }
-            let started = now_ns();
             self.plant.step(&current, dt);
-            self.compute.record_ns(now_ns() - started);
+            computed = now_ns();
+            self.compute.record_ns(computed - received);
             self.completed = k + 1;
         }
         Ok(End::Completed)
@@ -230,23 +240,23 @@ impl Loop {
         let start = now_ns();
         for k in 0..self.cycles {
             let tick = start + k * self.period_ns;
-            let (t_ns, lateness) = if k == 0 {
-                (0, 0)
+            let (t_ns, lateness, woke) = if k == 0 {
+                (0, 0, start)
             } else {
                 bus::node::sleep_until_ns(tick);
                 let woke = now_ns();
                 let lateness = woke.saturating_sub(tick);
                 self.jitter.record_ns(lateness);
-                (woke - start, lateness)
+                (woke - start, lateness, woke)
             };
             // Integrate up to now with the command in effect.
-            let begun = now_ns();
             let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
             self.plant
                 .advance(&current, offset, ns_to_s(t_ns - integrated_ns), max_substep);
             integrated_ns = t_ns;
-            self.compute.record_ns(now_ns() - begun);
-            let published = self.publish_sample(k, t_ns, lateness)?;
+            let computed = now_ns();
+            self.compute.record_ns(computed - woke);
+            let published = self.publish_sample(k, t_ns, lateness, computed)?;
             let next_tick = start + (k + 1) * self.period_ns;
             let mut answered = false;
             loop {
