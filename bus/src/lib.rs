@@ -169,8 +169,11 @@ impl Topic {
     }
 }
 
-/// Batches a tap's subscriber (the supervisor) may fall behind by: 16,384 frames.
-pub const TAP_BUFFER: usize = 512;
+/// Batches a tap's subscriber (the supervisor) may fall behind by: 131,072 frames,
+/// about 2 s of a lockstep loop at 60,000 cycles/s. The supervisor's core stalls for
+/// a few hundred milliseconds now and then on this shared host (a 300 s lockstep run
+/// lost frames with room for 16,384).
+pub const TAP_BUFFER: usize = 4096;
 
 /// The longest a frame waits in a stage's tap batch while the loop runs: a slow loop's
 /// frames still reach the supervisor promptly. A stage that stops sends what it holds
@@ -394,7 +397,9 @@ impl Bus {
             .service_builder(&topic.tap_service_name(&self.run)?)
             .publish_subscribe::<TapBatch<F>>()
             .max_publishers(2)
-            .max_subscribers(2)
+            // The supervisor alone: each subscriber slot costs the publisher a pool of
+            // TAP_BUFFER batches (about 20 MB).
+            .max_subscribers(1)
             .max_nodes(8)
             .history_size(0)
             .subscriber_max_buffer_size(TAP_BUFFER)

@@ -210,12 +210,18 @@ impl MissCounts {
     }
 }
 
+/// The silence that ends a lockstep run: a hung stage, not a slow host (the plant's own
+/// lockstep wait for a command is as long).
+pub const LOCKSTEP_SILENCE_NS: u64 = 1_000_000_000;
+
 /// Tracks deadlines cycle by cycle. Allocation-free after construction.
 #[derive(Debug, Clone)]
 pub struct DeadlineMonitor {
     deadline_ns: u64,
     budgets_ns: [u64; 3],
     stall_threshold_ns: u64,
+    /// How long a stage may go without a frame before the failsafe.
+    silence_limit_ns: u64,
     config: DeadlineConfig,
     counts: MissCounts,
     /// Recent host stalls as `[start, end]` ns (a ring).
@@ -236,6 +242,7 @@ impl DeadlineMonitor {
             deadline_ns: periods(config.deadline_periods),
             budgets_ns: config.stage_budget_periods.map(periods),
             stall_threshold_ns: (config.stall_threshold_ms * 1e6) as u64,
+            silence_limit_ns: (config.failsafe_silence_ms * 1e6) as u64,
             config: *config,
             counts: MissCounts::default(),
             stalls: [(0, 0); 64],
@@ -246,6 +253,15 @@ impl DeadlineMonitor {
             consecutive: 0,
             in_episode: false,
         }
+    }
+
+    /// For a lockstep run: nothing there runs against the clock, so a stage is silent
+    /// only after [`LOCKSTEP_SILENCE_NS`] (or the configured silence, if longer). The
+    /// busy loop core stops for the kernel's RT throttling alone (50 ms of every second
+    /// here), which the 50 ms real-time limit took for a silent stage.
+    pub fn for_lockstep(mut self) -> Self {
+        self.silence_limit_ns = self.silence_limit_ns.max(LOCKSTEP_SILENCE_NS);
+        self
     }
 
     /// A wake-up intended for `intended` that happened at `actual` (the supervisor's
@@ -401,7 +417,7 @@ impl DeadlineMonitor {
         last_seen: [u64; 3],
         reported: [bool; 3],
     ) -> Option<FailsafeReason> {
-        let limit = (self.config.failsafe_silence_ms * 1e6) as u64;
+        let limit = self.silence_limit_ns;
         let names = ["plant", "estimator", "controller"];
         for ((name, seen), _) in names
             .iter()
@@ -570,6 +586,23 @@ mod tests {
         let mut t = timing(30, [10, 5, 5]);
         t.command_received = None;
         assert_eq!(m.observe(&t, true), Verdict::Lost);
+    }
+
+    #[test]
+    fn lockstep_waits_a_second_of_silence_not_the_real_time_limit() {
+        let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS).for_lockstep();
+        let now = 10_000 * MS;
+        assert_eq!(m.failsafe_due(now, [now - 600 * MS, now, now]), None);
+        assert_eq!(
+            m.failsafe_due(now, [now, now, now - 1_100 * MS]),
+            Some(FailsafeReason::Silence {
+                stage: "controller",
+                silent_ms: 1_100
+            })
+        );
+        // The real-time monitor judges the same 600 ms as silence.
+        let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
+        assert!(m.failsafe_due(now, [now - 600 * MS, now, now]).is_some());
     }
 
     #[test]

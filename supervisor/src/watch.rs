@@ -142,7 +142,11 @@ impl<'a> Watch<'a> {
             statistics: RunStatistics::new(settle_s),
             context,
             timed,
-            monitor: DeadlineMonitor::new(deadlines, period_ns),
+            monitor: if timed {
+                DeadlineMonitor::new(deadlines, period_ns)
+            } else {
+                DeadlineMonitor::new(deadlines, period_ns).for_lockstep()
+            },
             histograms: LoopHistograms {
                 stages: [
                     LatencyHistogram::new(),
@@ -385,6 +389,10 @@ impl<'a> Watch<'a> {
         now_ns: u64,
         silence_reported: Option<[bool; 3]>,
     ) -> Option<FailsafeReason> {
+        // After the plant's final frame the loop is over: its silence is the end.
+        if self.final_seen_ns.is_some() {
+            return None;
+        }
         self.monitor.failsafe_due_reported(
             now_ns,
             self.last_seen,
