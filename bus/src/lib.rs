@@ -445,7 +445,7 @@ impl Bus {
     pub fn output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
         let what = format!("open {} for publishing", topic.short_name());
         Ok(Output {
-            publisher: Some(self.publisher(topic, &what)?),
+            publisher: Some(self.publisher(&topic.service_name(&self.run)?, &what)?),
             notifier: Some(self.notifier(topic, EVENT_DATA, &what)?),
             tap: None,
             sent: Default::default(),
@@ -474,17 +474,8 @@ impl Bus {
 
     fn tap<F: Tappable>(&self, topic: Topic) -> Result<Tap<F>, BusError> {
         let what = format!("open the {} tap for publishing", topic.short_name());
-        let publisher = self
-            .node
-            .service_builder(&topic.tap_service_name(&self.run)?)
-            .publish_subscribe::<TapBatch<F>>()
-            .open()
-            .map_err(iox(what.clone()))?
-            .publisher_builder()
-            .create()
-            .map_err(iox(what))?;
         Ok(Tap {
-            publisher,
+            publisher: self.publisher(&topic.tap_service_name(&self.run)?, &what)?,
             batch: std::cell::RefCell::new(Box::new(TapBatch::empty())),
         })
     }
@@ -502,24 +493,9 @@ impl Bus {
             ));
         }
         let what = format!("open the {} tap for receiving", topic.short_name());
-        let subscriber = self
-            .node
-            .service_builder(&topic.tap_service_name(&self.run)?)
-            .publish_subscribe::<TapBatch<F>>()
-            .open()
-            .map_err(iox(what.clone()))?
-            .subscriber_builder()
-            .buffer_size(TAP_BUFFER)
-            .create()
-            .map_err(iox(what))?;
+        let name = topic.tap_service_name(&self.run)?;
         Ok(Observer::Tapped {
-            batches: Input {
-                subscriber,
-                listener: None,
-                counters: FrameCounters::default(),
-                upstream_dead: false,
-                upstream_dropped: false,
-            },
+            batches: Input::new(self.subscriber(&name, TAP_BUFFER, &what)?, None),
             frames: FrameCounters::default(),
         })
     }
@@ -530,7 +506,7 @@ impl Bus {
     pub fn polled_output<F: Frame>(&self, topic: Topic) -> Result<Output<F>, BusError> {
         let what = format!("open {} for publishing", topic.short_name());
         Ok(Output {
-            publisher: Some(self.publisher(topic, &what)?),
+            publisher: Some(self.publisher(&topic.service_name(&self.run)?, &what)?),
             notifier: None,
             tap: None,
             sent: Default::default(),
@@ -551,17 +527,36 @@ impl Bus {
         })
     }
 
-    fn publisher<F: Frame>(
+    /// A publisher on the service `name` (a topic's or its tap's).
+    fn publisher<P: core::fmt::Debug + ZeroCopySend>(
         &self,
-        topic: Topic,
+        name: &ServiceName,
         what: &str,
-    ) -> Result<Publisher<ipc::Service, F, ()>, BusError> {
+    ) -> Result<Publisher<ipc::Service, P, ()>, BusError> {
         self.node
-            .service_builder(&topic.service_name(&self.run)?)
-            .publish_subscribe::<F>()
+            .service_builder(name)
+            .publish_subscribe::<P>()
             .open()
             .map_err(iox(what))?
             .publisher_builder()
+            .create()
+            .map_err(iox(what))
+    }
+
+    /// A subscriber on the service `name` (a topic's or its tap's).
+    fn subscriber<P: core::fmt::Debug + ZeroCopySend>(
+        &self,
+        name: &ServiceName,
+        buffer: usize,
+        what: &str,
+    ) -> Result<Subscriber<ipc::Service, P, ()>, BusError> {
+        self.node
+            .service_builder(name)
+            .publish_subscribe::<P>()
+            .open()
+            .map_err(iox(what))?
+            .subscriber_builder()
+            .buffer_size(buffer)
             .create()
             .map_err(iox(what))
     }
@@ -620,28 +615,13 @@ impl Bus {
     ) -> Result<Input<F>, BusError> {
         let name = topic.service_name(&self.run)?;
         let what = format!("open {} for receiving", topic.short_name());
-        let subscriber = self
-            .node
-            .service_builder(&name)
-            .publish_subscribe::<F>()
-            .open()
-            .map_err(iox(what.clone()))?
-            .subscriber_builder()
-            .buffer_size(buffer.clamp(1, MAX_SUBSCRIBER_BUFFER))
-            .create()
-            .map_err(iox(what.clone()))?;
+        let subscriber = self.subscriber(&name, buffer.clamp(1, MAX_SUBSCRIBER_BUFFER), &what)?;
         let listener = if listen {
             Some(self.listener(topic, &what)?)
         } else {
             None
         };
-        Ok(Input {
-            subscriber,
-            listener,
-            counters: FrameCounters::default(),
-            upstream_dead: false,
-            upstream_dropped: false,
-        })
+        Ok(Input::new(subscriber, listener))
     }
 }
 
@@ -849,6 +829,19 @@ pub struct Input<F: Frame> {
 }
 
 impl<F: Frame> Input<F> {
+    fn new(
+        subscriber: Subscriber<ipc::Service, F, ()>,
+        listener: Option<Listener<ipc::Service>>,
+    ) -> Self {
+        Self {
+            subscriber,
+            listener,
+            counters: FrameCounters::default(),
+            upstream_dead: false,
+            upstream_dropped: false,
+        }
+    }
+
     /// Sleeps until a notification arrives or `timeout` passes, then drains the
     /// notifications (frames are then read with [`Input::receive`]).
     ///

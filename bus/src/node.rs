@@ -224,6 +224,19 @@ impl Mode {
         }
     }
 
+    /// The simulated plant's truth output in this mode: for the supervisor alone and
+    /// never notified; in lockstep through the tap only, in real time on its topic
+    /// (which the supervisor polls).
+    pub fn truth_output(
+        self,
+        bus: &crate::Bus,
+    ) -> Result<crate::Output<frames::TruthFrame>, crate::BusError> {
+        match self {
+            Mode::Lockstep => bus.tap_output(crate::Topic::Truth),
+            Mode::Realtime => bus.polled_output(crate::Topic::Truth),
+        }
+    }
+
     /// The name on the command line and in reports.
     pub fn as_str(self) -> &'static str {
         match self {

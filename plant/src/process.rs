@@ -361,12 +361,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let bus = Bus::join(&run, "plant")?;
     let ports = Ports {
         measurement: node.mode.stage_output(&bus, Topic::Measurement)?,
-        // For the supervisor alone, no notification: in lockstep through the tap
-        // only, in real time on its topic (which the supervisor polls).
-        truth: match node.mode {
-            Mode::Lockstep => bus.tap_output(Topic::Truth)?,
-            Mode::Realtime => bus.polled_output(Topic::Truth)?,
-        },
+        truth: node.mode.truth_output(&bus)?,
         command: bus.input(Topic::Command, 64)?,
         // Polled: a run command wakes the plant through its command input.
         control: bus.polled_input(Topic::Control, 8)?,

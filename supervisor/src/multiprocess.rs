@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use bus::fault::Fault;
 use bus::node::{apply_scheduling, Mode, Scheduling};
 use bus::silence::SilenceWatch;
-use bus::{Bus, Connections, RunId, ServiceSet, Topic};
+use bus::{Bus, RunId, ServiceSet, Topic};
 use frames::{CommandFrame, EstimateFrame, MeasurementFrame, RunCommand, TruthFrame};
 use quadloop_core::clock::ns_to_s;
 use serde::Serialize;
@@ -239,14 +239,44 @@ fn new_run_id() -> String {
     format!("r{}-{millis}", std::process::id())
 }
 
-/// A port count the handshake waits for: on `topic` (its tap service if `tap`), at
-/// least `expected` ports of kind `port`, which `from` opens; `only` a mode's, if set.
+/// A kind of port the handshake counts.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Port {
+    Publisher,
+    /// A publisher on the topic's tap service (lockstep).
+    TapPublisher,
+    Subscriber,
+    Listener,
+}
+
+impl Port {
+    fn name(self) -> &'static str {
+        match self {
+            Port::Publisher => "publisher",
+            Port::TapPublisher => "tap publisher",
+            Port::Subscriber => "subscriber",
+            Port::Listener => "listener",
+        }
+    }
+
+    /// How many ports of this kind `topic` has.
+    fn count(self, services: &ServiceSet, topic: Topic) -> usize {
+        let c = services.connections(topic);
+        match self {
+            Port::Publisher => c.publishers,
+            Port::TapPublisher => services.tap_connections(topic).publishers,
+            Port::Subscriber => c.subscribers,
+            Port::Listener => c.listeners,
+        }
+    }
+}
+
+/// A port count the handshake waits for: on `topic`, at least `expected` ports of
+/// kind `port`, which `from` opens; in `only` that mode, if set.
 struct ExpectedPorts {
     topic: Topic,
-    tap: bool,
+    port: Port,
     only: Option<Mode>,
-    port: &'static str,
-    count: fn(&Connections) -> usize,
     expected: usize,
     from: &'static str,
 }
@@ -257,19 +287,11 @@ struct ExpectedPorts {
 /// p50 here); which stage went silent the frames' own times tell.
 const SILENCE_TOPIC: Topic = Topic::Command;
 
-const fn ports(
-    topic: Topic,
-    port: &'static str,
-    count: fn(&Connections) -> usize,
-    expected: usize,
-    from: &'static str,
-) -> ExpectedPorts {
+const fn ports(topic: Topic, port: Port, expected: usize, from: &'static str) -> ExpectedPorts {
     ExpectedPorts {
         topic,
-        tap: false,
-        only: None,
         port,
-        count,
+        only: None,
         expected,
         from,
     }
@@ -277,95 +299,45 @@ const fn ports(
 
 const fn tap_publisher(topic: Topic, from: &'static str) -> ExpectedPorts {
     ExpectedPorts {
-        tap: true,
         only: Some(Mode::Lockstep),
-        ..ports(topic, "tap publisher", |c| c.publishers, 1, from)
+        ..ports(topic, Port::TapPublisher, 1, from)
     }
 }
 
 /// The other processes' ports (the supervisor's own are added by [`readiness`]).
 const EXPECTED_PORTS: [ExpectedPorts; 15] = [
-    ports(
-        Topic::Measurement,
-        "publisher",
-        |c| c.publishers,
-        1,
-        "plant",
-    ),
-    ports(
-        Topic::Estimate,
-        "publisher",
-        |c| c.publishers,
-        1,
-        "estimator",
-    ),
-    ports(
-        Topic::Command,
-        "publisher",
-        |c| c.publishers,
-        1,
-        "controller",
-    ),
+    ports(Topic::Measurement, Port::Publisher, 1, "plant"),
+    ports(Topic::Estimate, Port::Publisher, 1, "estimator"),
+    ports(Topic::Command, Port::Publisher, 1, "controller"),
     // In lockstep the truth goes through its tap alone.
     ExpectedPorts {
         only: Some(Mode::Realtime),
-        ..ports(Topic::Truth, "publisher", |c| c.publishers, 1, "plant")
+        ..ports(Topic::Truth, Port::Publisher, 1, "plant")
     },
     tap_publisher(Topic::Measurement, "plant"),
     tap_publisher(Topic::Truth, "plant"),
     tap_publisher(Topic::Estimate, "estimator"),
     tap_publisher(Topic::Command, "controller"),
-    ports(
-        Topic::Measurement,
-        "subscriber",
-        |c| c.subscribers,
-        1,
-        "estimator",
-    ),
-    ports(
-        Topic::Estimate,
-        "subscriber",
-        |c| c.subscribers,
-        1,
-        "controller",
-    ),
-    ports(
-        Topic::Command,
-        "subscriber",
-        |c| c.subscribers,
-        2,
-        "plant and estimator",
-    ),
+    ports(Topic::Measurement, Port::Subscriber, 1, "estimator"),
+    ports(Topic::Estimate, Port::Subscriber, 1, "controller"),
+    ports(Topic::Command, Port::Subscriber, 2, "plant and estimator"),
     ports(
         Topic::Control,
-        "subscriber",
-        |c| c.subscribers,
+        Port::Subscriber,
         3,
         "plant, estimator and controller",
     ),
     // Each loop process sleeps on its input's listener, which the run control wakes
     // too. The estimator reads commands when a measurement wakes it: no listener.
-    ports(
-        Topic::Measurement,
-        "listener",
-        |c| c.listeners,
-        1,
-        "estimator",
-    ),
-    ports(
-        Topic::Estimate,
-        "listener",
-        |c| c.listeners,
-        1,
-        "controller",
-    ),
-    ports(Topic::Command, "listener", |c| c.listeners, 1, "plant"),
+    ports(Topic::Measurement, Port::Listener, 1, "estimator"),
+    ports(Topic::Estimate, Port::Listener, 1, "controller"),
+    ports(Topic::Command, Port::Listener, 1, "plant"),
 ];
 
 /// Checks that every port of the run is connected; otherwise says who is missing.
 /// The supervisor's own ports are counted apart: in real time a subscriber on each
-/// data topic and the silence watch's listener (`watched`), in lockstep a subscriber
-/// on each tap.
+/// data topic and the silence watch's listener (`watched`); in lockstep it is on the
+/// taps, which the other processes only publish to.
 fn readiness(
     services: &ServiceSet,
     mode: Mode,
@@ -376,17 +348,13 @@ fn readiness(
         .iter()
         .filter(|e| e.only.is_none_or(|m| m == mode))
         .filter_map(|e| {
-            let connections = if e.tap {
-                services.tap_connections(e.topic)
-            } else {
-                services.connections(e.topic)
-            };
-            let have = (e.count)(&connections);
-            let observed = e.topic != Topic::Control && (e.tap == (mode == Mode::Lockstep));
+            let have = e.port.count(services, e.topic);
             let own = match e.port {
-                "subscriber" => usize::from(observed && mode == Mode::Realtime),
-                "listener" => usize::from(watched.contains(&e.topic)),
-                _ => 0,
+                Port::Subscriber => {
+                    usize::from(mode == Mode::Realtime && e.topic != Topic::Control)
+                }
+                Port::Listener => usize::from(watched.contains(&e.topic)),
+                Port::Publisher | Port::TapPublisher => 0,
             };
             (have < e.expected + own).then(|| {
                 format!(
@@ -394,7 +362,7 @@ fn readiness(
                     e.topic.short_name(),
                     have.saturating_sub(own),
                     e.expected,
-                    e.port,
+                    e.port.name(),
                     e.from
                 )
             })
@@ -534,7 +502,7 @@ fn run_with_bus(
     };
     // In lockstep through the stages' taps (batches: one sample per 32 frames to read
     // from the other core); in real time by subscribing to each topic itself.
-    let tapped = options.mode == Mode::Lockstep;
+    let tapped = !realtime;
     let mut measurements = bus.observer::<MeasurementFrame>(Topic::Measurement, tapped)?;
     let mut truth = bus.observer::<TruthFrame>(Topic::Truth, tapped)?;
     let mut estimates = bus.observer::<EstimateFrame>(Topic::Estimate, tapped)?;
