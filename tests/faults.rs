@@ -135,10 +135,6 @@ fn dropped_frames_are_counted_by_every_consumer() {
         dropped
     );
     assert_eq!(l["processes"]["plant"]["command_input"]["missing"], dropped);
-    assert_eq!(
-        l["processes"]["estimator"]["command_input"]["missing"],
-        dropped
-    );
     assert_eq!(l["observed"]["command"]["missing"], dropped);
     assert_eq!(l["cycles_without_record"], dropped);
     assert_eq!(s["cycles"], 3000 - dropped);
@@ -180,10 +176,6 @@ fn corrupt_frames_are_rejected_counted_and_never_used() {
     let p = &s["loop"]["processes"];
     assert_eq!(
         p["plant"]["command_input"]["rejected_by_reason"]["non_finite"],
-        1
-    );
-    assert_eq!(
-        p["estimator"]["command_input"]["rejected_by_reason"]["non_finite"],
         1
     );
     assert_eq!(

@@ -20,7 +20,6 @@ fn assert_clean_frames(s: &serde_json::Value) {
         ("plant", "command_input"),
         ("plant", "control_input"),
         ("estimator", "measurement_input"),
-        ("estimator", "command_input"),
         ("controller", "estimate_input"),
     ];
     for (role, input) in inputs {
@@ -29,7 +28,6 @@ fn assert_clean_frames(s: &serde_json::Value) {
         assert_eq!(i["missing"], 0, "{role} {input}: {i}");
         assert_eq!(i["gaps"], 0, "{role} {input}: {i}");
     }
-    assert_eq!(processes["estimator"]["unknown_commands"], 0);
     for (topic, i) in s["loop"]["observed"].as_object().expect("observed") {
         assert_eq!(i["rejected"], 0, "supervisor {topic}: {i}");
         assert_eq!(i["missing"], 0, "supervisor {topic}: {i}");

@@ -50,6 +50,14 @@ pub const RUNS_ROOT: &str = "/tmp/quadloop-iox2";
 /// The largest buffer a subscriber may ask for: the supervisor, which watches every
 /// frame passively, needs room to fall behind for a while without losing any.
 pub const MAX_SUBSCRIBER_BUFFER: usize = 8192;
+/// Gone publishers whose unread frames a subscriber keeps (iceoryx2's
+/// `subscriber_expired_connection_buffer`, 128 by default). A topic has at most two
+/// publishers (the stage and a replacement), so a few suffice; and every receive that
+/// finds nothing scans all of these slots: with 128 that scan was about 500 of the
+/// ~700 instructions of an empty receive, which every stage makes once a cycle
+/// (callgrind, per cycle of a lockstep run). Not below the subscribers' 2 borrowed
+/// samples, as iceoryx2 requires.
+pub const EXPIRED_CONNECTIONS: usize = 4;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
@@ -124,6 +132,10 @@ impl RunId {
         config.global.set_root_path(
             &iceoryx2::prelude::Path::new(root.as_bytes()).map_err(iox("root path"))?,
         );
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
         Ok(config)
     }
 }

@@ -157,6 +157,11 @@ pub struct HighGainObserver {
     estimate: FlatState,
     last_measurement: [f64; 3],
     started: bool,
+    /// The update of the last interval, by the interval's bits: at a steady rate (every
+    /// lockstep cycle, the in-process simulation) the same interval comes again and its
+    /// matrix exponentials and gain need not be recomputed. It is a pure function of
+    /// the interval, so reuse changes no bit of the estimate.
+    last_update: Option<(u64, ObserverUpdate)>,
 }
 
 impl HighGainObserver {
@@ -172,6 +177,7 @@ impl HighGainObserver {
             estimate: FlatState::default(),
             last_measurement: [0.0; 3],
             started: false,
+            last_update: None,
         })
     }
 
@@ -208,7 +214,14 @@ impl HighGainObserver {
             IntervalPolicy::Measured => interval_s,
             IntervalPolicy::Nominal => self.nominal_period_s,
         };
-        let u = self.update_for(h);
+        let u = match self.last_update {
+            Some((bits, u)) if bits == h.to_bits() => u,
+            _ => {
+                let u = self.update_for(h);
+                self.last_update = Some((h.to_bits(), u));
+                u
+            }
+        };
         for axis in 0..3 {
             let s = Vector4::from(self.estimate.axes[axis]);
             let next = u.f * s

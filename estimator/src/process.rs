@@ -1,8 +1,8 @@
 //! `estimator`: the high-gain observer as a process.
 //!
 //! Wakes on each measurement, integrates the observer over the real interval since the
-//! previous one with the snap command that drove it (read from the command frames,
-//! matched by the sequence the measurement names), and publishes the estimate.
+//! previous one with the snap command that drove it (which the plant echoes in the
+//! measurement: the estimator reads nothing else), and publishes the estimate.
 
 use std::process::ExitCode;
 
@@ -14,7 +14,7 @@ use bus::node::{
 };
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
-use frames::{CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
+use frames::{ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
 use quadloop_core::clock::{ns_to_s, period_ns};
 use quadloop_core::config_file::ScenarioFile;
 use serde::Serialize;
@@ -29,31 +29,6 @@ struct Args {
     node: NodeArgs,
 }
 
-/// The snap commands of the last few cycles, by sequence.
-struct CommandHistory {
-    entries: [(u64, [f64; 3]); 16],
-    next: usize,
-}
-
-impl CommandHistory {
-    fn new() -> Self {
-        Self {
-            entries: [(frames::NO_SEQUENCE, [0.0; 3]); 16],
-            next: 0,
-        }
-    }
-    fn push(&mut self, sequence: u64, v: [f64; 3]) {
-        self.entries[self.next] = (sequence, v);
-        self.next = (self.next + 1) % self.entries.len();
-    }
-    fn find(&self, sequence: u64) -> Option<[f64; 3]> {
-        self.entries
-            .iter()
-            .find(|(s, _)| *s == sequence)
-            .map(|(_, v)| *v)
-    }
-}
-
 #[derive(Serialize)]
 struct Report {
     role: &'static str,
@@ -61,15 +36,12 @@ struct Report {
     estimates_published: u64,
     /// Samples handed to iceoryx2: estimates and their tap batches.
     samples_sent: u64,
-    /// Measurements whose driving command was not (yet) known: zero snap assumed.
-    unknown_commands: u64,
     /// Measurements the observer refused (non-increasing sample time).
     refused_samples: u64,
     /// Time of one observer step.
     compute: Percentiles,
     faults_applied: Vec<(String, u64)>,
     measurement_input: InputReport,
-    command_input: InputReport,
     control_input: InputReport,
     end: &'static str,
     /// Heap allocations from the go to the end (null when the allocator does not count).
@@ -92,17 +64,14 @@ fn run() -> anyhow::Result<ExitCode> {
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "estimator")?;
     let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
-    // Read when a measurement arrives: no listener, so the controller notifies only the plant.
-    let mut commands = bus.polled_input::<CommandFrame>(Topic::Command, 64)?;
     // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
     let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
     let estimates = node
         .mode
         .stage_output::<EstimateFrame>(&bus, Topic::Estimate)?;
 
-    let mut history = CommandHistory::new();
     let mut previous_ns: Option<u64> = None;
-    let (mut published, mut unknown, mut refused) = (0u64, 0u64, 0u64);
+    let (mut published, mut refused) = (0u64, 0u64);
     let mut run_control = RunControl::default();
     let end = 'run: loop {
         let wake = match run_control.wait_for_input(&mut measurements, &mut control)? {
@@ -110,25 +79,11 @@ fn run() -> anyhow::Result<ExitCode> {
             Turn::Waiting => continue,
             Turn::End(end) => break 'run end,
         };
-        // Commands first: the one that drove the interval ending at the next
-        // measurement was published before that measurement.
-        while let Some(c) = commands.receive()? {
-            history.push(c.header.sequence, c.snap_command);
-        }
         while let Some(m) = measurements.receive()? {
             let interval =
                 previous_ns.map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
-            let v = match history.find(m.applied_command_sequence) {
-                Some(v) => v,
-                None => {
-                    if m.applied_command_sequence != frames::NO_SEQUENCE {
-                        unknown += 1;
-                    }
-                    [0.0; 3]
-                }
-            };
             let begun = bus::now_ns();
-            let stepped = observer.step(m.position, interval, v);
+            let stepped = observer.step(m.position, interval, m.applied_snap_command);
             let computed = bus::now_ns();
             compute.record_ns(computed - begun);
             let estimate = match stepped {
@@ -169,12 +124,10 @@ fn run() -> anyhow::Result<ExitCode> {
         mode: node.mode,
         estimates_published: published,
         samples_sent: estimates.samples_sent(),
-        unknown_commands: unknown,
         refused_samples: refused,
         compute: compute.percentiles_us(),
         faults_applied: faults.report(),
         measurement_input: InputReport::from(&measurements.counters),
-        command_input: InputReport::from(&commands.counters),
         control_input: InputReport::from(&control.counters),
         end,
         loop_allocations: run_control.loop_allocations(),

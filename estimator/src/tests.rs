@@ -271,6 +271,52 @@ fn the_three_variants_agree_as_h_vanishes() {
 }
 
 #[test]
+fn reusing_the_last_intervals_update_changes_no_bit_of_the_estimate() {
+    // Steady, then jittered, then steady again, so the update is reused, recomputed
+    // and reused after a change; each discretization, since each has its own update.
+    let mut times = regular_times(1e-3, 0.2);
+    let jittered = jittered_times(1e-3, 0.2, 7);
+    let end = *times.last().expect("times");
+    times.extend(jittered.iter().skip(1).map(|t| end + t));
+    let end = *times.last().expect("times");
+    times.extend(regular_times(1e-3, 0.2).iter().skip(1).map(|t| end + t));
+    let traj = paper_trajectory();
+    let mut reused_steps = 0;
+    for discretization in [
+        Discretization::Discrete,
+        Discretization::Euler,
+        Discretization::HeldExp,
+    ] {
+        let mut cached = observer(discretization, IntervalPolicy::Measured, 0.05, 1e-3);
+        let mut fresh = cached.clone();
+        for (k, t) in times.iter().enumerate() {
+            let interval = if k == 0 { 0.0 } else { t - times[k - 1] };
+            let y = traj.sample(*t).derivative(0);
+            let v = traj.sample(*t).derivative(4);
+            let before = cached.last_update.map(|(bits, _)| bits);
+            fresh.last_update = None;
+            let a = cached.step(y, interval, v).expect("step");
+            let b = fresh.step(y, interval, v).expect("step");
+            if k > 1 && before == Some(interval.to_bits()) {
+                reused_steps += 1;
+            }
+            for axis in 0..3 {
+                for i in 0..4 {
+                    assert_eq!(
+                        a.axes[axis][i].to_bits(),
+                        b.axes[axis][i].to_bits(),
+                        "{discretization:?}, step {k}, axis {axis}, component {i}"
+                    );
+                }
+            }
+        }
+    }
+    // The steady stretches did reuse it (the regular times' intervals repeat exactly
+    // only where k h - (k - 1) h rounds alike, which is most steps).
+    assert!(reused_steps > 100, "reused on {reused_steps} steps");
+}
+
+#[test]
 fn bad_samples_are_refused() {
     let mut obs = observer(
         Discretization::Discrete,

@@ -21,7 +21,7 @@ pub use validate::{FrameCounters, Rejection, SequenceCheck};
 /// `"QLPF"` little-endian: marks a quadloop frame.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"QLPF");
 /// Bumped on any layout change; part of every type name.
-pub const LAYOUT_VERSION: u16 = 1;
+pub const LAYOUT_VERSION: u16 = 2;
 /// "No frame": the sequence a field holds when it refers to nothing yet.
 pub const NO_SEQUENCE: u64 = u64::MAX;
 
@@ -91,7 +91,7 @@ pub const VALID_RATES: u32 = 1 << 2;
 
 /// plant -> estimator: what the vehicle's sensors measured at `sample_time_ns`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::MeasurementFrame/v1")]
+#[type_name("quadloop::MeasurementFrame/v2")]
 #[repr(C)]
 pub struct MeasurementFrame {
     pub header: FrameHeader,
@@ -105,14 +105,18 @@ pub struct MeasurementFrame {
     pub valid: u32,
     pub reserved: u32,
     /// Sequence of the last command the plant applied before this sample
-    /// ([`NO_SEQUENCE`] before the first): tells the observer which snap command drove
-    /// the interval that ends here.
+    /// ([`NO_SEQUENCE`] before the first).
     pub applied_command_sequence: u64,
+    /// That command's `snap_command` (zero before the first): the input `v` that drove
+    /// the chains over the interval ending here, which the observer integrates. The
+    /// plant echoes it so that the estimator needs no command subscription of its own
+    /// (which cost every cycle a receive and the controller a second delivery).
+    pub applied_snap_command: [f64; 3],
 }
 
 /// estimator -> controller: the three chain estimates at `sample_time_ns`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::EstimateFrame/v1")]
+#[type_name("quadloop::EstimateFrame/v2")]
 #[repr(C)]
 pub struct EstimateFrame {
     pub header: FrameHeader,
@@ -132,7 +136,7 @@ pub const COMMAND_INFEASIBLE: u32 = 1;
 
 /// controller -> plant (and estimator): what to apply from now on.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::CommandFrame/v1")]
+#[type_name("quadloop::CommandFrame/v2")]
 #[repr(C)]
 pub struct CommandFrame {
     pub header: FrameHeader,
@@ -161,7 +165,7 @@ pub struct CommandFrame {
 /// simulated plant -> supervisor: the true state, for evaluation only. Never read by
 /// the estimator or the controller.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::TruthFrame/v1")]
+#[type_name("quadloop::TruthFrame/v2")]
 #[repr(C)]
 pub struct TruthFrame {
     pub header: FrameHeader,
@@ -200,7 +204,7 @@ impl RunCommand {
 
 /// supervisor -> all: arm, run, stop, failsafe.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::ControlFrame/v1")]
+#[type_name("quadloop::ControlFrame/v2")]
 #[repr(C)]
 pub struct ControlFrame {
     pub header: FrameHeader,
@@ -305,12 +309,13 @@ const _: () = {
     assert!(offset_of!(FrameHeader, sample_time_ns) == 24);
     assert!(offset_of!(FrameHeader, publish_time_ns) == 32);
 
-    assert!(size_of::<MeasurementFrame>() == 128);
+    assert!(size_of::<MeasurementFrame>() == 152);
     assert!(offset_of!(MeasurementFrame, position) == 40);
     assert!(offset_of!(MeasurementFrame, attitude) == 64);
     assert!(offset_of!(MeasurementFrame, attitude_rate) == 88);
     assert!(offset_of!(MeasurementFrame, valid) == 112);
     assert!(offset_of!(MeasurementFrame, applied_command_sequence) == 120);
+    assert!(offset_of!(MeasurementFrame, applied_snap_command) == 128);
 
     assert!(size_of::<EstimateFrame>() == 152);
     assert!(offset_of!(EstimateFrame, chains) == 40);
@@ -339,7 +344,7 @@ const _: () = {
     assert!(offset_of!(TapBatch<MeasurementFrame>, frame_kind) == 44);
     assert!(offset_of!(TapBatch<MeasurementFrame>, frames) == 48);
     assert!(TAP_BATCH_CAPACITY == 32);
-    assert!(size_of::<TapBatch<MeasurementFrame>>() == 48 + 32 * 128);
+    assert!(size_of::<TapBatch<MeasurementFrame>>() == 48 + 32 * 152);
     assert!(size_of::<TapBatch<EstimateFrame>>() == 48 + 32 * 152);
     assert!(size_of::<TapBatch<CommandFrame>>() == 48 + 32 * 152);
     assert!(size_of::<TapBatch<TruthFrame>>() == 48 + 32 * 160);
@@ -385,6 +390,7 @@ frame_impl!(MeasurementFrame, FrameKind::Measurement, |s| {
     (s.valid & VALID_POSITION == 0 || all_finite(&s.position))
         && (s.valid & VALID_ATTITUDE == 0 || all_finite(&s.attitude))
         && (s.valid & VALID_RATES == 0 || all_finite(&s.attitude_rate))
+        && all_finite(&s.applied_snap_command)
 });
 frame_impl!(EstimateFrame, FrameKind::Estimate, |s| {
     all_finite(s.chains.iter().flatten()) && s.interval_s.is_finite()
@@ -428,12 +434,14 @@ macro_rules! tappable {
     };
 }
 
-tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>/v1");
-tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>/v1");
-tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>/v1");
-tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>/v1");
+tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>/v2");
+tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>/v2");
+tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>/v2");
+tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>/v2");
 
 impl MeasurementFrame {
+    /// A position measurement; the applied command's snap is zero until the caller
+    /// sets [`MeasurementFrame::applied_snap_command`].
     pub fn new(
         sequence: u64,
         sample_time_ns: u64,
@@ -449,6 +457,7 @@ impl MeasurementFrame {
             valid: VALID_POSITION,
             reserved: 0,
             applied_command_sequence,
+            applied_snap_command: [0.0; 3],
         }
     }
 }

@@ -165,7 +165,7 @@ mod tests {
         f.position[1] = f64::NAN;
         assert_eq!(c.check(&f), Err(Rejection::NonFinite));
         let mut f = measurement(6);
-        f.header.layout_version = 2;
+        f.header.layout_version = crate::LAYOUT_VERSION + 1;
         assert_eq!(c.check(&f), Err(Rejection::BadVersion));
         let mut f = measurement(6);
         f.header.magic = 0;
@@ -186,6 +186,10 @@ mod tests {
         f.attitude = [f64::NAN; 3];
         assert!(crate::Frame::is_finite(&f));
         f.valid |= crate::VALID_ATTITUDE;
+        assert!(!crate::Frame::is_finite(&f));
+        // The applied command's snap is always a number: the observer integrates it.
+        let mut f = measurement(0);
+        f.applied_snap_command[2] = f64::NAN;
         assert!(!crate::Frame::is_finite(&f));
     }
 

@@ -123,12 +123,21 @@ struct Loop {
     compute: LatencyHistogram,
     commands_late: u64,
     completed: u64,
+    /// The last command applied, which every measurement after it names and echoes
+    /// the snap of (what drove the chains, for the observer).
     last_command_sequence: u64,
+    last_command_snap: [f64; 3],
     /// When the command answering the previous measurement arrived (0: not yet).
     previous_command_received_ns: u64,
 }
 
 impl Loop {
+    /// `c` is in effect from now on.
+    fn applied(&mut self, c: &CommandFrame) {
+        self.last_command_sequence = c.header.sequence;
+        self.last_command_snap = c.snap_command;
+    }
+
     /// How the loop must end by the run control received, if it must.
     fn run_control_end(&mut self) -> anyhow::Result<Option<End>> {
         Ok(match self.ports.control.latest_command()? {
@@ -164,6 +173,7 @@ impl Loop {
         self.previous_command_received_ns = 0;
         let y = self.plant.measure();
         let mut m = MeasurementFrame::new(k, t_ns, y, self.last_command_sequence, flags);
+        m.applied_snap_command = self.last_command_snap;
         // The measurement first: it is what the loop waits for.
         let published =
             self.faults
@@ -219,7 +229,7 @@ impl Loop {
                         return Ok(End::ControllerInfeasible);
                     }
                     current = actuator(&c);
-                    self.last_command_sequence = c.header.sequence;
+                    self.applied(&c);
                 }
                 None => self.commands_late += 1,
             }
@@ -281,7 +291,7 @@ impl Loop {
                     integrated_ns = arrival;
                     current = actuator(&c);
                     current_origin_ns = c.header.sample_time_ns;
-                    self.last_command_sequence = c.header.sequence;
+                    self.applied(&c);
                     if c.estimate_sequence == k {
                         answered = true;
                         self.previous_command_received_ns = received;
@@ -383,6 +393,7 @@ fn run() -> anyhow::Result<ExitCode> {
         commands_late: 0,
         completed: 0,
         last_command_sequence: NO_SEQUENCE,
+        last_command_snap: [0.0; 3],
         previous_command_received_ns: 0,
     };
     // Wait for the supervisor's go.

@@ -52,18 +52,21 @@ pub const GOAL_RATIO: f64 = 0.9;
 /// `supervisor bench`'s flags.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BenchArgs {
-    /// Measured length of the bare ring, s (after 1000 warm-up round trips).
+    /// Measured length of the bare ring, s (after 1000 warm-up round trips). The
+    /// default is about the wall time of the default lockstep run, so that each round
+    /// compares two windows of the same length.
     #[arg(
         long,
-        default_value_t = 5.0,
+        default_value_t = 2.0,
         value_name = "S",
         allow_negative_numbers = true
     )]
     pub ring_seconds: f64,
-    /// Simulated time of the lockstep run at 1 kHz, s (10 s = 10,000 cycles).
+    /// Simulated time of the lockstep run at 1 kHz, s (100 s = 100,000 cycles, about
+    /// 2 s of wall time here).
     #[arg(
         long,
-        default_value_t = 10.0,
+        default_value_t = 100.0,
         value_name = "S",
         allow_negative_numbers = true
     )]
@@ -77,8 +80,9 @@ pub struct BenchArgs {
     )]
     pub realtime_duration: f64,
     /// Rounds of bare ring then lockstep, back to back: the goal is judged on the
-    /// median round, so that one burst of host load cannot decide it.
-    #[arg(long, default_value_t = 3, value_name = "N")]
+    /// median round's ratio, so that bursts of host load (which move single rounds
+    /// here by +-0.08) cannot decide it.
+    #[arg(long, default_value_t = 7, value_name = "N")]
     pub rounds: u32,
     /// Skip the realtime run.
     #[arg(long)]

@@ -320,7 +320,7 @@ const EXPECTED_PORTS: [ExpectedPorts; 15] = [
     tap_publisher(Topic::Command, "controller"),
     ports(Topic::Measurement, Port::Subscriber, 1, "estimator"),
     ports(Topic::Estimate, Port::Subscriber, 1, "controller"),
-    ports(Topic::Command, Port::Subscriber, 2, "plant and estimator"),
+    ports(Topic::Command, Port::Subscriber, 1, "plant"),
     ports(
         Topic::Control,
         Port::Subscriber,
@@ -328,7 +328,7 @@ const EXPECTED_PORTS: [ExpectedPorts; 15] = [
         "plant, estimator and controller",
     ),
     // Each loop process sleeps on its input's listener, which the run control wakes
-    // too. The estimator reads commands when a measurement wakes it: no listener.
+    // too.
     ports(Topic::Measurement, Port::Listener, 1, "estimator"),
     ports(Topic::Estimate, Port::Listener, 1, "controller"),
     ports(Topic::Command, Port::Listener, 1, "plant"),
