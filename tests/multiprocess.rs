@@ -227,3 +227,60 @@ fn missing_role_binaries_are_named_with_how_to_build_them() {
         "{err}"
     );
 }
+
+/// `supervisor bench`, short: each round's ring and lockstep loop run and are counted
+/// cycle by cycle (the stall accounting sees every cycle between the first and the
+/// last frame), the rounds alternate which runs first, and nothing is left behind.
+#[test]
+fn bench_measures_each_round_cycle_by_cycle_and_alternates_the_order() {
+    let _serial = serial();
+    let scratch = Scratch::new("bench");
+    let json = scratch.path("bench.json");
+    let o = supervisor(&[
+        "bench",
+        "--rounds",
+        "2",
+        "--ring-seconds",
+        "0.2",
+        "--lockstep-duration",
+        "2",
+        "--skip-realtime",
+        "--out",
+        json.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("bench JSON")).expect("JSON");
+    let rounds = b["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 2);
+    for (i, r) in rounds.iter().enumerate() {
+        assert_eq!(r["ring_first"], i == 0, "round {}", i + 1);
+        let ring = &r["ring"];
+        assert_eq!(ring["resources_left"], 0, "{ring}");
+        // A marks each measured publish: one cycle fewer than round trips.
+        assert_eq!(
+            num(ring, "/cycle_stalls/cycles"),
+            num(ring, "/round_trips") - 1.0,
+            "{ring}"
+        );
+        let lockstep = &r["lockstep"];
+        assert_eq!(lockstep["end"], "completed", "{lockstep}");
+        assert_eq!(lockstep["resources_left"], 0, "{lockstep}");
+        assert_eq!(num(lockstep, "/cycles_completed"), 2000.0);
+        // The plant marks each measurement it publishes: 2000 frames, 1999 cycles.
+        assert_eq!(num(lockstep, "/cycle_stalls/cycles"), 1999.0, "{lockstep}");
+        for s in [ring, lockstep] {
+            let stalled = num(s, "/cycle_stalls/stalled_s");
+            assert!(stalled >= 0.0 && stalled <= num(s, "/cycle_stalls/window_s"));
+        }
+        for key in ["lockstep_over_ring", "lockstep_over_ring_unstalled"] {
+            let ratio = r[key].as_f64().unwrap_or(f64::NAN);
+            assert!(ratio.is_finite() && ratio > 0.0, "{key}: {r}");
+        }
+    }
+    assert!(
+        b["comparison"]["goal_met"].is_boolean(),
+        "{}",
+        b["comparison"]
+    );
+}

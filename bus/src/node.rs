@@ -331,6 +331,69 @@ pub struct Percentiles {
     pub max_us: f64,
 }
 
+/// A cycle longer than this is a stall: the host or the kernel took the core away
+/// (vCPU steal, the kernel's real-time throttling of 50 ms a second), not the loop's
+/// own work, which takes 10-20 us a cycle here.
+pub const STALL_NS: u64 = 1_000_000;
+
+/// The cycles of a loop that never sleeps (lockstep, the bench's ring), from the time
+/// each one starts, and which of them were stalls: so that a rate can also be given
+/// over the time the core was really the loop's, which is what compares two loops
+/// measured at different moments of a shared host.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct StallCount {
+    first_ns: Option<u64>,
+    last_ns: u64,
+    cycles: u64,
+    stalls: u64,
+    stalled_ns: u64,
+}
+
+impl StallCount {
+    /// A cycle starts at `now_ns` (so the one before it ended).
+    pub fn mark(&mut self, now_ns: u64) {
+        if self.first_ns.is_some() {
+            let took = now_ns.saturating_sub(self.last_ns);
+            self.cycles += 1;
+            if took > STALL_NS {
+                self.stalls += 1;
+                self.stalled_ns += took;
+            }
+        } else {
+            self.first_ns = Some(now_ns);
+        }
+        self.last_ns = now_ns;
+    }
+
+    pub fn report(&self) -> StallReport {
+        let window_ns = self
+            .last_ns
+            .saturating_sub(self.first_ns.unwrap_or(self.last_ns));
+        let free_ns = window_ns.saturating_sub(self.stalled_ns);
+        StallReport {
+            cycles: self.cycles,
+            window_s: window_ns as f64 / 1e9,
+            stalls_over_1ms: self.stalls,
+            stalled_s: self.stalled_ns as f64 / 1e9,
+            unstalled_per_s: (free_ns > 0)
+                .then(|| (self.cycles - self.stalls) as f64 / (free_ns as f64 / 1e9)),
+        }
+    }
+}
+
+/// What a [`StallCount`] saw.
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, PartialEq)]
+pub struct StallReport {
+    /// Whole cycles between the first and the last mark.
+    pub cycles: u64,
+    pub window_s: f64,
+    /// Cycles longer than [`STALL_NS`], and the time they took together.
+    pub stalls_over_1ms: u64,
+    pub stalled_s: f64,
+    /// The other cycles per second of the time they took (`None` without any).
+    pub unstalled_per_s: Option<f64>,
+}
+
 static ALLOCATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// A global allocator that counts allocations (one relaxed atomic add each), so a
@@ -573,6 +636,42 @@ impl RunControl {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stalls_are_the_cycles_over_1_ms_and_leave_the_rate_of_the_others() {
+        let mut count = StallCount::default();
+        let mut t = 5_000u64;
+        count.mark(t);
+        // 1000 cycles of 10 us, two of them taken away for 50 ms and 1.5 ms.
+        for k in 0..1000u64 {
+            t += match k {
+                100 => 50_000_000,
+                700 => 1_500_000,
+                _ => 10_000,
+            };
+            count.mark(t);
+        }
+        let r = count.report();
+        assert_eq!(r.cycles, 1000);
+        assert_eq!(r.stalls_over_1ms, 2);
+        assert!((r.stalled_s - 0.0515).abs() < 1e-12, "{r:?}");
+        assert!(
+            (r.window_s - (0.0515 + 998.0 * 1e-5)).abs() < 1e-12,
+            "{r:?}"
+        );
+        let rate = r.unstalled_per_s.expect("rate");
+        assert!((rate - 100_000.0).abs() < 1e-6, "{rate}");
+        // Exactly 1 ms is still the loop's own (a stall is longer).
+        let mut edge = StallCount::default();
+        edge.mark(0);
+        edge.mark(STALL_NS);
+        assert_eq!(edge.report().stalls_over_1ms, 0);
+        // Nothing marked, or one mark: no cycle, no rate, no panic.
+        assert_eq!(StallCount::default().report().unstalled_per_s, None);
+        let mut one = StallCount::default();
+        one.mark(42);
+        assert_eq!(one.report().cycles, 0);
+    }
 
     #[test]
     fn hlog_reads_back_with_hdrhistograms_own_parser() {

@@ -15,7 +15,7 @@ use std::time::Duration;
 use bus::fault::FaultPlan;
 use bus::node::{
     apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
-    Scheduling,
+    Scheduling, StallCount, StallReport,
 };
 use bus::{now_ns, Bus, Input, Output, RunId, Topic};
 use clap::Parser;
@@ -81,6 +81,9 @@ struct Report {
     compute: Percentiles,
     /// Ticks at which the command answering the previous measurement had not arrived.
     commands_late: u64,
+    /// Lockstep only: the cycles (measurement published to the next one published),
+    /// and which took over 1 ms (the host or the kernel's throttling took the core).
+    cycle_stalls: Option<StallReport>,
     /// Heap allocations inside the loop (null when the allocator does not count).
     loop_allocations: Option<u64>,
     failsafe: Option<FailsafeReport>,
@@ -123,6 +126,7 @@ struct Loop {
     compute: LatencyHistogram,
     commands_late: u64,
     completed: u64,
+    cycle_stalls: StallCount,
     /// The last command applied, which every measurement after it names and echoes
     /// the snap of (what drove the chains, for the observer).
     last_command_sequence: u64,
@@ -195,6 +199,7 @@ impl Loop {
         let mut computed = now_ns();
         for k in 0..self.cycles {
             let published = self.publish_sample(k, k * self.period_ns, 0, computed)?;
+            self.cycle_stalls.mark(published);
             // The answer cannot be there yet: sleep first, then look.
             let command = 'answer: loop {
                 let wake = self.ports.command.wait(Duration::from_millis(50))?;
@@ -392,6 +397,7 @@ fn run() -> anyhow::Result<ExitCode> {
         compute: LatencyHistogram::new(),
         commands_late: 0,
         completed: 0,
+        cycle_stalls: StallCount::default(),
         last_command_sequence: NO_SEQUENCE,
         last_command_snap: [0.0; 3],
         previous_command_received_ns: 0,
@@ -432,6 +438,7 @@ fn run() -> anyhow::Result<ExitCode> {
         tick_jitter: lp.jitter.percentiles_us(),
         compute: lp.compute.percentiles_us(),
         commands_late: lp.commands_late,
+        cycle_stalls: (node.mode == Mode::Lockstep).then(|| lp.cycle_stalls.report()),
         loop_allocations,
         failsafe,
         faults_applied: lp.faults.report(),

@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use bus::node::{
     apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, Percentiles,
+    StallCount, StallReport,
 };
 use bus::{now_ns, Bus, BusError, Connections, Input, Output, RunId, ServiceSet, Topic};
 use frames::{
@@ -79,9 +80,9 @@ pub struct BenchArgs {
         allow_negative_numbers = true
     )]
     pub realtime_duration: f64,
-    /// Rounds of bare ring then lockstep, back to back: the goal is judged on the
-    /// median round's ratio, so that bursts of host load (which move single rounds
-    /// here by +-0.08) cannot decide it.
+    /// Rounds of bare ring and lockstep back to back (the ring first in odd rounds,
+    /// last in even ones): the goal is judged on the median round's ratio, so that
+    /// bursts of host load (which move single rounds here by +-0.08) cannot decide it.
     #[arg(long, default_value_t = 7, value_name = "N")]
     pub rounds: u32,
     /// Skip the realtime run.
@@ -281,9 +282,8 @@ struct RingNodeReport {
     round_trips_per_s: f64,
     /// A only: measurement published -> command received, measured round trips.
     rtt: Percentiles,
-    /// A only: measured round trips longer than 1 ms, and their total time, s.
-    stalls_over_1ms: u64,
-    stalled_s: f64,
+    /// A only: the measured cycles, and which took over 1 ms.
+    cycle_stalls: Option<StallReport>,
     input: InputReport,
     /// Heap allocations inside the loop (null when the allocator does not count).
     loop_allocations: Option<u64>,
@@ -298,8 +298,7 @@ struct RingMeasurement {
     measured_s: f64,
     round_trips_per_s: f64,
     rtt: Percentiles,
-    stalls_over_1ms: u64,
-    stalled_s: f64,
+    cycle_stalls: Option<StallReport>,
 }
 
 /// How long a node waits for the go before it gives up.
@@ -407,9 +406,6 @@ fn forward_node<I: Frame, O: Frame>(
     ))
 }
 
-/// A round trip longer than this counts as a stall (the host took the core away).
-pub const STALL_NS: u64 = 1_000_000;
-
 /// A's numbers.
 struct RingTiming {
     end: &'static str,
@@ -417,9 +413,8 @@ struct RingTiming {
     round_trips: u64,
     measured_s: f64,
     rtt: LatencyHistogram,
-    /// Measured round trips longer than [`STALL_NS`], and their total time.
-    stalls: u64,
-    stalled_ns: u64,
+    /// The measured cycles (publish to publish), as the lockstep plant counts its own.
+    cycles: StallCount,
 }
 
 /// Waits for the command answering measurement `sequence`.
@@ -471,13 +466,16 @@ fn originate(
     // Publish time of the first measured round trip; receive time of the last.
     let mut first_ns: Option<u64> = None;
     let mut last_received_ns = 0u64;
-    let (mut stalls, mut stalled_ns) = (0u64, 0u64);
+    let mut cycles = StallCount::default();
     loop {
         let last = first_ns.is_some_and(|f| last_received_ns >= f.saturating_add(window_ns));
         let flags = if last { FLAG_FINAL } else { 0 };
         let mut m = MeasurementFrame::new(sequence, sequence, [0.0; 3], applied, flags);
         measurements.publish(&mut m)?;
         let sent = m.header.publish_time_ns;
+        if sequence >= warmup {
+            cycles.mark(sent);
+        }
         let Some(command) = wait_for_answer(commands, control, sequence, sent)? else {
             return Ok(RingTiming {
                 end: "stopped",
@@ -486,19 +484,13 @@ fn originate(
                 measured_s: first_ns
                     .map_or(0.0, |f| last_received_ns.saturating_sub(f) as f64 / 1e9),
                 rtt,
-                stalls,
-                stalled_ns,
+                cycles,
             });
         };
         let received = now_ns();
         applied = command.header.sequence;
         if sequence >= warmup {
-            let took = received.saturating_sub(sent);
-            rtt.record_ns(took);
-            if took > STALL_NS {
-                stalls += 1;
-                stalled_ns += took;
-            }
+            rtt.record_ns(received.saturating_sub(sent));
             first_ns.get_or_insert(sent);
             last_received_ns = received;
         }
@@ -514,8 +506,7 @@ fn originate(
         round_trips: sequence.saturating_sub(warmup),
         measured_s: last_received_ns.saturating_sub(first) as f64 / 1e9,
         rtt,
-        stalls,
-        stalled_ns,
+        cycles,
     })
 }
 
@@ -570,8 +561,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
                 round_trips: 0,
                 measured_s: 0.0,
                 rtt: LatencyHistogram::new(),
-                stalls: 0,
-                stalled_ns: 0,
+                cycles: StallCount::default(),
             };
             let mut allocations = None;
             if wait_for_run(&mut commands, &mut control)? {
@@ -598,8 +588,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
                     0.0
                 },
                 rtt: timing.rtt.percentiles_us(),
-                stalls_over_1ms: timing.stalls,
-                stalled_s: timing.stalled_ns as f64 / 1e9,
+                cycle_stalls: Some(timing.cycles.report()),
                 input: InputReport::from(&commands.counters),
                 loop_allocations: allocations,
                 scheduling,
@@ -632,8 +621,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
                 measured_s: 0.0,
                 round_trips_per_s: 0.0,
                 rtt: LatencyHistogram::new().percentiles_us(),
-                stalls_over_1ms: 0,
-                stalled_s: 0.0,
+                cycle_stalls: None,
                 input,
                 loop_allocations: allocations,
                 scheduling,
@@ -661,10 +649,9 @@ pub struct RingNumbers {
     pub round_trips_per_s: f64,
     /// A's measurement published -> A's command received.
     pub rtt_us: Percentiles,
-    /// Measured round trips longer than 1 ms (the host took the core away), and the
-    /// time they took together, s: part of `measured_s`.
-    pub stalls_over_1ms: u64,
-    pub stalled_s: f64,
+    /// The measured cycles (A's publish to its next), and which took over 1 ms (the
+    /// host or the kernel's throttling took the core away).
+    pub cycle_stalls: Option<StallReport>,
     pub connect_time_s: f64,
     /// Each node's report.
     pub processes: BTreeMap<String, serde_json::Value>,
@@ -921,8 +908,7 @@ fn ring_with_bus(
         measured_s: a.measured_s,
         round_trips_per_s: a.round_trips_per_s,
         rtt_us: a.rtt,
-        stalls_over_1ms: a.stalls_over_1ms,
-        stalled_s: a.stalled_s,
+        cycle_stalls: a.cycle_stalls,
         connect_time_s,
         processes,
         exits,
@@ -955,6 +941,9 @@ pub struct LoopNumbers {
     pub tick_jitter_us: Option<Percentiles>,
     /// Ticks at which the answer to the previous measurement had not arrived.
     pub commands_late: Option<u64>,
+    /// Lockstep: the plant's cycles, and which took over 1 ms (the host or the
+    /// kernel's throttling took the core away).
+    pub cycle_stalls: Option<StallReport>,
     pub connect_time_s: f64,
     /// Frames the supervisor missed or rejected.
     pub frames_lost_by_supervisor: u64,
@@ -1010,6 +999,9 @@ pub fn run_loop(
         commands_late: plant
             .and_then(|p| p.get("commands_late"))
             .and_then(|v| v.as_u64()),
+        cycle_stalls: plant
+            .and_then(|p| p.get("cycle_stalls"))
+            .and_then(|v| serde_json::from_value::<StallReport>(v.clone()).ok()),
         connect_time_s: result.report.connect_time_s,
         frames_lost_by_supervisor: result
             .report
@@ -1098,9 +1090,15 @@ struct Comparison {
     lockstep_cycles_per_s: Option<f64>,
     /// `lockstep_cycles_per_s / ring_round_trips_per_s` of the median round.
     lockstep_over_ring: Option<f64>,
-    /// The same with each rate counted per second the loop's core really had (the
-    /// hypervisor's steal time taken out of each phase's wall time).
+    /// The median over the rounds of the ratio with each rate counted per second the
+    /// loop's core really had (the hypervisor's steal time taken out of each phase's
+    /// wall time).
     lockstep_over_ring_unstolen: Option<f64>,
+    /// The median over the rounds of the ratio of the unstalled rates: each phase's
+    /// cycles of 1 ms or less per second of the time they took (steal and the
+    /// kernel's real-time throttling of 50 ms a second both make stalls, which land
+    /// in one phase's window and not the other's).
+    lockstep_over_ring_unstalled: Option<f64>,
     goal: &'static str,
     goal_met: Option<bool>,
     ring_rtt_us: Option<Percentiles>,
@@ -1113,6 +1111,8 @@ struct Comparison {
 /// One round: the bare ring, then the lockstep loop, back to back.
 #[derive(Serialize)]
 struct RoundReport<'a> {
+    /// Whether the ring ran before the lockstep loop in this round (odd rounds).
+    ring_first: bool,
     ring: Stage<'a, RingNumbers>,
     lockstep: Stage<'a, LoopNumbers>,
     /// Share of each phase's wall time the hypervisor took from the loop's core
@@ -1121,6 +1121,7 @@ struct RoundReport<'a> {
     lockstep_steal_fraction: Option<f64>,
     lockstep_over_ring: Option<f64>,
     lockstep_over_ring_unstolen: Option<f64>,
+    lockstep_over_ring_unstalled: Option<f64>,
 }
 
 /// What `--out` receives.
@@ -1169,6 +1170,47 @@ fn unstolen(rate: f64, steal_fraction: Option<f64>) -> Option<f64> {
     steal_fraction
         .filter(|f| *f < 1.0)
         .map(|f| rate / (1.0 - f))
+}
+
+/// Whether round `round` (from 1) runs the ring before the lockstep loop: odd rounds
+/// do, even rounds run it after, so that a host that slows down or speeds up through
+/// the bench favours neither.
+fn ring_first(round: u32) -> bool {
+    round % 2 == 1
+}
+
+/// One round's lockstep-over-ring ratios.
+struct RoundRatios {
+    /// Cycles per second of wall time over round trips per second: the goal's.
+    raw: Option<f64>,
+    /// Each rate per second the loop's core really had.
+    unstolen: Option<f64>,
+    /// Each phase's unstalled rate ([`StallReport::unstalled_per_s`]).
+    unstalled: Option<f64>,
+}
+
+impl RoundRatios {
+    fn of(ring: &Phase<RingNumbers>, lockstep: &Phase<LoopNumbers>) -> Self {
+        let (Ok(r), Ok(l)) = (&ring.outcome, &lockstep.outcome) else {
+            return Self {
+                raw: None,
+                unstolen: None,
+                unstalled: None,
+            };
+        };
+        let over = |l: f64, r: f64| (r > 0.0).then(|| l / r);
+        Self {
+            raw: over(l.cycles_per_s, r.round_trips_per_s),
+            unstolen: unstolen(l.cycles_per_s, lockstep.steal_fraction)
+                .zip(unstolen(r.round_trips_per_s, ring.steal_fraction))
+                .and_then(|(l, r)| over(l, r)),
+            unstalled: l
+                .cycle_stalls
+                .and_then(|s| s.unstalled_per_s)
+                .zip(r.cycle_stalls.and_then(|s| s.unstalled_per_s))
+                .and_then(|(l, r)| over(l, r)),
+        }
+    }
 }
 
 /// The index of the median of `values` (the lower one of an even count).
@@ -1273,13 +1315,16 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     let started = std::time::SystemTime::now();
     let mut rounds: Vec<(Phase<RingNumbers>, Phase<LoopNumbers>)> = Vec::new();
     for round in 1..=args.rounds {
-        eprintln!(
-            "bench: round {round} of {}: bare ring, {} s ...",
-            args.rounds, args.ring_seconds
-        );
-        let ring = phase(&mut steal, || {
-            run_ring(&ring_options, args.ring_seconds, &scratch.0.join("ring"))
-        });
+        let ring_phase = |steal: &mut Option<crate::steal::StealClock>| {
+            eprintln!(
+                "bench: round {round} of {}: bare ring, {} s ...",
+                args.rounds, args.ring_seconds
+            );
+            phase(steal, || {
+                run_ring(&ring_options, args.ring_seconds, &scratch.0.join("ring"))
+            })
+        };
+        let early_ring = ring_first(round).then(|| ring_phase(&mut steal));
         eprintln!(
             "bench: round {round} of {}: lockstep loop, {} s simulated ...",
             args.rounds, args.lockstep_duration
@@ -1287,6 +1332,10 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         let lockstep = phase(&mut steal, || {
             run_loop(&lockstep_scenario, &options_for(Mode::Lockstep), &scratch.0)
         });
+        let ring = match early_ring {
+            Some(ring) => ring,
+            None => ring_phase(&mut steal),
+        };
         rounds.push((ring, lockstep));
     }
     let realtime = realtime_scenario.as_ref().map(|s| {
@@ -1297,33 +1346,27 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     });
     drop(scratch);
 
-    // Per round: the raw ratio, and the one per second the core really had.
-    let ratios: Vec<(Option<f64>, Option<f64>)> = rounds
+    let ratios: Vec<RoundRatios> = rounds
         .iter()
-        .map(|(ring, lockstep)| {
-            let (Ok(r), Ok(l)) = (&ring.outcome, &lockstep.outcome) else {
-                return (None, None);
-            };
-            if r.round_trips_per_s <= 0.0 {
-                return (None, None);
-            }
-            let raw = l.cycles_per_s / r.round_trips_per_s;
-            let fair = unstolen(l.cycles_per_s, lockstep.steal_fraction)
-                .zip(unstolen(r.round_trips_per_s, ring.steal_fraction))
-                .map(|(l, r)| l / r);
-            (Some(raw), fair)
-        })
+        .map(|(ring, lockstep)| RoundRatios::of(ring, lockstep))
         .collect();
-    let valid: Vec<(usize, f64)> = ratios
-        .iter()
-        .enumerate()
-        .filter_map(|(i, (raw, _))| raw.map(|r| (i, r)))
-        .collect();
+    let column = |pick: fn(&RoundRatios) -> Option<f64>| -> Vec<(usize, f64)> {
+        ratios
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| pick(r).map(|v| (i, v)))
+            .collect()
+    };
+    let valid = column(|r| r.raw);
     let median = median_index(&valid);
     let median_ring = median.and_then(|i| rounds[i].0.outcome.as_ref().ok());
     let median_lockstep = median.and_then(|i| rounds[i].1.outcome.as_ref().ok());
-    let ratio = median.and_then(|i| ratios[i].0);
-    let ratio_unstolen = median.and_then(|i| ratios[i].1);
+    let ratio = median.and_then(|i| ratios[i].raw);
+    let median_of = |pick: fn(&RoundRatios) -> Option<f64>| {
+        median_index(&column(pick)).and_then(|i| pick(&ratios[i]))
+    };
+    let ratio_unstolen = median_of(|r| r.unstolen);
+    let ratio_unstalled = median_of(|r| r.unstalled);
     let realtime_ok = realtime.as_ref().and_then(|r| r.outcome.as_ref().ok());
 
     // The table.
@@ -1340,7 +1383,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     let percent = |f: Option<f64>| f.map_or_else(|| "?".to_owned(), |f| format!("{:.1}%", f * 1e2));
     let ratio_text = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
     println!(
-        "  {:<6} {:>12} {:>12} {:>7} {:>11} {:>15} {:>15} {:>6}",
+        "  {:<6} {:>12} {:>12} {:>7} {:>11} {:>15} {:>15} {:>13} {:>16} {:>6}",
         "round",
         "ring /s",
         "lockstep /s",
@@ -1348,19 +1391,33 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         "ring steal",
         "lockstep steal",
         "ratio unstolen",
+        "ring stalls",
+        "ratio unstalled",
         "load"
     );
-    for (i, ((ring, lockstep), (raw, fair))) in rounds.iter().zip(&ratios).enumerate() {
+    for (i, ((ring, lockstep), r)) in rounds.iter().zip(&ratios).enumerate() {
         let rate = |o: Option<f64>| o.map_or_else(|| "FAILED".to_owned(), thousands);
+        let stalled_ms = |s: Option<StallReport>| {
+            s.map_or_else(
+                || "?".to_owned(),
+                |s| format!("{:.0} ms", s.stalled_s * 1e3),
+            )
+        };
         println!(
-            "  {:<6} {:>12} {:>12} {:>7} {:>11} {:>15} {:>15} {:>6}",
+            "  {:<6} {:>12} {:>12} {:>7} {:>11} {:>15} {:>15} {:>13} {:>16} {:>6}",
             i + 1,
             rate(ring.outcome.as_ref().ok().map(|r| r.round_trips_per_s)),
             rate(lockstep.outcome.as_ref().ok().map(|l| l.cycles_per_s)),
-            ratio_text(*raw),
+            ratio_text(r.raw),
             percent(ring.steal_fraction),
             percent(lockstep.steal_fraction),
-            ratio_text(*fair),
+            ratio_text(r.unstolen),
+            format!(
+                "{} / {}",
+                stalled_ms(ring.outcome.as_ref().ok().and_then(|r| r.cycle_stalls)),
+                stalled_ms(lockstep.outcome.as_ref().ok().and_then(|l| l.cycle_stalls))
+            ),
+            ratio_text(r.unstalled),
             load_text(ring.load),
         );
     }
@@ -1415,10 +1472,11 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     }
     if let Some(ratio) = ratio {
         println!(
-            "  lockstep cycles/s over ring round trips/s, median of {} rounds: {ratio:.3} (per unstolen second: {}; goal: within 10%, >= {GOAL_RATIO}): {}",
+            "  lockstep cycles/s over ring round trips/s, median of {} rounds: {ratio:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; medians per unstolen second {}, over unstalled cycles {}",
             valid.len(),
+            if ratio >= GOAL_RATIO { "met" } else { "NOT met" },
             ratio_text(ratio_unstolen),
-            if ratio >= GOAL_RATIO { "met" } else { "NOT met" }
+            ratio_text(ratio_unstalled),
         );
     }
     if let Some(r) = median_ring {
@@ -1426,15 +1484,17 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             "  median ring: {} round trips in {:.3} s, {} of them over 1 ms ({:.1} ms together)",
             thousands(r.round_trips as f64),
             r.measured_s,
-            r.stalls_over_1ms,
-            r.stalled_s * 1e3
+            r.cycle_stalls.map_or(0, |s| s.stalls_over_1ms),
+            r.cycle_stalls.map_or(0.0, |s| s.stalled_s) * 1e3
         );
     }
     if let Some(l) = median_lockstep {
         println!(
-            "  median lockstep: {} cycles in {:.3} s of wall time",
+            "  median lockstep: {} cycles in {:.3} s of wall time, {} of them over 1 ms ({:.1} ms together)",
             thousands(l.cycles_completed as f64),
-            l.wall_time_s
+            l.wall_time_s,
+            l.cycle_stalls.map_or(0, |s| s.stalls_over_1ms),
+            l.cycle_stalls.map_or(0.0, |s| s.stalled_s) * 1e3
         );
     }
     if let Some(l) = realtime_ok {
@@ -1483,6 +1543,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             lockstep_cycles_per_s: median_lockstep.map(|l| l.cycles_per_s),
             lockstep_over_ring: ratio,
             lockstep_over_ring_unstolen: ratio_unstolen,
+            lockstep_over_ring_unstalled: ratio_unstalled,
             goal: "lockstep cycles/s within 10% of the bare ring's round trips/s (median round's ratio >= 0.9)",
             goal_met: ratio.map(|r| r >= GOAL_RATIO),
             ring_rtt_us: median_ring.map(|r| r.rtt_us),
@@ -1494,13 +1555,16 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         rounds: rounds
             .iter()
             .zip(&ratios)
-            .map(|((ring, lockstep), (raw, fair))| RoundReport {
+            .enumerate()
+            .map(|(i, ((ring, lockstep), r))| RoundReport {
+                ring_first: ring_first(i as u32 + 1),
                 ring: stage(&ring.outcome, ring.load),
                 lockstep: stage(&lockstep.outcome, lockstep.load),
                 ring_steal_fraction: ring.steal_fraction,
                 lockstep_steal_fraction: lockstep.steal_fraction,
-                lockstep_over_ring: *raw,
-                lockstep_over_ring_unstolen: *fair,
+                lockstep_over_ring: r.raw,
+                lockstep_over_ring_unstolen: r.unstolen,
+                lockstep_over_ring_unstalled: r.unstalled,
             })
             .collect(),
         realtime: match &realtime {
