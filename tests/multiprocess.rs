@@ -267,8 +267,12 @@ fn bench_measures_each_round_cycle_by_cycle_and_alternates_the_order() {
         assert_eq!(lockstep["end"], "completed", "{lockstep}");
         assert_eq!(lockstep["resources_left"], 0, "{lockstep}");
         assert_eq!(num(lockstep, "/cycles_completed"), 2000.0);
-        // The plant marks each measurement it publishes: 2000 frames, 1999 cycles.
+        // The plant marks each measurement it publishes: 2000 frames, 1999 cycles,
+        // and the loop's rate is theirs over its own window, as the ring's is A's.
         assert_eq!(num(lockstep, "/cycle_stalls/cycles"), 1999.0, "{lockstep}");
+        let own = 1999.0 / num(lockstep, "/cycle_stalls/window_s");
+        let rate = num(lockstep, "/cycles_per_s");
+        assert!((rate - own).abs() <= 1e-9 * own, "{rate} vs {own}");
         for s in [ring, lockstep] {
             let stalled = num(s, "/cycle_stalls/stalled_s");
             assert!(stalled >= 0.0 && stalled <= num(s, "/cycle_stalls/window_s"));

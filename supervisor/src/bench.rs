@@ -930,7 +930,11 @@ pub struct LoopNumbers {
     pub cycles_planned: u64,
     /// Rows the supervisor recorded.
     pub cycles_completed: usize,
+    /// From the go to the last record, s.
     pub wall_time_s: f64,
+    /// Lockstep: the plant's cycles per second from its first measurement published to
+    /// its last, as the ring's A counts its round trips from its first publish (the
+    /// supervisor's wall time also holds its start-up and its last drain); realtime:
     /// `cycles_completed / wall_time_s`.
     pub cycles_per_s: f64,
     /// "completed", or why not.
@@ -983,6 +987,13 @@ pub fn run_loop(
         .iter()
         .filter_map(|(role, r)| Some((role.clone(), r.get("scheduling")?.clone())))
         .collect();
+    let cycle_stalls = plant
+        .and_then(|p| p.get("cycle_stalls"))
+        .and_then(|v| serde_json::from_value::<StallReport>(v.clone()).ok());
+    let cycles_per_s = match cycle_stalls {
+        Some(s) if s.window_s > 0.0 => s.cycles as f64 / s.window_s,
+        _ => cycles_completed as f64 / result.wall_time_s.max(1e-12),
+    };
     Ok(LoopNumbers {
         mode: options.mode,
         rate_hz: scenario.rate_hz,
@@ -990,7 +1001,7 @@ pub fn run_loop(
         cycles_planned: scenario.cycles,
         cycles_completed,
         wall_time_s: result.wall_time_s,
-        cycles_per_s: cycles_completed as f64 / result.wall_time_s.max(1e-12),
+        cycles_per_s,
         end,
         loop_latency_us: percentiles("loop_latency"),
         tick_jitter_us: (options.mode == Mode::Realtime)
@@ -999,9 +1010,7 @@ pub fn run_loop(
         commands_late: plant
             .and_then(|p| p.get("commands_late"))
             .and_then(|v| v.as_u64()),
-        cycle_stalls: plant
-            .and_then(|p| p.get("cycle_stalls"))
-            .and_then(|v| serde_json::from_value::<StallReport>(v.clone()).ok()),
+        cycle_stalls,
         connect_time_s: result.report.connect_time_s,
         frames_lost_by_supervisor: result
             .report
@@ -1490,8 +1499,9 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     }
     if let Some(l) = median_lockstep {
         println!(
-            "  median lockstep: {} cycles in {:.3} s of wall time, {} of them over 1 ms ({:.1} ms together)",
+            "  median lockstep: {} cycles, {:.3} s from the first measurement to the last ({:.3} s of wall time), {} of them over 1 ms ({:.1} ms together)",
             thousands(l.cycles_completed as f64),
+            l.cycle_stalls.map_or(0.0, |s| s.window_s),
             l.wall_time_s,
             l.cycle_stalls.map_or(0, |s| s.stalls_over_1ms),
             l.cycle_stalls.map_or(0.0, |s| s.stalled_s) * 1e3

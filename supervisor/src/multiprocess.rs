@@ -584,6 +584,9 @@ fn run_with_bus(
     }
     let connect_time_s = spawned.elapsed().as_secs_f64();
     control.send(RunCommand::Run)?;
+    // The run's wall time starts at the go, when the processes do: setting up the
+    // watch below (its rows, locked into memory) takes tens of milliseconds of it.
+    let started = Instant::now();
     // Deadlines missed while the processes were starting are not the run's.
     let missed_before_go = silence
         .as_ref()
@@ -612,7 +615,6 @@ fn run_with_bus(
         .collect();
     let mut injected: Vec<InjectedFault> = Vec::new();
     let mut deaths: Vec<DeathReport> = Vec::new();
-    let started = Instant::now();
     let tick_ns = 1_000_000u64.min(scenario.period_ns.max(100_000));
     let mut next_tick = go_ns + tick_ns;
     let mut end = RunEnd::Completed;
