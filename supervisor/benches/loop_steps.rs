@@ -22,9 +22,23 @@ fn steps(c: &mut Criterion) {
 
     let mut observer = estimator::HighGainObserver::new(&config.observer, 1e-3).expect("valid");
     observer.step([0.0; 3], 0.0, [0.0; 3]).expect("init");
-    c.bench_function("observer step (discrete HGO, gains recomputed)", |b| {
-        b.iter(|| observer.step(black_box([0.1, 0.2, 0.3]), black_box(1e-3), [0.0; 3]))
-    });
+    // A steady rate (lockstep, the in-process loop) repeats the interval, and the
+    // observer reuses its update; a realtime plant's intervals differ every sample.
+    c.bench_function(
+        "observer step (discrete HGO, same interval: update reused)",
+        |b| b.iter(|| observer.step(black_box([0.1, 0.2, 0.3]), black_box(1e-3), [0.0; 3])),
+    );
+    let mut odd = false;
+    c.bench_function(
+        "observer step (discrete HGO, new interval: update recomputed)",
+        |b| {
+            b.iter(|| {
+                odd = !odd;
+                let interval = if odd { 1.0001e-3 } else { 0.9999e-3 };
+                observer.step(black_box([0.1, 0.2, 0.3]), black_box(interval), [0.0; 3])
+            })
+        },
+    );
 
     let mut controller =
         controller::FlatnessController::new(&config.controller, &p, 1.3 * p.hover_thrust_n())
