@@ -8,6 +8,11 @@
 //! 2. The real loop (`paper` preset, 1 kHz) in lockstep: cycles per second.
 //! 3. The real loop in realtime at 1 kHz: loop latency, tick jitter, late commands.
 //!
+//! Ring and lockstep run in rounds, back to back. Each counts its cycles one by one
+//! ([`bus::node::StallCount`]): the goal compares the rates over the cycles of 1 ms or
+//! less, since the host's steal and the kernel's real-time throttling (50 ms a second
+//! on a core kept busy by SCHED_FIFO) fall into one phase's window and not the other's.
+//!
 //! The bench prints a table and writes the same numbers as JSON. Every stage removes
 //! its iceoryx2 resources and its scratch files however it ends (a bench killed by a
 //! signal leaves them to the stale-run cleanup of the next run); a stage that fails is
@@ -81,8 +86,9 @@ pub struct BenchArgs {
     )]
     pub realtime_duration: f64,
     /// Rounds of bare ring and lockstep back to back (the ring first in odd rounds,
-    /// last in even ones): the goal is judged on the median round's ratio, so that
-    /// bursts of host load (which move single rounds here by +-0.08) cannot decide it.
+    /// last in even ones): the goal is judged on the median round's ratio of the
+    /// rates over unstalled cycles, so that bursts of host load (which move single
+    /// rounds here by +-0.08) cannot decide it.
     #[arg(long, default_value_t = 7, value_name = "N")]
     pub rounds: u32,
     /// Skip the realtime run.
@@ -1093,20 +1099,20 @@ struct BenchOptions {
 /// The side-by-side numbers, from the median round.
 #[derive(Serialize)]
 struct Comparison {
-    /// Which round (0-based) is the median one by `lockstep_over_ring`.
+    /// Which round (0-based) is the median one by `lockstep_over_ring_unstalled`.
     median_round: Option<usize>,
     ring_round_trips_per_s: Option<f64>,
     lockstep_cycles_per_s: Option<f64>,
-    /// `lockstep_cycles_per_s / ring_round_trips_per_s` of the median round.
+    /// The median over the rounds of `lockstep cycles_per_s / ring round_trips_per_s`.
     lockstep_over_ring: Option<f64>,
     /// The median over the rounds of the ratio with each rate counted per second the
     /// loop's core really had (the hypervisor's steal time taken out of each phase's
     /// wall time).
     lockstep_over_ring_unstolen: Option<f64>,
-    /// The median over the rounds of the ratio of the unstalled rates: each phase's
-    /// cycles of 1 ms or less per second of the time they took (steal and the
-    /// kernel's real-time throttling of 50 ms a second both make stalls, which land
-    /// in one phase's window and not the other's).
+    /// The goal's ratio, of the median round: each phase's cycles of 1 ms or less per
+    /// second of the time they took (steal and the kernel's real-time throttling of
+    /// 50 ms a second both make stalls, which land in one phase's window and not the
+    /// other's).
     lockstep_over_ring_unstalled: Option<f64>,
     goal: &'static str,
     goal_met: Option<bool>,
@@ -1366,16 +1372,20 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             .filter_map(|(i, r)| pick(r).map(|v| (i, v)))
             .collect()
     };
-    let valid = column(|r| r.raw);
+    // The goal's ratio is the unstalled one: the kernel throttles a core kept busy
+    // by SCHED_FIFO for 50 ms once 950 ms of a 1 s period are used, which a 2 s ring
+    // phase always pays and a ~1.2 s lockstep phase, starting into a fresh budget,
+    // mostly does not; the raw ratio then favours the loop by about 3%.
+    let valid = column(|r| r.unstalled);
     let median = median_index(&valid);
     let median_ring = median.and_then(|i| rounds[i].0.outcome.as_ref().ok());
     let median_lockstep = median.and_then(|i| rounds[i].1.outcome.as_ref().ok());
-    let ratio = median.and_then(|i| ratios[i].raw);
+    let ratio = median.and_then(|i| ratios[i].unstalled);
     let median_of = |pick: fn(&RoundRatios) -> Option<f64>| {
         median_index(&column(pick)).and_then(|i| pick(&ratios[i]))
     };
+    let ratio_raw = median_of(|r| r.raw);
     let ratio_unstolen = median_of(|r| r.unstolen);
-    let ratio_unstalled = median_of(|r| r.unstalled);
     let realtime_ok = realtime.as_ref().and_then(|r| r.outcome.as_ref().ok());
 
     // The table.
@@ -1481,11 +1491,11 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     }
     if let Some(ratio) = ratio {
         println!(
-            "  lockstep cycles/s over ring round trips/s, median of {} rounds: {ratio:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; medians per unstolen second {}, over unstalled cycles {}",
+            "  lockstep cycles/s over ring round trips/s, unstalled cycles, median of {} rounds: {ratio:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; medians of the raw ratio {}, per unstolen second {}",
             valid.len(),
             if ratio >= GOAL_RATIO { "met" } else { "NOT met" },
+            ratio_text(ratio_raw),
             ratio_text(ratio_unstolen),
-            ratio_text(ratio_unstalled),
         );
     }
     if let Some(r) = median_ring {
@@ -1551,10 +1561,10 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             median_round: median,
             ring_round_trips_per_s: median_ring.map(|r| r.round_trips_per_s),
             lockstep_cycles_per_s: median_lockstep.map(|l| l.cycles_per_s),
-            lockstep_over_ring: ratio,
+            lockstep_over_ring: ratio_raw,
             lockstep_over_ring_unstolen: ratio_unstolen,
-            lockstep_over_ring_unstalled: ratio_unstalled,
-            goal: "lockstep cycles/s within 10% of the bare ring's round trips/s (median round's ratio >= 0.9)",
+            lockstep_over_ring_unstalled: ratio,
+            goal: "lockstep cycles/s within 10% of the bare ring's round trips/s, each over its unstalled cycles (median round's ratio >= 0.9)",
             goal_met: ratio.map(|r| r >= GOAL_RATIO),
             ring_rtt_us: median_ring.map(|r| r.rtt_us),
             lockstep_loop_latency_us: median_lockstep.and_then(|l| l.loop_latency_us),
