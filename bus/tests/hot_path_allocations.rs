@@ -3,10 +3,12 @@
 //! `loan_uninit` (the per-sample `ChunkMutSharedState`, an `Arc`), which no API of that
 //! version avoids.
 
+mod common;
+
 use std::time::Duration;
 
 use bus::node::{AllocationWindow, CountingAllocator};
-use bus::{Bus, RunId, Topic};
+use bus::{Bus, Topic};
 use frames::{MeasurementFrame, NO_SEQUENCE};
 
 #[global_allocator]
@@ -14,9 +16,8 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn waiting_and_receiving_allocate_nothing_publishing_only_iceoryx2s_loan() {
-    let run = RunId::new(&format!("alloc-{}", std::process::id())).expect("run id");
-    let result = std::panic::catch_unwind(|| {
-        let bus = Bus::join(&run, "probe").expect("node");
+    let counts = common::in_own_run("alloc", |run| {
+        let bus = Bus::join(run, "probe").expect("node");
         let _services = bus
             .create_services(Some(Duration::from_secs(1)), false)
             .expect("services");
@@ -50,8 +51,6 @@ fn waiting_and_receiving_allocate_nothing_publishing_only_iceoryx2s_loan() {
         }
         counts
     });
-    let _ = bus::remove_run_resources(&run);
-    let counts = result.expect("no panic");
     assert_eq!(
         counts,
         vec![(Some(1), Some(0), Some(0))],

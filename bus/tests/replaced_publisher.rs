@@ -3,7 +3,9 @@
 //! replacement's, in order. This is what iceoryx2's expired-connection buffer is for,
 //! which the bus keeps small ([`bus::EXPIRED_CONNECTIONS`]).
 
-use bus::{Bus, RunId, Topic};
+mod common;
+
+use bus::{Bus, Topic};
 use frames::{MeasurementFrame, NO_SEQUENCE};
 
 fn measurement(sequence: u64) -> MeasurementFrame {
@@ -12,9 +14,8 @@ fn measurement(sequence: u64) -> MeasurementFrame {
 
 #[test]
 fn frames_of_gone_publishers_are_still_received_in_order() {
-    let run = RunId::new(&format!("replaced-{}", std::process::id())).expect("run id");
-    let result = std::panic::catch_unwind(|| {
-        let bus = Bus::join(&run, "probe").expect("node");
+    common::in_own_run("replaced", |run| {
+        let bus = Bus::join(run, "probe").expect("node");
         let _services = bus.create_services(None, false).expect("services");
         let mut input = bus
             .input::<MeasurementFrame>(Topic::Measurement, 64)
@@ -46,8 +47,4 @@ fn frames_of_gone_publishers_are_still_received_in_order() {
         assert_eq!(received, expected);
         assert_eq!(input.counters.rejected.iter().sum::<u64>(), 0);
     });
-    let _ = bus::remove_run_resources(&run);
-    if let Err(panic) = result {
-        std::panic::resume_unwind(panic);
-    }
 }

@@ -2,9 +2,11 @@
 //! on (`EVENT_CONTROL`), so a process has one descriptor to sleep on; data wake-ups
 //! stay data wake-ups, and the control frame itself is read from a polled input.
 
+mod common;
+
 use std::time::Duration;
 
-use bus::{Bus, RunId, Topic, CONTROL_WAKES};
+use bus::{Bus, Topic, CONTROL_WAKES};
 use frames::{CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, RunCommand};
 
 const LONG: Duration = Duration::from_secs(2);
@@ -15,9 +17,8 @@ fn measurement(sequence: u64) -> MeasurementFrame {
 
 #[test]
 fn a_run_command_wakes_each_loop_input_and_data_does_not_look_like_one() {
-    let run = RunId::new(&format!("ctlwake-{}", std::process::id())).expect("run id");
-    let result = std::panic::catch_unwind(|| {
-        let bus = Bus::join(&run, "probe").expect("node");
+    common::in_own_run("ctlwake", |run| {
+        let bus = Bus::join(run, "probe").expect("node");
         let _services = bus.create_services(None, false).expect("services");
         let mut measurements = bus
             .input::<MeasurementFrame>(Topic::Measurement, 16)
@@ -72,6 +73,4 @@ fn a_run_command_wakes_each_loop_input_and_data_does_not_look_like_one() {
             Some(RunCommand::Stop)
         );
     });
-    let _ = bus::remove_run_resources(&run);
-    result.expect("no panic");
 }

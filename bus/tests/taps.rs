@@ -3,7 +3,9 @@
 //! flushes it (its input went quiet) or when the tap is dropped; a tap-only output
 //! (the truth in lockstep) leaves the data topic alone.
 
-use bus::{Bus, Observer, RunId, Topic};
+mod common;
+
+use bus::{Bus, Observer, Topic};
 use frames::{MeasurementFrame, TruthFrame, FLAG_FINAL, NO_SEQUENCE, TAP_BATCH_CAPACITY};
 
 fn measurement(sequence: u64, flags: u32) -> MeasurementFrame {
@@ -26,9 +28,8 @@ fn drained(observer: &mut Observer<MeasurementFrame>) -> Vec<u64> {
 
 #[test]
 fn tapped_frames_reach_the_observer_in_order_whatever_ends_the_batch() {
-    let run = RunId::new(&format!("taps-{}", std::process::id())).expect("run id");
-    let result = std::panic::catch_unwind(|| {
-        let bus = Bus::join(&run, "probe").expect("node");
+    common::in_own_run("taps", |run| {
+        let bus = Bus::join(run, "probe").expect("node");
         let services = bus.create_services(None, true).expect("services");
         let mut observer = bus
             .observer::<MeasurementFrame>(Topic::Measurement, true)
@@ -97,6 +98,4 @@ fn tapped_frames_reach_the_observer_in_order_whatever_ends_the_batch() {
         assert_eq!(services.connections(Topic::Truth).publishers, 0);
         assert_eq!(services.tap_connections(Topic::Truth).publishers, 1);
     });
-    let _ = bus::remove_run_resources(&run);
-    result.expect("no panic");
 }

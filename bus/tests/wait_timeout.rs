@@ -6,16 +6,17 @@
 //! 0.2 ms waits must be far shorter than the shortest 5 ms wait, which a timer rounded
 //! to the kernel tick cannot give.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
-use bus::{Bus, RunId, Topic};
+use bus::{Bus, Topic};
 use frames::MeasurementFrame;
 
 #[test]
 fn short_waits_are_shorter_than_long_ones() {
-    let run = RunId::new(&format!("wait-{}", std::process::id())).expect("run id");
-    let result = std::panic::catch_unwind(|| {
-        let bus = Bus::join(&run, "probe").expect("node");
+    let (short, long) = common::in_own_run("wait", |run| {
+        let bus = Bus::join(run, "probe").expect("node");
         let _services = bus
             .create_services(Some(Duration::from_secs(1)), false)
             .expect("services");
@@ -37,8 +38,6 @@ fn short_waits_are_shorter_than_long_ones() {
         };
         (shortest(200), shortest(5_000))
     });
-    let _ = bus::remove_run_resources(&run);
-    let (short, long) = result.expect("no panic");
     eprintln!("shortest wait: {short} us for 0.2 ms, {long} us for 5 ms");
     assert!(long >= 5_000, "a 5 ms wait returned after {long} us");
     assert!(
