@@ -31,7 +31,10 @@ pub struct PlantConfig {
     pub arm_scale: f64,
     /// True `[Ix, Iy, Iz]` = nominal x these, component by component.
     pub inertia_scale: [f64; 3],
-    /// RK4 sub-steps per control period.
+    /// RK4 sub-steps per control period. One by default: at the paper's 1 kHz one RK4
+    /// step per period gives the same run as sixteen, to the closed loop's own rounding
+    /// noise (supervisor/tests/integration_step.rs), and the plant's step is on every
+    /// lockstep cycle's critical path.
     pub substeps: u32,
     /// Initial yaw, rad (the controller's reduced model assumes 0; the yaw hold brings
     /// it back).
@@ -61,7 +64,7 @@ impl Default for PlantConfig {
             mass_scale: 1.0,
             arm_scale: 1.0,
             inertia_scale: [1.0; 3],
-            substeps: 2,
+            substeps: 1,
             initial_yaw_rad: 0.0,
             yaw_hold: YawHold::default(),
             follow_thrust_profile: true,

@@ -16,7 +16,7 @@ fn steps(c: &mut Criterion) {
     let p = config.vehicle;
     let mut plant = plant::Plant::new(&config.plant, &p, RigidBodyState::default()).expect("valid");
     let command = ActuatorCommand::hover(1.3 * p.hover_thrust_n());
-    c.bench_function("plant step (RK4, 2 sub-steps)", |b| {
+    c.bench_function("plant step (RK4, one step per period)", |b| {
         b.iter(|| plant.step(black_box(&command), 1e-3))
     });
 
