@@ -42,7 +42,7 @@ fn assert_clean_frames(s: &serde_json::Value) {
 /// between go and end is iceoryx2's one block per sample it sent (frames and tap
 /// batches; see bus/tests/hot_path_allocations.rs) plus a fixed start-up and shutdown
 /// amount (measured: under 300), far less than one per cycle. A lockstep stage sends
-/// one tap batch per 32 frames at most, a frame per cycle at least.
+/// one tap batch per 128 frames at most, a frame per cycle at least.
 fn assert_no_per_cycle_allocations(s: &serde_json::Value, cycles: f64) {
     let p = &s["loop"]["processes"];
     let published = [

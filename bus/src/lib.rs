@@ -181,11 +181,11 @@ impl Topic {
     }
 }
 
-/// Batches a tap's subscriber (the supervisor) may fall behind by: 131,072 frames,
-/// about 2 s of a lockstep loop at 60,000 cycles/s. The supervisor's core stalls for
-/// a few hundred milliseconds now and then on this shared host (a 300 s lockstep run
-/// lost frames with room for 16,384).
-pub const TAP_BUFFER: usize = 4096;
+/// Batches a tap's subscriber (the supervisor) may fall behind by: 131,072 frames
+/// (1,024 batches of 128), about 2 s of a lockstep loop at 60,000 cycles/s. The
+/// supervisor's core stalls for a few hundred milliseconds now and then on this shared
+/// host (a 300 s lockstep run lost frames with room for 16,384).
+pub const TAP_BUFFER: usize = 1024;
 
 /// The longest a frame waits in a stage's tap batch while the loop runs: a slow loop's
 /// frames still reach the supervisor promptly. A stage that stops sends what it holds

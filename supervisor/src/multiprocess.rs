@@ -500,7 +500,7 @@ fn run_with_bus(
     } else {
         None
     };
-    // In lockstep through the stages' taps (batches: one sample per 32 frames to read
+    // In lockstep through the stages' taps (batches: one sample per 128 frames to read
     // from the other core); in real time by subscribing to each topic itself.
     let tapped = !realtime;
     let mut measurements = bus.observer::<MeasurementFrame>(Topic::Measurement, tapped)?;

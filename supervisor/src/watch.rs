@@ -126,6 +126,18 @@ pub struct Watch<'a> {
 /// dropped.
 const JUDGE_LAG: usize = 50;
 
+/// How many cycles the recorder waits for a missing frame before it skips the cycle:
+/// in lockstep the frames come in tap batches, and one stage's batch can be up to two
+/// batches behind another's (the plant's truth for cycles 128-255 in, the controller's
+/// commands only up to 127), which is no drop.
+fn record_lag(timed: bool) -> usize {
+    if timed {
+        JUDGE_LAG
+    } else {
+        JUDGE_LAG + 2 * frames::TAP_BATCH_CAPACITY
+    }
+}
+
 impl<'a> Watch<'a> {
     pub fn new(
         context: RecordContext<'a>,
@@ -215,8 +227,8 @@ impl<'a> Watch<'a> {
     }
 
     /// Records every cycle that is complete, in order; a cycle whose frames were dropped
-    /// is skipped (no row) once the loop is `JUDGE_LAG` cycles further on, or once the
-    /// plant's final frame has been in for 100 ms. Returns how the run must end if a
+    /// is skipped (no row) once the loop is [`record_lag`] cycles further on, or once
+    /// the plant's final frame has been in for 100 ms. Returns how the run must end if a
     /// cycle diverged or the controller gave up.
     pub fn record_ready(&mut self, now_ns: u64) -> Option<RunEnd> {
         loop {
@@ -225,7 +237,7 @@ impl<'a> Watch<'a> {
             let Some((observed, infeasible)) = slot.observed() else {
                 let later = self
                     .slots
-                    .get(k + JUDGE_LAG)
+                    .get(k + record_lag(self.timed))
                     .is_some_and(|s| s.truth.is_some());
                 let finished = self
                     .final_seen_ns

@@ -27,6 +27,9 @@ fn the_default_sub_steps_match_sixteen_times_as_many() {
             .zip(&fine)
             .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
             .fold(0.0f64, f64::max);
-        assert!(worst < 1e-8, "{name}: {worst:e} m between the default and 16x the sub-steps");
+        assert!(
+            worst < 1e-8,
+            "{name}: {worst:e} m between the default and 16x the sub-steps"
+        );
     }
 }
