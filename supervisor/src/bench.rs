@@ -88,8 +88,9 @@ pub struct BenchArgs {
     /// Rounds of bare ring and lockstep back to back (the ring first in odd rounds,
     /// last in even ones): the goal is judged on the median round's ratio of the
     /// rates over unstalled cycles, so that bursts of host load (which move single
-    /// rounds here by +-0.08) cannot decide it.
-    #[arg(long, default_value_t = 7, value_name = "N")]
+    /// rounds here from 0.83 to 1.01) cannot decide it; a median of 7 moved by
+    /// +-0.015 from run to run, which is why the default is 21 (about 2 minutes).
+    #[arg(long, default_value_t = 21, value_name = "N")]
     pub rounds: u32,
     /// Skip the realtime run.
     #[arg(long)]
