@@ -27,7 +27,7 @@ use bus::node::{
     apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, Percentiles,
     StallCount, StallReport,
 };
-use bus::{now_ns, Bus, BusError, Connections, Input, Output, RunId, ServiceSet, Topic};
+use bus::{now_ns, Bus, BusError, Input, Output, RunId, ServiceSet, Topic};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
     RunCommand, FLAG_FINAL, NO_SEQUENCE,
@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 use crate::children::ChildExit;
 use crate::config;
 use crate::exit;
-use crate::multiprocess::{self, RunOptions};
+use crate::multiprocess::{self, ports, ExpectedPorts, Port, RunOptions};
 use crate::sim::RunEnd;
 use crate::validate::{self, Scenario, MAX_CYCLES};
 
@@ -678,50 +678,28 @@ fn log_tail(path: &Path) -> String {
     }
 }
 
-/// Ports the ring's handshake waits for: (topic, port kind, count, expected, from).
-type ExpectedPort = (
-    Topic,
-    &'static str,
-    fn(&Connections) -> usize,
-    usize,
-    &'static str,
-);
-
-const RING_PORTS: [ExpectedPort; 13] = [
-    (Topic::Measurement, "publisher", |c| c.publishers, 1, "a"),
-    (Topic::Measurement, "notifier", |c| c.notifiers, 1, "a"),
-    (Topic::Measurement, "subscriber", |c| c.subscribers, 1, "b"),
-    (Topic::Measurement, "listener", |c| c.listeners, 1, "b"),
-    (Topic::Estimate, "publisher", |c| c.publishers, 1, "b"),
-    (Topic::Estimate, "notifier", |c| c.notifiers, 1, "b"),
-    (Topic::Estimate, "subscriber", |c| c.subscribers, 1, "c"),
-    (Topic::Estimate, "listener", |c| c.listeners, 1, "c"),
-    (Topic::Command, "publisher", |c| c.publishers, 1, "c"),
-    (Topic::Command, "notifier", |c| c.notifiers, 1, "c"),
-    (Topic::Command, "subscriber", |c| c.subscribers, 1, "a"),
-    (Topic::Command, "listener", |c| c.listeners, 1, "a"),
-    (
-        Topic::Control,
-        "subscriber",
-        |c| c.subscribers,
-        3,
-        "a, b and c",
-    ),
+/// The ports the ring's handshake waits for.
+const RING_PORTS: [ExpectedPorts; 13] = [
+    ports(Topic::Measurement, Port::Publisher, 1, "a"),
+    ports(Topic::Measurement, Port::Notifier, 1, "a"),
+    ports(Topic::Measurement, Port::Subscriber, 1, "b"),
+    ports(Topic::Measurement, Port::Listener, 1, "b"),
+    ports(Topic::Estimate, Port::Publisher, 1, "b"),
+    ports(Topic::Estimate, Port::Notifier, 1, "b"),
+    ports(Topic::Estimate, Port::Subscriber, 1, "c"),
+    ports(Topic::Estimate, Port::Listener, 1, "c"),
+    ports(Topic::Command, Port::Publisher, 1, "c"),
+    ports(Topic::Command, Port::Notifier, 1, "c"),
+    ports(Topic::Command, Port::Subscriber, 1, "a"),
+    ports(Topic::Command, Port::Listener, 1, "a"),
+    ports(Topic::Control, Port::Subscriber, 3, "a, b and c"),
 ];
 
 /// Every port of the ring connected, or who is missing.
 fn ring_readiness(services: &ServiceSet) -> Result<(), String> {
     let missing: Vec<String> = RING_PORTS
         .iter()
-        .filter_map(|(topic, port, count, expected, from)| {
-            let have = count(&services.connections(*topic));
-            (have < *expected).then(|| {
-                format!(
-                    "{} has {have} of {expected} {port}s (from {from})",
-                    topic.short_name()
-                )
-            })
-        })
+        .filter_map(|e| e.missing(services, 0))
         .collect();
     if missing.is_empty() {
         Ok(())

@@ -239,12 +239,13 @@ fn new_run_id() -> String {
     format!("r{}-{millis}", std::process::id())
 }
 
-/// A kind of port the handshake counts.
+/// A kind of port a handshake counts (this run's, and the bench's ring's).
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Port {
+pub(crate) enum Port {
     Publisher,
     /// A publisher on the topic's tap service (lockstep).
     TapPublisher,
+    Notifier,
     Subscriber,
     Listener,
 }
@@ -254,6 +255,7 @@ impl Port {
         match self {
             Port::Publisher => "publisher",
             Port::TapPublisher => "tap publisher",
+            Port::Notifier => "notifier",
             Port::Subscriber => "subscriber",
             Port::Listener => "listener",
         }
@@ -265,6 +267,7 @@ impl Port {
         match self {
             Port::Publisher => c.publishers,
             Port::TapPublisher => services.tap_connections(topic).publishers,
+            Port::Notifier => c.notifiers,
             Port::Subscriber => c.subscribers,
             Port::Listener => c.listeners,
         }
@@ -273,7 +276,7 @@ impl Port {
 
 /// A port count the handshake waits for: on `topic`, at least `expected` ports of
 /// kind `port`, which `from` opens; in `only` that mode, if set.
-struct ExpectedPorts {
+pub(crate) struct ExpectedPorts {
     topic: Topic,
     port: Port,
     only: Option<Mode>,
@@ -287,13 +290,36 @@ struct ExpectedPorts {
 /// p50 here); which stage went silent the frames' own times tell.
 const SILENCE_TOPIC: Topic = Topic::Command;
 
-const fn ports(topic: Topic, port: Port, expected: usize, from: &'static str) -> ExpectedPorts {
+pub(crate) const fn ports(
+    topic: Topic,
+    port: Port,
+    expected: usize,
+    from: &'static str,
+) -> ExpectedPorts {
     ExpectedPorts {
         topic,
         port,
         only: None,
         expected,
         from,
+    }
+}
+
+impl ExpectedPorts {
+    /// What is missing, if `topic` has fewer than `expected` such ports besides `own`
+    /// ones of the caller's.
+    pub(crate) fn missing(&self, services: &ServiceSet, own: usize) -> Option<String> {
+        let have = self.port.count(services, self.topic);
+        (have < self.expected + own).then(|| {
+            format!(
+                "{} has {} of {} {}s (from {})",
+                self.topic.short_name(),
+                have.saturating_sub(own),
+                self.expected,
+                self.port.name(),
+                self.from
+            )
+        })
     }
 }
 
@@ -348,24 +374,14 @@ fn readiness(
         .iter()
         .filter(|e| e.only.is_none_or(|m| m == mode))
         .filter_map(|e| {
-            let have = e.port.count(services, e.topic);
             let own = match e.port {
                 Port::Subscriber => {
                     usize::from(mode == Mode::Realtime && e.topic != Topic::Control)
                 }
                 Port::Listener => usize::from(watched.contains(&e.topic)),
-                Port::Publisher | Port::TapPublisher => 0,
+                Port::Publisher | Port::TapPublisher | Port::Notifier => 0,
             };
-            (have < e.expected + own).then(|| {
-                format!(
-                    "{} has {} of {} {}s (from {})",
-                    e.topic.short_name(),
-                    have.saturating_sub(own),
-                    e.expected,
-                    e.port.name(),
-                    e.from
-                )
-            })
+            e.missing(services, own)
         })
         .collect();
     if missing.is_empty() {
