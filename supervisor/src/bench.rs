@@ -54,6 +54,8 @@ pub const MAX_LOOP_SECONDS: f64 = MAX_CYCLES as f64 / RATE_HZ;
 pub const MIN_LOOP_SECONDS: f64 = 1.0 / RATE_HZ;
 /// The project's goal: the real loop in lockstep within 10% of the bare ring.
 pub const GOAL_RATIO: f64 = 0.9;
+/// The confidence asked of the interval around the median ratio.
+pub const MEDIAN_CONFIDENCE: f64 = 0.95;
 
 /// `supervisor bench`'s flags.
 #[derive(Debug, Clone, clap::Args)]
@@ -89,7 +91,8 @@ pub struct BenchArgs {
     /// last in even ones): the goal is judged on the median round's ratio of the
     /// rates over unstalled cycles, so that bursts of host load (which move single
     /// rounds here from 0.83 to 1.01) cannot decide it; a median of 7 moved by
-    /// +-0.015 from run to run, which is why the default is 21 (about 2 minutes).
+    /// +-0.015 from run to run, which is why the default is 21 (about 2 minutes). With 6
+    /// rounds or more, the interval that holds the median with at least 95% is given too.
     #[arg(long, default_value_t = 21, value_name = "N")]
     pub rounds: u32,
     /// Skip the realtime run.
@@ -1093,8 +1096,15 @@ struct Comparison {
     /// 50 ms a second both make stalls, which land in one phase's window and not the
     /// other's).
     lockstep_over_ring_unstalled: Option<f64>,
+    /// Where the true median of the unstalled ratio lies, with the coverage it states:
+    /// the rounds scatter widely on this shared host, so a median near the goal says
+    /// little by itself.
+    lockstep_over_ring_unstalled_interval: Option<MedianInterval>,
     goal: &'static str,
     goal_met: Option<bool>,
+    /// "met" or "not met" when the whole interval is on one side of the goal,
+    /// "undecided" when it straddles it (null with too few rounds for an interval).
+    goal_verdict_of_interval: Option<&'static str>,
     ring_rtt_us: Option<Percentiles>,
     lockstep_loop_latency_us: Option<Percentiles>,
     realtime_loop_latency_us: Option<Percentiles>,
@@ -1212,6 +1222,64 @@ fn median_index(values: &[(usize, f64)]) -> Option<usize> {
     let mut sorted = values.to_vec();
     sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
     sorted.get(sorted.len().saturating_sub(1) / 2).map(|v| v.0)
+}
+
+/// A distribution-free confidence interval for the median of some values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MedianInterval {
+    pub low: f64,
+    pub high: f64,
+    /// The chance that an interval so chosen holds the true median (at least the
+    /// confidence asked; exact for continuous values).
+    pub coverage: f64,
+}
+
+impl MedianInterval {
+    /// "met" or "not met" when the whole interval is on one side of `goal`, else
+    /// "undecided".
+    pub fn verdict(&self, goal: f64) -> &'static str {
+        if self.low >= goal {
+            "met"
+        } else if self.high < goal {
+            "not met"
+        } else {
+            "undecided"
+        }
+    }
+}
+
+/// The interval from the k-th smallest to the k-th largest of `values`, k the largest
+/// for which fewer than k of them fall below the true median with a chance of at most
+/// `(1 - confidence) / 2` (a binomial with p = 1/2; no assumption about how the values
+/// are distributed). `None` for too few values (under 6 for 95%) or a NaN among them.
+pub fn median_interval(values: &[f64], confidence: f64) -> Option<MedianInterval> {
+    let n = values.len();
+    let tail = (1.0 - confidence) / 2.0;
+    // P(X <= j) for X ~ Binomial(n, 1/2), j = 0, 1, ...: the chance that at most j
+    // values fall below the median. k - 1 is the largest j with P <= tail.
+    let mut pmf = 0.5f64.powi(n as i32);
+    let mut cdf = 0.0;
+    let mut k = 0;
+    let mut outside = 0.0;
+    for j in 0..n / 2 {
+        cdf += pmf;
+        if cdf > tail {
+            break;
+        }
+        k = j + 1;
+        outside = cdf;
+        pmf *= (n - j) as f64 / (j + 1) as f64;
+    }
+    if k == 0 || values.iter().any(|v| v.is_nan()) {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    Some(MedianInterval {
+        low: sorted[k - 1],
+        high: sorted[n - k],
+        coverage: 1.0 - 2.0 * outside,
+    })
 }
 
 fn default_out() -> PathBuf {
@@ -1360,6 +1428,10 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     let median_ring = median.and_then(|i| rounds[i].0.outcome.as_ref().ok());
     let median_lockstep = median.and_then(|i| rounds[i].1.outcome.as_ref().ok());
     let ratio = median.and_then(|i| ratios[i].unstalled);
+    let interval = median_interval(
+        &valid.iter().map(|v| v.1).collect::<Vec<_>>(),
+        MEDIAN_CONFIDENCE,
+    );
     let median_of = |pick: fn(&RoundRatios) -> Option<f64>| {
         median_index(&column(pick)).and_then(|i| pick(&ratios[i]))
     };
@@ -1476,6 +1548,19 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             ratio_text(ratio_raw),
             ratio_text(ratio_unstolen),
         );
+        match interval {
+            Some(i) => println!(
+                "  the median's {:.1}% interval: {:.3} to {:.3}; judged on it, the goal is {}",
+                i.coverage * 1e2,
+                i.low,
+                i.high,
+                i.verdict(GOAL_RATIO)
+            ),
+            None => println!(
+                "  too few rounds for a {:.0}% interval of the median (6 at least)",
+                MEDIAN_CONFIDENCE * 1e2
+            ),
+        }
     }
     if let Some(r) = median_ring {
         println!(
@@ -1544,7 +1629,9 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             lockstep_over_ring_unstolen: ratio_unstolen,
             lockstep_over_ring_unstalled: ratio,
             goal: "lockstep cycles/s within 10% of the bare ring's round trips/s, each over its unstalled cycles (median round's ratio >= 0.9)",
+            lockstep_over_ring_unstalled_interval: interval,
             goal_met: ratio.map(|r| r >= GOAL_RATIO),
+            goal_verdict_of_interval: interval.map(|i| i.verdict(GOAL_RATIO)),
             ring_rtt_us: median_ring.map(|r| r.rtt_us),
             lockstep_loop_latency_us: median_lockstep.and_then(|l| l.loop_latency_us),
             realtime_loop_latency_us: realtime_ok.and_then(|l| l.loop_latency_us),
@@ -1629,6 +1716,78 @@ mod tests {
         assert_eq!(unstolen(80.0, Some(0.2)), Some(100.0));
         assert_eq!(unstolen(80.0, None), None);
         assert_eq!(unstolen(80.0, Some(1.0)), None);
+    }
+
+    #[test]
+    fn the_median_interval_is_the_binomial_order_statistics() {
+        // 21 values: P(at most 5 of 21 below the median) = 27,896 / 2^21 = 0.0133, and
+        // at most 6: 0.0392 > 0.025, so the 6th smallest to the 6th largest.
+        let values: Vec<f64> = (1..=21).rev().map(f64::from).collect();
+        let i = median_interval(&values, 0.95).expect("21 values");
+        assert_eq!((i.low, i.high), (6.0, 16.0));
+        assert!((i.coverage - (1.0 - 2.0 * 27_896.0 / 2_097_152.0)).abs() < 1e-12);
+        // Six values: only the extremes, 1 - 2/64; five cannot give 95%.
+        let six = median_interval(&[3.0, 1.0, 2.0, 6.0, 5.0, 4.0], 0.95).expect("6 values");
+        assert_eq!(
+            (six.low, six.high, six.coverage),
+            (1.0, 6.0, 1.0 - 2.0 / 64.0)
+        );
+        assert_eq!(median_interval(&[1.0, 2.0, 3.0, 4.0, 5.0], 0.95), None);
+        assert_eq!(median_interval(&[], 0.95), None);
+        let mut nan = values.clone();
+        nan[3] = f64::NAN;
+        assert_eq!(median_interval(&nan, 0.95), None);
+        // The verdict: only an interval wholly on one side decides.
+        let at = |low, high| MedianInterval {
+            low,
+            high,
+            coverage: 0.97,
+        };
+        assert_eq!(at(0.90, 0.95).verdict(0.9), "met");
+        assert_eq!(at(0.85, 0.899).verdict(0.9), "not met");
+        assert_eq!(at(0.885, 0.915).verdict(0.9), "undecided");
+    }
+
+    #[test]
+    fn the_median_interval_holds_the_true_median_as_often_as_it_says() {
+        use rand_core::{RngCore, SeedableRng};
+        // Rounds from a skewed distribution whose median is known: exponential with
+        // mean 1 has median ln 2.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut uniform = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let trials = 4000;
+        let mut held = 0;
+        let mut coverage = 0.0;
+        for _ in 0..trials {
+            let values: Vec<f64> = (0..21).map(|_| -(1.0 - uniform()).ln()).collect();
+            let i = median_interval(&values, 0.95).expect("21 values");
+            coverage = i.coverage;
+            held += usize::from(i.low <= 2f64.ln() && 2f64.ln() <= i.high);
+        }
+        let seen = held as f64 / trials as f64;
+        // 0.9734 stated; 4000 trials give a standard error of 0.0025.
+        assert!(
+            (seen - coverage).abs() < 0.01,
+            "held {seen}, stated {coverage}"
+        );
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_median_interval_brackets_the_median_and_narrows_with_less_confidence(
+            values in proptest::collection::vec(0.5f64..1.2, 6..100),
+        ) {
+            let wide = median_interval(&values, 0.95).expect("6 or more values");
+            let mut sorted = values.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = sorted[(sorted.len() - 1) / 2];
+            proptest::prop_assert!(wide.low <= median && median <= wide.high);
+            proptest::prop_assert!(wide.coverage >= 0.95);
+            if let Some(narrow) = median_interval(&values, 0.8) {
+                proptest::prop_assert!(wide.low <= narrow.low && narrow.high <= wide.high);
+                proptest::prop_assert!(narrow.coverage >= 0.8);
+            }
+        }
     }
 
     #[test]
