@@ -1251,26 +1251,31 @@ impl MedianInterval {
 /// The interval from the k-th smallest to the k-th largest of `values`, k the largest
 /// for which fewer than k of them fall below the true median with a chance of at most
 /// `(1 - confidence) / 2` (a binomial with p = 1/2; no assumption about how the values
-/// are distributed). `None` for too few values (under 6 for 95%) or a NaN among them.
+/// are distributed). `None` for too few values (under 6 for 95%), a NaN among them, or
+/// a confidence outside (0, 1).
 pub fn median_interval(values: &[f64], confidence: f64) -> Option<MedianInterval> {
+    if !(confidence > 0.0 && confidence < 1.0) || values.iter().any(|v| v.is_nan()) {
+        return None;
+    }
     let n = values.len();
     let tail = (1.0 - confidence) / 2.0;
     // P(X <= j) for X ~ Binomial(n, 1/2), j = 0, 1, ...: the chance that at most j
-    // values fall below the median. k - 1 is the largest j with P <= tail.
-    let mut pmf = 0.5f64.powi(n as i32);
+    // values fall below the median. k - 1 is the largest j with P <= tail. The terms
+    // in logarithms: 2^-n underflows beyond n = 1074.
+    let mut ln_pmf = n as f64 * 0.5f64.ln();
     let mut cdf = 0.0;
     let mut k = 0;
     let mut outside = 0.0;
     for j in 0..n / 2 {
-        cdf += pmf;
+        cdf += ln_pmf.exp();
         if cdf > tail {
             break;
         }
         k = j + 1;
         outside = cdf;
-        pmf *= (n - j) as f64 / (j + 1) as f64;
+        ln_pmf += ((n - j) as f64 / (j + 1) as f64).ln();
     }
-    if k == 0 || values.iter().any(|v| v.is_nan()) {
+    if k == 0 {
         return None;
     }
     let mut sorted = values.to_vec();
@@ -1737,6 +1742,15 @@ mod tests {
         let mut nan = values.clone();
         nan[3] = f64::NAN;
         assert_eq!(median_interval(&nan, 0.95), None);
+        for confidence in [0.0, 1.0, f64::NAN] {
+            assert_eq!(median_interval(&values, confidence), None, "{confidence}");
+        }
+        // Many values (where 2^-n underflows): 2,001 values 0..=2000 give the normal
+        // approximation's 1000 -+ 1.96 sqrt(2001) / 2, about 956 to 1044.
+        let many: Vec<f64> = (0..=2000).map(f64::from).collect();
+        let wide = median_interval(&many, 0.95).expect("2,001 values");
+        assert!((954.0..=958.0).contains(&wide.low), "{wide:?}");
+        assert_eq!(wide.low + wide.high, 2000.0);
         // The verdict: only an interval wholly on one side decides.
         let at = |low, high| MedianInterval {
             low,
