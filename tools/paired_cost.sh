@@ -69,6 +69,11 @@ lockstep_run() { # bin_dir out_dir
         >"$2.log" 2>&1
 }
 
+# How each chain's processes are found under their parent (pgrep -f).
+ring_roles=("ring-node --role a " "ring-node --role b " "ring-node --role c ")
+loop_roles=("/plant " "/estimator " "/controller ")
+if [ "$mode" = ring ]; then roles_a=("${ring_roles[@]}"); else roles_a=("${loop_roles[@]}"); fi
+
 printf '%-6s %12s %12s %14s %14s %10s\n' pair "cycles A" "cycles B" "A ns/cycle" "B ns/cycle" "A/B cost"
 for pair in $(seq 1 "$pairs"); do
     if [ "$mode" = ring ]; then
@@ -76,7 +81,6 @@ for pair in $(seq 1 "$pairs"); do
         "$SUPERVISOR" bench --rounds 1 --skip-realtime --ring-seconds 12 --lockstep-duration 1 \
             --out "$scratch/bench.json" >"$scratch/bench.log" 2>&1 &
         a=$!
-        roles_a=("ring-node --role a " "ring-node --role b " "ring-node --role c ")
         lockstep_run target/release "$scratch/b" &
         b=$!
     elif [ $((pair % 2)) = 1 ]; then
@@ -92,17 +96,13 @@ for pair in $(seq 1 "$pairs"); do
         lockstep_run "$dir_a" "$scratch/a" &
         a=$!
     fi
-    if [ "$mode" = builds ]; then
-        roles_a=("/plant " "/estimator " "/controller ")
-    fi
     started=("$a" "$b")
-    roles_b=("/plant " "/estimator " "/controller ")
     sleep 3
     a1=$(chain_snapshot "$a" "${roles_a[@]}")
-    b1=$(chain_snapshot "$b" "${roles_b[@]}")
+    b1=$(chain_snapshot "$b" "${loop_roles[@]}")
     sleep 4
     a2=$(chain_snapshot "$a" "${roles_a[@]}")
-    b2=$(chain_snapshot "$b" "${roles_b[@]}")
+    b2=$(chain_snapshot "$b" "${loop_roles[@]}")
     kill -INT "$b" 2>/dev/null || true
     [ "$mode" = ring ] || kill -INT "$a" 2>/dev/null || true
     wait "$a" "$b" 2>/dev/null || true
