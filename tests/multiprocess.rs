@@ -65,6 +65,47 @@ fn assert_no_per_cycle_allocations(s: &serde_json::Value, cycles: f64) {
     }
 }
 
+/// The supervisor accounted the loop's timing from the frames' stamps: every cycle
+/// from `judge_from_cycle` (10) to the one before the last has its latencies (the
+/// last has no next truth frame to say when its command arrived), and every frame a
+/// stage computed carries its compute time (the plant's first measurement follows no
+/// step in lockstep).
+fn assert_timing_accounted(s: &serde_json::Value, cycles: f64, lockstep: bool) {
+    let t = &s["loop"]["timing"];
+    let accounted = cycles - 11.0;
+    for key in [
+        "end_to_end",
+        "plant_to_estimator",
+        "estimator_to_controller",
+    ] {
+        assert_eq!(num(t, &format!("/{key}/count")), accounted, "{key}: {t}");
+    }
+    // In real time a command that came after the next tick has no arrival time.
+    let answered = num(t, "/controller_to_plant/count");
+    assert!(
+        answered <= accounted && (!lockstep || answered == accounted),
+        "{t}"
+    );
+    let first_step = if lockstep { 1.0 } else { 0.0 };
+    assert_eq!(num(t, "/compute/plant/count"), cycles - first_step, "{t}");
+    assert_eq!(num(t, "/compute/estimator/count"), cycles, "{t}");
+    assert_eq!(num(t, "/compute/controller/count"), cycles, "{t}");
+    let stages = num(t, "/plant_to_estimator/p50_us");
+    assert!(
+        stages > 0.0 && num(t, "/end_to_end/p50_us") >= stages,
+        "{t}"
+    );
+    if lockstep {
+        // Measurement to measurement: one cycle fewer than frames.
+        assert_eq!(num(t, "/cycles/cycles"), cycles - 1.0, "{t}");
+        assert!(t["tick_jitter"].is_null(), "{t}");
+    } else {
+        // Every tick after the first woke on the plant's clock.
+        assert_eq!(num(t, "/tick_jitter/count"), cycles - 1.0, "{t}");
+        assert!(t["cycles"].is_null(), "{t}");
+    }
+}
+
 #[test]
 fn lockstep_run_matches_the_in_process_simulation_byte_for_byte() {
     let _serial = serial();
@@ -97,6 +138,7 @@ fn lockstep_run_matches_the_in_process_simulation_byte_for_byte() {
     assert_eq!(s["cycles"], 10_000);
     assert_clean_frames(&s);
     assert_no_per_cycle_allocations(&s, 10_000.0);
+    assert_timing_accounted(&s, 10_000.0, true);
     assert_no_resources_left(&s);
 }
 
@@ -128,7 +170,7 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
     assert_eq!(rt["status"], "completed");
     assert_eq!(rt["mode"], "realtime");
     assert_eq!(rt["cycles"], 10_000);
-    // Real time adds jitter and the odd late command (both in the plant's report);
+    // Real time adds jitter and the odd late command (`loop.timing`, `loop.deadlines`);
     // with the measured interval in the observer they cost the tracking little.
     for axis in 0..3 {
         let ratio = num(&rt, &format!("/tracking/rms_m/{axis}"))
@@ -138,15 +180,7 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
             "axis {axis}: realtime RMS is {ratio} x the in-process one"
         );
     }
-    let plant = &rt["loop"]["processes"]["plant"];
-    // Every cycle is accounted for: its command either came in time (a latency sample)
-    // or late; every tick after the first has a jitter sample.
-    assert_eq!(
-        num(plant, "/loop_latency/count") + num(plant, "/commands_late"),
-        10_000.0,
-        "{plant}"
-    );
-    assert_eq!(num(plant, "/tick_jitter/count"), 9_999.0, "{plant}");
+    assert_timing_accounted(&rt, 10_000.0, false);
     assert_no_resources_left(&rt);
 }
 
@@ -267,7 +301,7 @@ fn bench_measures_each_round_cycle_by_cycle_and_alternates_the_order() {
         assert_eq!(lockstep["end"], "completed", "{lockstep}");
         assert_eq!(lockstep["resources_left"], 0, "{lockstep}");
         assert_eq!(num(lockstep, "/cycles_completed"), 2000.0);
-        // The plant marks each measurement it publishes: 2000 frames, 1999 cycles,
+        // Each measurement the plant publishes marks a cycle: 2000 frames, 1999 cycles,
         // and the loop's rate is theirs over its own window, as the ring's is A's.
         assert_eq!(num(lockstep, "/cycle_stalls/cycles"), 1999.0, "{lockstep}");
         let own = 1999.0 / num(lockstep, "/cycle_stalls/window_s");

@@ -163,23 +163,9 @@ pub fn write_report(path: &Path, report: &impl Serialize) -> std::io::Result<()>
     std::fs::write(path, text + "\n")
 }
 
-/// Writes a process's report to `path` and its histograms beside it
-/// (`<stem>_<name>.hgrm`), naming the file that could not be written.
-pub fn write_process_report(
-    path: &Path,
-    report: &impl Serialize,
-    histograms: &[(&str, &LatencyHistogram)],
-) -> Result<(), String> {
-    write_report(path, report).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    for (name, hist) in histograms {
-        write_hgrm(path, name, hist).map_err(|e| {
-            format!(
-                "cannot write the {name} histogram beside {}: {e}",
-                path.display()
-            )
-        })?;
-    }
-    Ok(())
+/// Writes a process's report to `path`, naming the file if it cannot be written.
+pub fn write_process_report(path: &Path, report: &impl Serialize) -> Result<(), String> {
+    write_report(path, report).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// A role process's entry point around its `run`: an error is printed as
@@ -442,16 +428,6 @@ impl AllocationWindow {
     pub fn close(&self) -> Option<u64> {
         Some(allocations()? - self.0?)
     }
-}
-
-/// Writes `hist` as `<report stem>_<name>.hgrm` beside `report` (values in us).
-pub fn write_hgrm(report: &Path, name: &str, hist: &LatencyHistogram) -> std::io::Result<()> {
-    let stem = report
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let path = report.with_file_name(format!("{stem}_{name}.hgrm"));
-    std::fs::write(path, hgrm_text(hist.inner(), 1000.0))
 }
 
 /// HdrHistogram's percentile-distribution text format (the `.hgrm` files

@@ -8,10 +8,7 @@ use std::process::ExitCode;
 
 use crate::{ControllerConfig, FlatnessController};
 use bus::fault::FaultPlan;
-use bus::node::{
-    apply_scheduling, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles, RunControl,
-    Scheduling, Turn,
-};
+use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, RunControl, Scheduling, Turn};
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
 use frames::{
@@ -45,8 +42,6 @@ struct Report {
     samples_sent: u64,
     /// Why the controller stopped computing, if it did.
     infeasible: Option<String>,
-    /// Time of one controller step (reference, law, inversion).
-    compute: Percentiles,
     faults_applied: Vec<(String, u64)>,
     estimate_input: InputReport,
     control_input: InputReport,
@@ -74,7 +69,6 @@ fn run() -> anyhow::Result<ExitCode> {
         FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let mut faults = FaultPlan::for_role(&node.fault, "controller")?;
-    let mut compute = LatencyHistogram::new();
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "controller")?;
     let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
@@ -143,7 +137,8 @@ fn run() -> anyhow::Result<ExitCode> {
                     }
                 };
             let computed = bus::now_ns();
-            compute.record_ns(computed - begun);
+            // The supervisor's compute-time histogram is built from this.
+            frame.header.set_compute_ns(computed - begun);
             if !faults.publish(&commands, &mut frame, e.header.sequence, computed, |f| {
                 f.tau1 = f64::NAN
             })? {
@@ -168,7 +163,6 @@ fn run() -> anyhow::Result<ExitCode> {
         commands_published: published,
         samples_sent: commands.samples_sent(),
         infeasible,
-        compute: compute.percentiles_us(),
         faults_applied: faults.report(),
         estimate_input: InputReport::from(&estimates.counters),
         control_input: InputReport::from(&control.counters),
@@ -177,8 +171,7 @@ fn run() -> anyhow::Result<ExitCode> {
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_process_report(path, &report, &[("compute", &compute)])
-            .map_err(anyhow::Error::msg)?;
+        bus::node::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -8,10 +8,7 @@ use std::process::ExitCode;
 
 use crate::{HighGainObserver, ObserverConfig};
 use bus::fault::FaultPlan;
-use bus::node::{
-    apply_scheduling, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles, RunControl,
-    Scheduling, Turn,
-};
+use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, RunControl, Scheduling, Turn};
 use bus::{Bus, RunId, Topic};
 use clap::Parser;
 use frames::{ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
@@ -38,8 +35,6 @@ struct Report {
     samples_sent: u64,
     /// Measurements the observer refused (non-increasing sample time).
     refused_samples: u64,
-    /// Time of one observer step.
-    compute: Percentiles,
     faults_applied: Vec<(String, u64)>,
     measurement_input: InputReport,
     control_input: InputReport,
@@ -60,7 +55,6 @@ fn run() -> anyhow::Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let mut faults = FaultPlan::for_role(&node.fault, "estimator")?;
-    let mut compute = LatencyHistogram::new();
     let run = RunId::new(&node.run_id)?;
     let bus = Bus::join(&run, "estimator")?;
     let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
@@ -85,7 +79,6 @@ fn run() -> anyhow::Result<ExitCode> {
             let begun = bus::now_ns();
             let stepped = observer.step(m.position, interval, m.applied_snap_command);
             let computed = bus::now_ns();
-            compute.record_ns(computed - begun);
             let estimate = match stepped {
                 Ok(e) => e,
                 Err(_) => {
@@ -105,6 +98,8 @@ fn run() -> anyhow::Result<ExitCode> {
                 measurement_sequence: m.header.sequence,
                 interval_s: interval,
             };
+            // The supervisor's compute-time histogram is built from this.
+            frame.header.set_compute_ns(computed - begun);
             if faults.publish(&estimates, &mut frame, m.header.sequence, computed, |f| {
                 f.chains[0][1] = f64::NAN
             })? {
@@ -125,7 +120,6 @@ fn run() -> anyhow::Result<ExitCode> {
         estimates_published: published,
         samples_sent: estimates.samples_sent(),
         refused_samples: refused,
-        compute: compute.percentiles_us(),
         faults_applied: faults.report(),
         measurement_input: InputReport::from(&measurements.counters),
         control_input: InputReport::from(&control.counters),
@@ -134,8 +128,7 @@ fn run() -> anyhow::Result<ExitCode> {
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_process_report(path, &report, &[("compute", &compute)])
-            .map_err(anyhow::Error::msg)?;
+        bus::node::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }

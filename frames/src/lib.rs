@@ -21,7 +21,7 @@ pub use validate::{FrameCounters, Rejection, SequenceCheck};
 /// `"QLPF"` little-endian: marks a quadloop frame.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"QLPF");
 /// Bumped on any layout change; part of every type name.
-pub const LAYOUT_VERSION: u16 = 2;
+pub const LAYOUT_VERSION: u16 = 3;
 /// "No frame": the sequence a field holds when it refers to nothing yet.
 pub const NO_SEQUENCE: u64 = u64::MAX;
 
@@ -59,7 +59,10 @@ pub struct FrameHeader {
     pub kind: u16,
     /// `FLAG_*` bits.
     pub flags: u32,
-    pub reserved: u32,
+    /// How long the producer computed this frame, ns, saturated at `u32::MAX` (about
+    /// 4.3 s); 0 when it does not say. The supervisor builds each stage's compute-time
+    /// histogram from it, so that a loop process keeps no histogram of its own.
+    pub compute_ns: u32,
     /// Per publisher, +1 per frame; a frame that answers another carries its sequence.
     pub sequence: u64,
     /// Physical time of the measurement this frame derives from, ns since the run's start.
@@ -76,11 +79,16 @@ impl FrameHeader {
             layout_version: LAYOUT_VERSION,
             kind: kind as u16,
             flags,
-            reserved: 0,
+            compute_ns: 0,
             sequence,
             sample_time_ns,
             publish_time_ns: 0,
         }
+    }
+
+    /// Sets [`FrameHeader::compute_ns`] from a span of `ns` nanoseconds.
+    pub fn set_compute_ns(&mut self, ns: u64) {
+        self.compute_ns = u32::try_from(ns).unwrap_or(u32::MAX);
     }
 }
 
@@ -91,7 +99,7 @@ pub const VALID_RATES: u32 = 1 << 2;
 
 /// plant -> estimator: what the vehicle's sensors measured at `sample_time_ns`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::MeasurementFrame/v2")]
+#[type_name("quadloop::MeasurementFrame/v3")]
 #[repr(C)]
 pub struct MeasurementFrame {
     pub header: FrameHeader,
@@ -116,7 +124,7 @@ pub struct MeasurementFrame {
 
 /// estimator -> controller: the three chain estimates at `sample_time_ns`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::EstimateFrame/v2")]
+#[type_name("quadloop::EstimateFrame/v3")]
 #[repr(C)]
 pub struct EstimateFrame {
     pub header: FrameHeader,
@@ -136,7 +144,7 @@ pub const COMMAND_INFEASIBLE: u32 = 1;
 
 /// controller -> plant (and estimator): what to apply from now on.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::CommandFrame/v2")]
+#[type_name("quadloop::CommandFrame/v3")]
 #[repr(C)]
 pub struct CommandFrame {
     pub header: FrameHeader,
@@ -165,7 +173,7 @@ pub struct CommandFrame {
 /// simulated plant -> supervisor: the true state, for evaluation only. Never read by
 /// the estimator or the controller.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::TruthFrame/v2")]
+#[type_name("quadloop::TruthFrame/v3")]
 #[repr(C)]
 pub struct TruthFrame {
     pub header: FrameHeader,
@@ -204,7 +212,7 @@ impl RunCommand {
 
 /// supervisor -> all: arm, run, stop, failsafe.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::ControlFrame/v2")]
+#[type_name("quadloop::ControlFrame/v3")]
 #[repr(C)]
 pub struct ControlFrame {
     pub header: FrameHeader,
@@ -308,6 +316,8 @@ impl<F: Tappable> TapBatch<F> {
 const _: () = {
     assert!(size_of::<FrameHeader>() == 40);
     assert!(offset_of!(FrameHeader, kind) == 6);
+    assert!(offset_of!(FrameHeader, flags) == 8);
+    assert!(offset_of!(FrameHeader, compute_ns) == 12);
     assert!(offset_of!(FrameHeader, sequence) == 16);
     assert!(offset_of!(FrameHeader, sample_time_ns) == 24);
     assert!(offset_of!(FrameHeader, publish_time_ns) == 32);
@@ -437,10 +447,10 @@ macro_rules! tappable {
     };
 }
 
-tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>/v2");
-tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>/v2");
-tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>/v2");
-tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>/v2");
+tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>/v3");
+tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>/v3");
+tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>/v3");
+tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>/v3");
 
 impl MeasurementFrame {
     /// A position measurement; the applied command's snap is zero until the caller
@@ -491,6 +501,25 @@ impl ControlFrame {
             header: FrameHeader::new(FrameKind::Control, sequence, 0, 0),
             command: command as u32,
             reason,
+        }
+    }
+}
+
+#[cfg(test)]
+mod header_tests {
+    use super::*;
+
+    #[test]
+    fn compute_time_is_kept_to_the_nanosecond_and_saturates_past_u32() {
+        let mut h = FrameHeader::new(FrameKind::Estimate, 0, 0, 0);
+        assert_eq!(h.compute_ns, 0, "a new header says nothing");
+        for ns in [1, 70, 4_294_967_295] {
+            h.set_compute_ns(ns);
+            assert_eq!(u64::from(h.compute_ns), ns);
+        }
+        for ns in [4_294_967_296, u64::MAX] {
+            h.set_compute_ns(ns);
+            assert_eq!(h.compute_ns, u32::MAX, "{ns}");
         }
     }
 }

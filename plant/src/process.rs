@@ -13,10 +13,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use bus::fault::FaultPlan;
-use bus::node::{
-    apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, NodeArgs, Percentiles,
-    Scheduling, StallCount, StallReport,
-};
+use bus::node::{apply_scheduling, AllocationWindow, InputReport, Mode, NodeArgs, Scheduling};
 use bus::{now_ns, Bus, Input, Output, RunId, Topic};
 use clap::Parser;
 use frames::{
@@ -73,17 +70,8 @@ struct Report {
     cycles_completed: u64,
     /// Samples handed to iceoryx2: measurements, truths and their tap batches.
     samples_sent: u64,
-    /// Measurement published -> command answering it received, by the plant.
-    loop_latency: Percentiles,
-    /// Actual minus intended wake-up of each tick (realtime only).
-    tick_jitter: Percentiles,
-    /// Time to integrate one period.
-    compute: Percentiles,
     /// Ticks at which the command answering the previous measurement had not arrived.
     commands_late: u64,
-    /// Lockstep only: the cycles (measurement published to the next one published),
-    /// and which took over 1 ms (the host or the kernel's throttling took the core).
-    cycle_stalls: Option<StallReport>,
     /// Heap allocations inside the loop (null when the allocator does not count).
     loop_allocations: Option<u64>,
     failsafe: Option<FailsafeReport>,
@@ -121,12 +109,8 @@ struct Loop {
     cycles: u64,
     period_ns: u64,
     flags: u32,
-    latency: LatencyHistogram,
-    jitter: LatencyHistogram,
-    compute: LatencyHistogram,
     commands_late: u64,
     completed: u64,
-    cycle_stalls: StallCount,
     /// The last command applied, which every measurement after it names and echoes
     /// the snap of (what drove the chains, for the observer).
     last_command_sequence: u64,
@@ -152,14 +136,17 @@ impl Loop {
     }
 
     /// Publishes measurement and truth for cycle `k` at physical time `t_ns`, stamped
-    /// `computed_ns` (the clock reading that ended the step before); returns the
-    /// measurement's publish time.
+    /// `computed_ns` (the clock reading that ended the integration up to this sample,
+    /// which took `compute_ns`); returns the measurement's publish time. The loop's
+    /// timing (latencies, tick jitter, compute times, stalls) is the supervisor's,
+    /// from these stamps: the plant keeps no histogram.
     fn publish_sample(
         &mut self,
         k: u64,
         t_ns: u64,
         tick_lateness_ns: u64,
         computed_ns: u64,
+        compute_ns: u64,
     ) -> anyhow::Result<u64> {
         let late = if k > 0 && self.previous_command_received_ns == 0 {
             FLAG_COMMAND_LATE
@@ -174,9 +161,11 @@ impl Loop {
             tick_lateness_ns,
             previous_command_received_ns: self.previous_command_received_ns,
         };
+        truth.header.set_compute_ns(compute_ns);
         self.previous_command_received_ns = 0;
         let y = self.plant.measure();
         let mut m = MeasurementFrame::new(k, t_ns, y, self.last_command_sequence, flags);
+        m.header.set_compute_ns(compute_ns);
         m.applied_snap_command = self.last_command_snap;
         // The measurement first: it is what the loop waits for.
         let published =
@@ -195,11 +184,12 @@ impl Loop {
     fn lockstep(&mut self) -> anyhow::Result<End> {
         let dt = ns_to_s(self.period_ns);
         let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
-        // One clock reading ends each step and stamps the next cycle's frames.
+        // One clock reading ends each step and stamps the next cycle's frames, which
+        // carry the step's time (none before the first).
         let mut computed = now_ns();
+        let mut step_ns = 0;
         for k in 0..self.cycles {
-            let published = self.publish_sample(k, k * self.period_ns, 0, computed)?;
-            self.cycle_stalls.mark(published);
+            let published = self.publish_sample(k, k * self.period_ns, 0, computed, step_ns)?;
             // The answer cannot be there yet: sleep first, then look.
             let command = 'answer: loop {
                 let wake = self.ports.command.wait(Duration::from_millis(50))?;
@@ -229,7 +219,6 @@ impl Loop {
             match command {
                 Some(c) => {
                     self.previous_command_received_ns = received;
-                    self.latency.record_ns(received.saturating_sub(published));
                     if c.status == COMMAND_INFEASIBLE {
                         return Ok(End::ControllerInfeasible);
                     }
@@ -240,7 +229,7 @@ impl Loop {
             }
             self.plant.step(&current, dt);
             computed = now_ns();
-            self.compute.record_ns(computed - received);
+            step_ns = computed - received;
             self.completed = k + 1;
         }
         Ok(End::Completed)
@@ -260,9 +249,7 @@ impl Loop {
             } else {
                 bus::node::sleep_until_ns(tick);
                 let woke = now_ns();
-                let lateness = woke.saturating_sub(tick);
-                self.jitter.record_ns(lateness);
-                (woke - start, lateness, woke)
+                (woke - start, woke.saturating_sub(tick), woke)
             };
             // Integrate up to now with the command in effect.
             let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
@@ -270,8 +257,7 @@ impl Loop {
                 .advance(&current, offset, ns_to_s(t_ns - integrated_ns), max_substep);
             integrated_ns = t_ns;
             let computed = now_ns();
-            self.compute.record_ns(computed - woke);
-            let published = self.publish_sample(k, t_ns, lateness, computed)?;
+            self.publish_sample(k, t_ns, lateness, computed, computed - woke)?;
             let next_tick = start + (k + 1) * self.period_ns;
             let mut answered = false;
             loop {
@@ -300,7 +286,6 @@ impl Loop {
                     if c.estimate_sequence == k {
                         answered = true;
                         self.previous_command_received_ns = received;
-                        self.latency.record_ns(received.saturating_sub(published));
                     }
                 }
                 if wake.control {
@@ -392,12 +377,8 @@ fn run() -> anyhow::Result<ExitCode> {
         } else {
             0
         },
-        latency: LatencyHistogram::new(),
-        jitter: LatencyHistogram::new(),
-        compute: LatencyHistogram::new(),
         commands_late: 0,
         completed: 0,
-        cycle_stalls: StallCount::default(),
         last_command_sequence: NO_SEQUENCE,
         last_command_snap: [0.0; 3],
         previous_command_received_ns: 0,
@@ -434,11 +415,7 @@ fn run() -> anyhow::Result<ExitCode> {
         cycles_planned: lp.cycles,
         cycles_completed: lp.completed,
         samples_sent: lp.ports.measurement.samples_sent() + lp.ports.truth.samples_sent(),
-        loop_latency: lp.latency.percentiles_us(),
-        tick_jitter: lp.jitter.percentiles_us(),
-        compute: lp.compute.percentiles_us(),
         commands_late: lp.commands_late,
-        cycle_stalls: (node.mode == Mode::Lockstep).then(|| lp.cycle_stalls.report()),
         loop_allocations,
         failsafe,
         faults_applied: lp.faults.report(),
@@ -447,12 +424,7 @@ fn run() -> anyhow::Result<ExitCode> {
         scheduling,
     };
     if let Some(path) = &node.report {
-        bus::node::write_process_report(
-            path,
-            &report,
-            &[("compute", &lp.compute), ("tick_jitter", &lp.jitter)],
-        )
-        .map_err(anyhow::Error::msg)?;
+        bus::node::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }

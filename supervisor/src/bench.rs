@@ -921,13 +921,14 @@ pub struct LoopNumbers {
     /// From the go to the last record, s.
     pub wall_time_s: f64,
     /// Lockstep: the plant's cycles per second from its first measurement published to
-    /// its last, as the ring's A counts its round trips from its first publish (the
-    /// supervisor's wall time also holds its start-up and its last drain); realtime:
-    /// `cycles_completed / wall_time_s`.
+    /// its last (their stamps), as the ring's A counts its round trips from its first
+    /// publish (the supervisor's wall time also holds its start-up and its last
+    /// drain); realtime: `cycles_completed / wall_time_s`.
     pub cycles_per_s: f64,
     /// "completed", or why not.
     pub end: String,
-    /// Measurement published -> command received, by the plant.
+    /// Measurement published -> command received by the plant (the supervisor's
+    /// accounting from the frames' stamps).
     pub loop_latency_us: Option<Percentiles>,
     /// Actual minus intended wake-up of the plant's ticks (realtime only).
     pub tick_jitter_us: Option<Percentiles>,
@@ -956,11 +957,7 @@ pub fn run_loop(
     let _ = std::fs::remove_dir_all(&out_dir);
     let result = result.map_err(|e| BenchError::Failed(e.to_string()))?;
     let plant = result.report.processes.get("plant");
-    let percentiles = |key: &str| {
-        plant
-            .and_then(|p| p.get(key))
-            .and_then(|v| serde_json::from_value::<Percentiles>(v.clone()).ok())
-    };
+    let timing = &result.report.timing;
     let end = match &result.end {
         RunEnd::Completed => "completed".to_owned(),
         RunEnd::Diverged { reason, t_s } => format!("diverged at t = {t_s:.4} s: {reason}"),
@@ -975,9 +972,7 @@ pub fn run_loop(
         .iter()
         .filter_map(|(role, r)| Some((role.clone(), r.get("scheduling")?.clone())))
         .collect();
-    let cycle_stalls = plant
-        .and_then(|p| p.get("cycle_stalls"))
-        .and_then(|v| serde_json::from_value::<StallReport>(v.clone()).ok());
+    let cycle_stalls = timing.cycles;
     let cycles_per_s = match cycle_stalls {
         Some(s) if s.window_s > 0.0 => s.cycles as f64 / s.window_s,
         _ => cycles_completed as f64 / result.wall_time_s.max(1e-12),
@@ -991,10 +986,8 @@ pub fn run_loop(
         wall_time_s: result.wall_time_s,
         cycles_per_s,
         end,
-        loop_latency_us: percentiles("loop_latency"),
-        tick_jitter_us: (options.mode == Mode::Realtime)
-            .then(|| percentiles("tick_jitter"))
-            .flatten(),
+        loop_latency_us: Some(timing.end_to_end),
+        tick_jitter_us: timing.tick_jitter,
         commands_late: plant
             .and_then(|p| p.get("commands_late"))
             .and_then(|v| v.as_u64()),

@@ -263,15 +263,21 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
 }
 
 fn print_loop(r: &multiprocess::LoopReport) {
-    if let Some(latency) = r
-        .processes
-        .get("plant")
-        .and_then(|p| p.get("loop_latency"))
-        .and_then(|l| serde_json::from_value::<bus::node::Percentiles>(l.clone()).ok())
-    {
+    let t = &r.timing;
+    let e = &t.end_to_end;
+    println!(
+        "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  ({} cycles)",
+        e.p50_us, e.p99_us, e.p999_us, e.max_us, e.count
+    );
+    let c = &t.compute;
+    println!(
+        "  compute p50 / p99: plant {:.2} / {:.2} us, estimator {:.2} / {:.2} us, controller {:.2} / {:.2} us",
+        c.plant.p50_us, c.plant.p99_us, c.estimator.p50_us, c.estimator.p99_us, c.controller.p50_us, c.controller.p99_us
+    );
+    if let Some(j) = &t.tick_jitter {
         println!(
-            "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  max {:.1} us  ({} cycles)",
-            latency.p50_us, latency.p99_us, latency.max_us, latency.count
+            "  plant tick jitter: p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+            j.p50_us, j.p99_us, j.max_us
         );
     }
     for (role, report) in &r.processes {
@@ -314,11 +320,6 @@ fn print_loop(r: &multiprocess::LoopReport) {
                 c.steal_events
             );
         }
-        let e = &d.histograms.end_to_end;
-        println!(
-            "  end to end (supervisor's view): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
-            e.p50_us, e.p99_us, e.p999_us, e.max_us
-        );
     }
     let lost: u64 = r.observed.values().map(|i| i.missing + i.rejected).sum();
     println!(

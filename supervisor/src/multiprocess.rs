@@ -126,6 +126,9 @@ pub struct LoopReport {
     pub supervisor_scheduling: Scheduling,
     /// iceoryx2 files of this run left after cleanup (0 on a clean run).
     pub resources_left: usize,
+    /// The loop's latencies, compute times, tick jitter and cycles, from the frames'
+    /// stamps (both modes).
+    pub timing: crate::watch::TimingReport,
     /// Deadline accounting (realtime runs).
     pub deadlines: Option<DeadlineReport>,
     /// Cycles with a dropped frame, which have no row in trajectory.csv.
@@ -207,6 +210,10 @@ fn write_histograms(
         ("latency_estimator_to_controller.hgrm", &h.stages[1]),
         ("latency_controller_to_plant.hgrm", &h.stages[2]),
         ("latency_end_to_end.hgrm", &h.end_to_end),
+        ("plant_compute.hgrm", &h.compute[0]),
+        ("estimator_compute.hgrm", &h.compute[1]),
+        ("controller_compute.hgrm", &h.compute[2]),
+        ("plant_tick_jitter.hgrm", &h.tick_jitter),
     ];
     for (name, hist) in files {
         if hist.inner().is_empty() {
@@ -662,7 +669,7 @@ fn run_with_bus(
             end = e;
             break;
         }
-        watch.judge_deadlines();
+        watch.account_cycles();
         if watch.done() {
             break;
         }
@@ -852,6 +859,7 @@ fn run_with_bus(
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
     let deadline_report = watch.deadline_report(&deadlines, steal.is_some());
+    let timing = watch.timing_report();
     let cycles_without_record = watch.cycles_without_record;
     let Watch {
         rows, statistics, ..
@@ -871,6 +879,7 @@ fn run_with_bus(
             exits: std::mem::take(&mut children.exits),
             supervisor_scheduling,
             resources_left: 0,
+            timing,
             deadlines: deadline_report,
             cycles_without_record,
             faults: options.faults.clone(),

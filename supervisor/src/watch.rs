@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use bus::node::{LatencyHistogram, Percentiles};
+use bus::node::{LatencyHistogram, Percentiles, StallCount, StallReport};
 use frames::{
     CommandFrame, EstimateFrame, MeasurementFrame, TruthFrame, COMMAND_INFEASIBLE,
     FLAG_COMMAND_LATE,
@@ -63,19 +63,49 @@ pub struct MissEvent {
     pub late_by_us: f64,
 }
 
-/// The histograms the supervisor keeps (ns).
+/// The loop's timing, all of it kept here from the frames' stamps (ns), in both
+/// modes: the loop processes keep no histogram, so that their cycles do only the
+/// loop's work, and a process that takes the place of one of them (a bridge) is
+/// measured like the one it replaces.
 pub struct LoopHistograms {
+    /// Plant -> estimator, estimator -> controller, controller -> plant: from one
+    /// stage's publication to the next one's (the plant's: its receipt of the command).
     pub stages: [LatencyHistogram; 3],
+    /// Measurement published -> the command answering it received by the plant.
     pub end_to_end: LatencyHistogram,
+    /// Each stage's own computation (plant, estimator, controller): `compute_ns` of
+    /// its frames.
+    pub compute: [LatencyHistogram; 3],
+    /// How late the plant's ticks woke (realtime).
+    pub tick_jitter: LatencyHistogram,
+    /// The plant's cycles, measurement published to the next one published.
+    pub cycles: StallCount,
 }
 
-/// Percentiles of the supervisor's histograms.
+/// The loop's timing as the report shows it (us).
 #[derive(Debug, Clone, Serialize)]
-pub struct HistogramSummary {
+pub struct TimingReport {
+    /// Measurement published -> command received by the plant; a command that came
+    /// after the next tick (realtime) counts up to its publication, a lower bound.
+    pub end_to_end: Percentiles,
     pub plant_to_estimator: Percentiles,
     pub estimator_to_controller: Percentiles,
     pub controller_to_plant: Percentiles,
-    pub end_to_end: Percentiles,
+    /// Each stage's computation, from its frames' `compute_ns`.
+    pub compute: ComputeReport,
+    /// Actual minus intended wake-up of the plant's ticks (realtime only).
+    pub tick_jitter: Option<Percentiles>,
+    /// Lockstep only: the plant's cycles and which took over 1 ms (the host or the
+    /// kernel's throttling took the core away).
+    pub cycles: Option<StallReport>,
+}
+
+/// Compute-time percentiles per stage.
+#[derive(Debug, Clone, Serialize)]
+pub struct ComputeReport {
+    pub plant: Percentiles,
+    pub estimator: Percentiles,
+    pub controller: Percentiles,
 }
 
 /// The deadline section of the report.
@@ -90,7 +120,6 @@ pub struct DeadlineReport {
     pub misses_by_stage: std::collections::BTreeMap<&'static str, u64>,
     /// The first misses (at most 1000), in order.
     pub misses: Vec<MissEvent>,
-    pub histograms: HistogramSummary,
 }
 
 /// The run's bookkeeping.
@@ -99,19 +128,21 @@ pub struct Watch<'a> {
     pub rows: Vec<TrajectoryRow>,
     pub statistics: RunStatistics,
     context: RecordContext<'a>,
-    /// Whether deadlines are judged (real time only: lockstep has no clock to miss).
+    /// Whether deadlines are judged (real time only: lockstep has no clock to miss;
+    /// its cycles' timing is still accounted).
     timed: bool,
     pub monitor: DeadlineMonitor,
     pub histograms: LoopHistograms,
     misses: Vec<MissEvent>,
-    next_deadline_cycle: usize,
+    /// The next cycle whose timing is to be accounted.
+    next_timed_cycle: usize,
     /// Last publish time (CLOCK_MONOTONIC) of plant, estimator and controller frames.
     pub last_seen: [u64; 3],
     /// Last cycle each of them published.
     pub last_cycle: [Option<u64>; 3],
     judge_from_cycle: u64,
     next_record: usize,
-    /// `(sample time s, end-to-end latency us)` of every judged cycle.
+    /// `(sample time s, end-to-end latency us)` of every accounted cycle.
     pub end_to_end_series: Vec<(f64, f64)>,
     /// Closed intervals of the end-to-end latency log: `(start s, histogram)`.
     pub intervals: Vec<(f64, LatencyHistogram)>,
@@ -166,9 +197,16 @@ impl<'a> Watch<'a> {
                     LatencyHistogram::new(),
                 ],
                 end_to_end: LatencyHistogram::new(),
+                compute: [
+                    LatencyHistogram::new(),
+                    LatencyHistogram::new(),
+                    LatencyHistogram::new(),
+                ],
+                tick_jitter: LatencyHistogram::new(),
+                cycles: StallCount::default(),
             },
             misses: Vec::with_capacity(1000),
-            next_deadline_cycle: 0,
+            next_timed_cycle: 0,
             last_seen: [started_ns; 3],
             last_cycle: [None; 3],
             judge_from_cycle: deadlines.judge_from_cycle,
@@ -187,9 +225,19 @@ impl<'a> Watch<'a> {
         self.slots.get_mut(sequence as usize)
     }
 
+    /// Records a stage's compute time, if its frame gives one.
+    fn record_compute(&mut self, stage: usize, header: &frames::FrameHeader) {
+        if header.compute_ns > 0 {
+            self.histograms.compute[stage].record_ns(u64::from(header.compute_ns));
+        }
+    }
+
     pub fn put_measurement(&mut self, f: MeasurementFrame) {
         self.last_seen[0] = self.last_seen[0].max(f.header.publish_time_ns);
         self.last_cycle[0] = Some(f.header.sequence);
+        // Measurements arrive in order (one publisher; the taps keep it).
+        self.histograms.cycles.mark(f.header.publish_time_ns);
+        self.record_compute(0, &f.header);
         if let Some(s) = self.slot(f.header.sequence) {
             s.measurement = Some(f);
         }
@@ -198,6 +246,10 @@ impl<'a> Watch<'a> {
     pub fn put_truth(&mut self, f: TruthFrame) {
         if f.header.flags & frames::FLAG_FINAL != 0 {
             self.final_seen_ns = Some(f.header.publish_time_ns);
+        }
+        if self.timed && f.header.sequence > 0 {
+            // Every tick after the first was a wake-up on the plant's clock.
+            self.histograms.tick_jitter.record_ns(f.tick_lateness_ns);
         }
         if self.timed && f.tick_lateness_ns > 0 {
             // The plant's own late wake-up marks a host stall as the supervisor's does.
@@ -213,6 +265,7 @@ impl<'a> Watch<'a> {
     pub fn put_estimate(&mut self, f: EstimateFrame) {
         self.last_seen[1] = self.last_seen[1].max(f.header.publish_time_ns);
         self.last_cycle[1] = Some(f.header.sequence);
+        self.record_compute(1, &f.header);
         if let Some(s) = self.slot(f.header.sequence) {
             s.estimate = Some(f);
         }
@@ -221,6 +274,7 @@ impl<'a> Watch<'a> {
     pub fn put_command(&mut self, f: CommandFrame) {
         self.last_seen[2] = self.last_seen[2].max(f.header.publish_time_ns);
         self.last_cycle[2] = Some(f.header.sequence);
+        self.record_compute(2, &f.header);
         if let Some(s) = self.slot(f.header.sequence) {
             s.command = Some(f);
         }
@@ -276,32 +330,31 @@ impl<'a> Watch<'a> {
         self.next_record >= self.slots.len()
     }
 
-    /// Judges the deadline of every cycle whose outcome is known: cycle k's command
-    /// arrival is reported by the plant's truth frame of cycle k + 1.
-    pub fn judge_deadlines(&mut self) {
-        if !self.timed {
-            return;
-        }
-        while self.next_deadline_cycle + 1 < self.slots.len() {
-            let k = self.next_deadline_cycle;
+    /// Accounts the timing of every cycle whose outcome is known (cycle k's command
+    /// arrival is reported by the plant's truth frame of cycle k + 1) and, in real
+    /// time, judges its deadline.
+    pub fn account_cycles(&mut self) {
+        while self.next_timed_cycle + 1 < self.slots.len() {
+            let k = self.next_timed_cycle;
             if (k as u64) < self.judge_from_cycle {
-                self.next_deadline_cycle += 1;
+                self.next_timed_cycle += 1;
                 continue;
             }
-            // Judge once the plant has said whether the command came in time (its next
-            // truth frame) and the cycle's own frames are in, or, for frames that were
-            // dropped, once the loop is JUDGE_LAG cycles further on.
+            // Once the plant has said whether the command came in time (its next truth
+            // frame) and the cycle's own frames are in, or, for frames that were
+            // dropped, once the loop is far enough on (lockstep: tap batches apart).
             let later = self
                 .slots
-                .get(k + JUDGE_LAG)
+                .get(k + record_lag(self.timed))
                 .is_some_and(|s| s.truth.is_some());
-            let complete = self.slots[k].command.is_some() || later;
+            let complete =
+                (self.slots[k].estimate.is_some() && self.slots[k].command.is_some()) || later;
             let (Some(m), Some(next), true) =
                 (self.slots[k].measurement, self.slots[k + 1].truth, complete)
             else {
                 if later {
-                    // A measurement the plant dropped: nothing to judge.
-                    self.next_deadline_cycle += 1;
+                    // A measurement the plant dropped: nothing to account.
+                    self.next_timed_cycle += 1;
                     continue;
                 }
                 return;
@@ -349,6 +402,10 @@ impl<'a> Watch<'a> {
                 }
                 self.current_interval.1.record_ns(e);
             }
+            self.next_timed_cycle += 1;
+            if !self.timed {
+                continue;
+            }
             let verdict = self.monitor.observe(&timing, lost);
             let event = |class, stage: Option<Stage>, late_by_ns: u64| MissEvent {
                 cycle: k as u64,
@@ -371,7 +428,6 @@ impl<'a> Watch<'a> {
                     self.misses.push(miss);
                 }
             }
-            self.next_deadline_cycle += 1;
         }
     }
 
@@ -431,12 +487,144 @@ impl<'a> Watch<'a> {
                 .map(|s| (s.name(), counts.stage_late[*s as usize]))
                 .collect(),
             misses: self.misses.clone(),
-            histograms: HistogramSummary {
-                plant_to_estimator: self.histograms.stages[0].percentiles_us(),
-                estimator_to_controller: self.histograms.stages[1].percentiles_us(),
-                controller_to_plant: self.histograms.stages[2].percentiles_us(),
-                end_to_end: self.histograms.end_to_end.percentiles_us(),
-            },
         })
+    }
+
+    pub fn timing_report(&self) -> TimingReport {
+        let h = &self.histograms;
+        TimingReport {
+            end_to_end: h.end_to_end.percentiles_us(),
+            plant_to_estimator: h.stages[0].percentiles_us(),
+            estimator_to_controller: h.stages[1].percentiles_us(),
+            controller_to_plant: h.stages[2].percentiles_us(),
+            compute: ComputeReport {
+                plant: h.compute[0].percentiles_us(),
+                estimator: h.compute[1].percentiles_us(),
+                controller: h.compute[2].percentiles_us(),
+            },
+            tick_jitter: self.timed.then(|| h.tick_jitter.percentiles_us()),
+            cycles: (!self.timed).then(|| h.cycles.report()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use frames::{FrameHeader, FrameKind};
+
+    const PERIOD_NS: u64 = 10_000;
+    /// When cycle k's frames were published, relative to its measurement: estimate,
+    /// command, the command's arrival at the plant.
+    const SPANS_NS: [u64; 3] = [4_000, 8_200, 11_500];
+    /// Compute times the stages' frames carry: plant, estimator, controller.
+    const COMPUTE_NS: [u32; 3] = [210, 70, 260];
+
+    fn header(kind: FrameKind, k: u64, published: u64, compute_ns: u32) -> FrameHeader {
+        let mut h = FrameHeader::new(kind, k, k * PERIOD_NS, 0);
+        h.publish_time_ns = published;
+        h.compute_ns = compute_ns;
+        h
+    }
+
+    /// Cycle k's four frames, as a lockstep loop stamps them: the plant's first
+    /// measurement follows no step (compute 0) and its truth frame k says when command
+    /// k - 1 arrived.
+    fn cycle(k: u64) -> (MeasurementFrame, TruthFrame, EstimateFrame, CommandFrame) {
+        let m_ns = 1_000_000 + k * PERIOD_NS;
+        let plant_compute = if k == 0 { 0 } else { COMPUTE_NS[0] };
+        let mut m = MeasurementFrame::new(k, k * PERIOD_NS, [0.0; 3], k.wrapping_sub(1), 0);
+        m.header = header(FrameKind::Measurement, k, m_ns, plant_compute);
+        let truth = TruthFrame {
+            header: header(FrameKind::Truth, k, m_ns, plant_compute),
+            state: [0.0; 12],
+            tau4: 0.0,
+            tick_lateness_ns: 0,
+            previous_command_received_ns: if k == 0 {
+                0
+            } else {
+                m_ns - PERIOD_NS + SPANS_NS[2]
+            },
+        };
+        let e = EstimateFrame {
+            header: header(FrameKind::Estimate, k, m_ns + SPANS_NS[0], COMPUTE_NS[1]),
+            chains: [[0.0; 4]; 3],
+            measurement_sequence: k,
+            interval_s: 0.0,
+        };
+        let c = CommandFrame::thrust_only(
+            header(FrameKind::Command, k, m_ns + SPANS_NS[1], COMPUTE_NS[2]),
+            0.0,
+            k,
+        );
+        (m, truth, e, c)
+    }
+
+    fn equivalent(h: &LatencyHistogram, quantile: f64, ns: u64) -> bool {
+        h.inner()
+            .equivalent(h.inner().value_at_quantile(quantile), ns)
+    }
+
+    #[test]
+    fn lockstep_timing_comes_from_the_stamps_and_waits_for_every_frame_of_a_cycle() {
+        let config = crate::config::preset("paper").expect("the paper preset");
+        let scenario = crate::validate::validate(config, false).expect("valid preset");
+        let params = scenario.config.plant.true_params(&scenario.config.vehicle);
+        let deadlines = scenario.config.deadlines;
+        // Fewer cycles than the lockstep lag after which a missing frame counts as
+        // dropped.
+        let n = 200u64;
+        assert!((n as usize) < record_lag(false));
+        let mut watch = Watch::new(
+            RecordContext::new(&scenario, &params),
+            1.0,
+            n as usize,
+            &deadlines,
+            PERIOD_NS,
+            false,
+            0,
+        );
+        let frames: Vec<_> = (0..n).map(cycle).collect();
+        // Everything but the estimates, as when the estimator's tap batch comes a
+        // supervisor tick after the controller's: no cycle can be accounted yet.
+        for (m, t, _, c) in &frames {
+            watch.put_measurement(*m);
+            watch.put_truth(*t);
+            watch.put_command(*c);
+        }
+        watch.account_cycles();
+        assert_eq!(watch.histograms.end_to_end.inner().len(), 0);
+        for (_, _, e, _) in &frames {
+            watch.put_estimate(*e);
+        }
+        watch.account_cycles();
+
+        let h = &watch.histograms;
+        // From judge_from_cycle to the one before the last (whose arrival no truth
+        // frame reports).
+        let accounted = n - deadlines.judge_from_cycle - 1;
+        assert_eq!(h.end_to_end.inner().len(), accounted);
+        let stage_spans = [
+            SPANS_NS[0],
+            SPANS_NS[1] - SPANS_NS[0],
+            SPANS_NS[2] - SPANS_NS[1],
+        ];
+        for (stage, span) in h.stages.iter().zip(stage_spans) {
+            assert_eq!(stage.inner().len(), accounted);
+            assert!(equivalent(stage, 0.0, span) && equivalent(stage, 1.0, span));
+        }
+        assert!(equivalent(&h.end_to_end, 0.0, SPANS_NS[2]));
+        assert!(equivalent(&h.end_to_end, 1.0, SPANS_NS[2]));
+        // Every frame that says how long it was computed, and only those.
+        let counts: Vec<u64> = h.compute.iter().map(|c| c.inner().len()).collect();
+        assert_eq!(counts, [n - 1, n, n]);
+        for (c, ns) in h.compute.iter().zip(COMPUTE_NS) {
+            assert!(equivalent(c, 0.5, u64::from(ns)));
+        }
+        let report = watch.timing_report();
+        assert!(report.tick_jitter.is_none());
+        let cycles = report.cycles.expect("lockstep counts its cycles");
+        assert_eq!(cycles.cycles, n - 1);
+        assert_eq!(cycles.window_s, ((n - 1) * PERIOD_NS) as f64 / 1e9);
     }
 }
