@@ -1362,6 +1362,8 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     let scratch = Scratch(std::env::temp_dir().join(format!("quadloop-{}", new_id("bench"))));
 
     let mut ring_options = RunOptions::defaults(Mode::Lockstep);
+    // The runs' directories are scratch, removed after: figures would be drawn for no one.
+    ring_options.plots = false;
     if args.no_rt {
         ring_options.rt_priority = None;
     }

@@ -800,7 +800,7 @@ fn run_with_bus(
     children.finish(Duration::from_secs(5));
     watch.close_intervals();
     write_histograms(out_dir, &watch, run_started)?;
-    if options.plots && watch.timed() {
+    if options.plots {
         let h = &watch.histograms;
         let named = [
             ("plant -> estimator", &h.stages[0]),
@@ -819,7 +819,12 @@ fn run_with_bus(
         let series = crate::plots::LatencySeries {
             end_to_end: &watch.end_to_end_series,
             misses: &misses,
-            deadline_us: watch.monitor.deadline_ns() as f64 / 1e3,
+            // Lockstep runs against no clock: no deadline line.
+            deadline_us: if watch.timed() {
+                watch.monitor.deadline_ns() as f64 / 1e3
+            } else {
+                f64::NAN
+            },
         };
         let title = format!(
             "{} - {} Hz, {}",

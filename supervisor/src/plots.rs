@@ -1392,7 +1392,10 @@ impl TimelineFigure {
         steps.push((x_range.1, total_misses as f64));
         let cumulative = decimate_min_max(&steps, MAX_POINTS_PER_SERIES);
 
-        let misses_caption = if total_misses == 0 {
+        let misses_caption = if total_misses == 0 && deadline.is_none() {
+            // A lockstep run: no clock, so no deadline to miss.
+            "Deadline misses: not judged (no deadline)".to_string()
+        } else if total_misses == 0 {
             "Deadline misses: none".to_string()
         } else {
             let parts: Vec<String> = rows
@@ -1582,10 +1585,12 @@ impl TimelineFigure {
             .collect();
         chart.draw_secondary_series(path_elements(&cumulative, CUMULATIVE_STYLE, output))?;
         if self.total_misses == 0 {
-            draw_note(
-                &chart.plotting_area().strip_coord_spec(),
-                "no deadline misses",
-            )?;
+            let note = if self.deadline.is_some() {
+                "no deadline misses"
+            } else {
+                "no deadline: not judged"
+            };
+            draw_note(&chart.plotting_area().strip_coord_spec(), note)?;
         }
         Ok(())
     }
@@ -2058,6 +2063,32 @@ mod tests {
         assert!(svg.contains("end-to-end: p50") && svg.contains("controller: p50"));
         assert!(!svg.contains("unused"), "empty histograms are left out");
         assert!(svg.contains("99.9%"));
+    }
+
+    #[test]
+    fn a_timeline_without_a_deadline_says_its_misses_were_not_judged() {
+        let (end_to_end, _) = latency_series(2_000, 13.0);
+        for (deadline_us, says, not) in [
+            (f64::NAN, "not judged", "Deadline misses: none"),
+            (1000.0, "Deadline misses: none", "not judged"),
+        ] {
+            let tmp = TempDir::new("no-deadline");
+            let series = LatencySeries {
+                end_to_end: &end_to_end,
+                misses: &[],
+                deadline_us,
+            };
+            let written = write_latency_figures(&tmp.0, &[], &series, "lockstep").expect("figures");
+            let svg = written
+                .iter()
+                .find(|p| p.to_string_lossy().ends_with("latency_timeline.svg"))
+                .map(|p| std::fs::read_to_string(p).expect("svg"))
+                .expect("the timeline is written");
+            assert!(
+                svg.contains(says) && !svg.contains(not),
+                "deadline {deadline_us}"
+            );
+        }
     }
 
     #[test]
