@@ -4,7 +4,8 @@
 #
 #   tools/paired_cost.sh ring [PAIRS]               the bare ring against the lockstep loop
 #   tools/paired_cost.sh builds DIR_A DIR_B [PAIRS] two lockstep loops, role binaries from
-#                                                  DIR_A and DIR_B (e.g. two builds' target/release)
+#                                                  DIR_A and DIR_B (e.g. two builds' target/release),
+#                                                  each run by its own dir's supervisor if it has one
 #
 # Why: on this shared host the speed changes by up to 2x within a day and by +-10% from
 # one second to the next, so two loops measured one after the other differ by more than
@@ -22,7 +23,7 @@ cd "$(dirname "$0")/.."
 SUPERVISOR=${SUPERVISOR:-target/release/supervisor}
 
 usage() {
-    sed -n '2,6p' "$0" >&2
+    sed -n '2,8p' "$0" >&2
     exit 2
 }
 mode=${1:-}
@@ -65,7 +66,11 @@ chain_snapshot() {
 }
 
 lockstep_run() { # bin_dir out_dir
-    exec "$SUPERVISOR" run --mode lockstep --duration 400 --no-plots --bin-dir "$1" --out "$2" \
+    # A build's own supervisor where it has one: two builds of different frame layouts
+    # cannot share one.
+    local supervisor=$SUPERVISOR
+    [ -x "$1/supervisor" ] && supervisor=$1/supervisor
+    exec "$supervisor" run --mode lockstep --duration 400 --no-plots --bin-dir "$1" --out "$2" \
         >"$2.log" 2>&1
 }
 
