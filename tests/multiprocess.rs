@@ -71,6 +71,10 @@ fn assert_no_per_cycle_allocations(s: &serde_json::Value, cycles: f64) {
 /// stage computed carries its compute time (the plant's first measurement follows no
 /// step in lockstep).
 fn assert_timing_accounted(s: &serde_json::Value, cycles: f64, lockstep: bool) {
+    // The counts below are of the frames the supervisor saw: all of them.
+    for (topic, i) in s["loop"]["observed"].as_object().expect("observed") {
+        assert_eq!(i["missing"], 0, "supervisor {topic}: {i}");
+    }
     let t = &s["loop"]["timing"];
     let accounted = cycles - 11.0;
     for key in [
@@ -80,21 +84,39 @@ fn assert_timing_accounted(s: &serde_json::Value, cycles: f64, lockstep: bool) {
     ] {
         assert_eq!(num(t, &format!("/{key}/count")), accounted, "{key}: {t}");
     }
-    // In real time a command that came after the next tick has no arrival time.
+    // In real time a command that came after the next tick has no arrival time: the
+    // plant counts those ticks (over every cycle, so at least as many).
     let answered = num(t, "/controller_to_plant/count");
+    let late = num(&s["loop"]["processes"]["plant"], "/commands_late");
     assert!(
-        answered <= accounted && (!lockstep || answered == accounted),
-        "{t}"
+        answered <= accounted && answered + late >= accounted,
+        "{late} late: {t}"
     );
+    if lockstep {
+        assert_eq!(answered, accounted, "{t}");
+    }
     let first_step = if lockstep { 1.0 } else { 0.0 };
     assert_eq!(num(t, "/compute/plant/count"), cycles - first_step, "{t}");
     assert_eq!(num(t, "/compute/estimator/count"), cycles, "{t}");
     assert_eq!(num(t, "/compute/controller/count"), cycles, "{t}");
-    let stages = num(t, "/plant_to_estimator/p50_us");
-    assert!(
-        stages > 0.0 && num(t, "/end_to_end/p50_us") >= stages,
-        "{t}"
-    );
+    // Each cycle's end to end is its three stages end to end (a late command's, only
+    // the first two): so its longest is at most the stages' longest together, and in
+    // lockstep its shortest at least their shortest together (0.2%: the histograms'
+    // buckets).
+    let sum = |key: &str| {
+        [
+            "plant_to_estimator",
+            "estimator_to_controller",
+            "controller_to_plant",
+        ]
+        .iter()
+        .map(|stage| num(t, &format!("/{stage}/{key}")))
+        .sum::<f64>()
+    };
+    assert!(num(t, "/end_to_end/max_us") <= 1.002 * sum("max_us"), "{t}");
+    if lockstep {
+        assert!(num(t, "/end_to_end/min_us") >= 0.998 * sum("min_us"), "{t}");
+    }
     if lockstep {
         // Measurement to measurement: one cycle fewer than frames.
         assert_eq!(num(t, "/cycles/cycles"), cycles - 1.0, "{t}");

@@ -5,7 +5,8 @@
 #   tools/paired_cost.sh ring [PAIRS]               the bare ring against the lockstep loop
 #   tools/paired_cost.sh builds DIR_A DIR_B [PAIRS] two lockstep loops, role binaries from
 #                                                  DIR_A and DIR_B (e.g. two builds' target/release),
-#                                                  each run by its own dir's supervisor if it has one
+#                                                  each run by its dir's supervisor if it has one,
+#                                                  else by $SUPERVISOR (as the ring mode's both are)
 #
 # Why: on this shared host the speed changes by up to 2x within a day and by +-10% from
 # one second to the next, so two loops measured one after the other differ by more than
@@ -23,7 +24,7 @@ cd "$(dirname "$0")/.."
 SUPERVISOR=${SUPERVISOR:-target/release/supervisor}
 
 usage() {
-    sed -n '2,8p' "$0" >&2
+    sed -n '2,9p' "$0" >&2
     exit 2
 }
 mode=${1:-}
@@ -65,13 +66,15 @@ chain_snapshot() {
     echo "$cycles $cpu"
 }
 
-lockstep_run() { # bin_dir out_dir
-    # A build's own supervisor where it has one: two builds of different frame layouts
-    # cannot share one.
-    local supervisor=$SUPERVISOR
-    [ -x "$1/supervisor" ] && supervisor=$1/supervisor
-    exec "$supervisor" run --mode lockstep --duration 400 --no-plots --bin-dir "$1" --out "$2" \
-        >"$2.log" 2>&1
+lockstep_run() { # supervisor bin_dir out_dir
+    exec "$1" run --mode lockstep --duration 400 --no-plots --bin-dir "$2" --out "$3" \
+        >"$3.log" 2>&1
+}
+
+# A build's own supervisor where its dir has one (two builds of different frame layouts
+# cannot share one), else $SUPERVISOR.
+supervisor_of() {
+    if [ -x "$1/supervisor" ]; then echo "$1/supervisor"; else echo "$SUPERVISOR"; fi
 }
 
 # How each chain's processes are found under their parent (pgrep -f).
@@ -86,19 +89,19 @@ for pair in $(seq 1 "$pairs"); do
         "$SUPERVISOR" bench --rounds 1 --skip-realtime --ring-seconds 12 --lockstep-duration 1 \
             --out "$scratch/bench.json" >"$scratch/bench.log" 2>&1 &
         a=$!
-        lockstep_run target/release "$scratch/b" &
+        lockstep_run "$SUPERVISOR" target/release "$scratch/b" &
         b=$!
     elif [ $((pair % 2)) = 1 ]; then
-        lockstep_run "$dir_a" "$scratch/a" &
+        lockstep_run "$(supervisor_of "$dir_a")" "$dir_a" "$scratch/a" &
         a=$!
-        lockstep_run "$dir_b" "$scratch/b" &
+        lockstep_run "$(supervisor_of "$dir_b")" "$dir_b" "$scratch/b" &
         b=$!
     else
         # B first in even pairs, so that a bias of the order, if there is one, cancels
         # (two copies of one build, A always first: 0.989 and 0.992).
-        lockstep_run "$dir_b" "$scratch/b" &
+        lockstep_run "$(supervisor_of "$dir_b")" "$dir_b" "$scratch/b" &
         b=$!
-        lockstep_run "$dir_a" "$scratch/a" &
+        lockstep_run "$(supervisor_of "$dir_a")" "$dir_a" "$scratch/a" &
         a=$!
     fi
     started=("$a" "$b")

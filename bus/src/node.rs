@@ -250,8 +250,7 @@ pub struct NodeArgs {
     /// Ask for SCHED_FIFO at this priority (and mlockall); falls back with a warning.
     #[arg(long)]
     pub rt_priority: Option<i32>,
-    /// Where to write this process's JSON report at exit (its histograms go beside it
-    /// as `<stem>_<name>.hgrm`).
+    /// Where to write this process's JSON report at exit.
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
     /// Inject a fault (repeatable); see `bus::fault` for the forms, e.g.

@@ -423,7 +423,8 @@ struct RingTiming {
     round_trips: u64,
     measured_s: f64,
     rtt: LatencyHistogram,
-    /// The measured cycles (publish to publish), as the lockstep plant counts its own.
+    /// The measured cycles (publish to publish), as the supervisor counts the lockstep
+    /// plant's from its measurements' stamps.
     cycles: StallCount,
 }
 

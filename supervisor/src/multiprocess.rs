@@ -798,6 +798,17 @@ fn run_with_bus(
         unsafe { libc::kill(pid as i32, libc::SIGCONT) };
     }
     children.finish(Duration::from_secs(5));
+    // What the stages sent before they stopped (their last tap batches), then the
+    // timing of every cycle left, however the run ended.
+    let drained = measurements
+        .drain(|f| watch.put_measurement(f))
+        .and_then(|()| truth.drain(|f| watch.put_truth(f)))
+        .and_then(|()| estimates.drain(|f| watch.put_estimate(f)))
+        .and_then(|()| commands.drain(|f| watch.put_command(f)));
+    if let Err(e) = drained {
+        eprintln!("warning: the frames after the run's end could not be read: {e}");
+    }
+    watch.account_remaining();
     watch.close_intervals();
     write_histograms(out_dir, &watch, run_started)?;
     if options.plots {

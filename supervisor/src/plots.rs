@@ -2068,10 +2068,10 @@ mod tests {
     #[test]
     fn a_timeline_without_a_deadline_says_its_misses_were_not_judged() {
         let (end_to_end, _) = latency_series(2_000, 13.0);
-        for (deadline_us, says, not) in [
-            (f64::NAN, "not judged", "Deadline misses: none"),
-            (1000.0, "Deadline misses: none", "not judged"),
-        ] {
+        // The panel's caption and its note.
+        let not_judged = ["Deadline misses: not judged", "no deadline: not judged"];
+        let none = ["Deadline misses: none", "no deadline misses"];
+        for (deadline_us, says, not) in [(f64::NAN, not_judged, none), (1000.0, none, not_judged)] {
             let tmp = TempDir::new("no-deadline");
             let series = LatencySeries {
                 end_to_end: &end_to_end,
@@ -2084,10 +2084,10 @@ mod tests {
                 .find(|p| p.to_string_lossy().ends_with("latency_timeline.svg"))
                 .map(|p| std::fs::read_to_string(p).expect("svg"))
                 .expect("the timeline is written");
-            assert!(
-                svg.contains(says) && !svg.contains(not),
-                "deadline {deadline_us}"
-            );
+            for (text, other) in says.iter().zip(not) {
+                assert!(svg.contains(text), "deadline {deadline_us}: {text}");
+                assert!(!svg.contains(other), "deadline {deadline_us}: {other}");
+            }
         }
     }
 

@@ -136,6 +136,9 @@ pub struct Watch<'a> {
     misses: Vec<MissEvent>,
     /// The next cycle whose timing is to be accounted.
     next_timed_cycle: usize,
+    /// Set once the run is over and every frame drained: a cycle still missing a
+    /// frame is then accounted with what it has (or skipped), not waited for.
+    all_frames_in: bool,
     /// Last publish time (CLOCK_MONOTONIC) of plant, estimator and controller frames.
     pub last_seen: [u64; 3],
     /// Last cycle each of them published.
@@ -207,6 +210,7 @@ impl<'a> Watch<'a> {
             },
             misses: Vec::with_capacity(1000),
             next_timed_cycle: 0,
+            all_frames_in: false,
             last_seen: [started_ns; 3],
             last_cycle: [None; 3],
             judge_from_cycle: deadlines.judge_from_cycle,
@@ -343,10 +347,11 @@ impl<'a> Watch<'a> {
             // Once the plant has said whether the command came in time (its next truth
             // frame) and the cycle's own frames are in, or, for frames that were
             // dropped, once the loop is far enough on (lockstep: tap batches apart).
-            let later = self
-                .slots
-                .get(k + record_lag(self.timed))
-                .is_some_and(|s| s.truth.is_some());
+            let later = self.all_frames_in
+                || self
+                    .slots
+                    .get(k + record_lag(self.timed))
+                    .is_some_and(|s| s.truth.is_some());
             let complete =
                 (self.slots[k].estimate.is_some() && self.slots[k].command.is_some()) || later;
             let (Some(m), Some(next), true) =
@@ -381,11 +386,11 @@ impl<'a> Watch<'a> {
             }
             // A command that came after the next tick has no arrival time from the plant:
             // its end-to-end latency is counted up to its publication (a lower bound),
-            // so that late cycles stay in the histogram and the timeline.
+            // so that late cycles stay in the histogram and the timeline. A cycle
+            // without a command (dropped) has no end-to-end latency at all.
             let end_to_end = timing.end_to_end().or_else(|| {
                 timing
                     .command_published
-                    .or(timing.estimate_published)
                     .map(|p| p.saturating_sub(timing.measurement_published))
             });
             if let Some(e) = end_to_end {
@@ -429,6 +434,14 @@ impl<'a> Watch<'a> {
                 }
             }
         }
+    }
+
+    /// Accounts every cycle left once the run is over and its last frames drained: a
+    /// frame still missing will not come, whatever the lag (a drop near the end, or a
+    /// run that ended early).
+    pub fn account_remaining(&mut self) {
+        self.all_frames_in = true;
+        self.account_cycles();
     }
 
     /// Whether deadlines are judged (real-time runs).
@@ -560,6 +573,25 @@ mod tests {
         (m, truth, e, c)
     }
 
+    /// A lockstep watch of `n` cycles of the paper scenario (which its caller keeps).
+    fn lockstep_watch(scenario: &crate::validate::Scenario, n: u64) -> Watch<'_> {
+        let params = scenario.config.plant.true_params(&scenario.config.vehicle);
+        Watch::new(
+            RecordContext::new(scenario, &params),
+            1.0,
+            n as usize,
+            &scenario.config.deadlines,
+            PERIOD_NS,
+            false,
+            0,
+        )
+    }
+
+    fn paper() -> crate::validate::Scenario {
+        let config = crate::config::preset("paper").expect("the paper preset");
+        crate::validate::validate(config, false).expect("valid preset")
+    }
+
     fn equivalent(h: &LatencyHistogram, quantile: f64, ns: u64) -> bool {
         h.inner()
             .equivalent(h.inner().value_at_quantile(quantile), ns)
@@ -567,23 +599,13 @@ mod tests {
 
     #[test]
     fn lockstep_timing_comes_from_the_stamps_and_waits_for_every_frame_of_a_cycle() {
-        let config = crate::config::preset("paper").expect("the paper preset");
-        let scenario = crate::validate::validate(config, false).expect("valid preset");
-        let params = scenario.config.plant.true_params(&scenario.config.vehicle);
+        let scenario = paper();
         let deadlines = scenario.config.deadlines;
         // Fewer cycles than the lockstep lag after which a missing frame counts as
         // dropped.
         let n = 200u64;
         assert!((n as usize) < record_lag(false));
-        let mut watch = Watch::new(
-            RecordContext::new(&scenario, &params),
-            1.0,
-            n as usize,
-            &deadlines,
-            PERIOD_NS,
-            false,
-            0,
-        );
+        let mut watch = lockstep_watch(&scenario, n);
         let frames: Vec<_> = (0..n).map(cycle).collect();
         // Everything but the estimates, as when the estimator's tap batch comes a
         // supervisor tick after the controller's: no cycle can be accounted yet.
@@ -626,5 +648,51 @@ mod tests {
         let cycles = report.cycles.expect("lockstep counts its cycles");
         assert_eq!(cycles.cycles, n - 1);
         assert_eq!(cycles.window_s, ((n - 1) * PERIOD_NS) as f64 / 1e9);
+    }
+
+    #[test]
+    fn frames_dropped_near_the_end_leave_gaps_not_a_stopped_account() {
+        let scenario = paper();
+        let n = 200u64;
+        let mut watch = lockstep_watch(&scenario, n);
+        // Estimate 150 dropped; command 160 dropped, so the plant's truth 161 says no
+        // command arrived.
+        for k in 0..n {
+            let (m, mut t, e, c) = cycle(k);
+            if k == 161 {
+                t.previous_command_received_ns = 0;
+            }
+            watch.put_measurement(m);
+            watch.put_truth(t);
+            if k != 150 {
+                watch.put_estimate(e);
+            }
+            if k != 160 {
+                watch.put_command(c);
+            }
+        }
+        let judge_from = scenario.config.deadlines.judge_from_cycle;
+        watch.account_cycles();
+        // Cycle 150 might still come (its estimate a tap batch behind): it waits, and
+        // every cycle after it.
+        assert_eq!(watch.histograms.end_to_end.inner().len(), 150 - judge_from);
+        // The run is over and everything drained: nothing more will come.
+        watch.account_remaining();
+        let h = &watch.histograms;
+        let accounted = n - judge_from - 1;
+        // 150 has its command's arrival (end to end, controller -> plant) but no
+        // estimate stamp; 160 has no command: no end to end, only plant -> estimator.
+        let counts = [
+            h.stages[0].inner().len(),
+            h.stages[1].inner().len(),
+            h.stages[2].inner().len(),
+            h.end_to_end.inner().len(),
+        ];
+        assert_eq!(
+            counts,
+            [accounted - 1, accounted - 2, accounted - 1, accounted - 1]
+        );
+        // No cycle's latency is made short by a missing frame.
+        assert!(equivalent(&h.end_to_end, 0.0, SPANS_NS[2]));
     }
 }
