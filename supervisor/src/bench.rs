@@ -930,7 +930,7 @@ pub struct LoopNumbers {
     pub end: String,
     /// Measurement published -> command received by the plant (the supervisor's
     /// accounting from the frames' stamps).
-    pub loop_latency_us: Option<Percentiles>,
+    pub loop_latency_us: Percentiles,
     /// Actual minus intended wake-up of the plant's ticks (realtime only).
     pub tick_jitter_us: Option<Percentiles>,
     /// Ticks at which the answer to the previous measurement had not arrived.
@@ -987,7 +987,7 @@ pub fn run_loop(
         wall_time_s: result.wall_time_s,
         cycles_per_s,
         end,
-        loop_latency_us: Some(timing.end_to_end),
+        loop_latency_us: timing.end_to_end,
         tick_jitter_us: timing.tick_jitter,
         commands_late: plant
             .and_then(|p| p.get("commands_late"))
@@ -1525,7 +1525,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             table_row(
                 &format!("{} (median)", loop_label("lockstep", l)),
                 Some(l.cycles_per_s),
-                l.loop_latency_us.as_ref()
+                Some(&l.loop_latency_us)
             )
         );
     }
@@ -1535,7 +1535,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             table_row(
                 &format!("realtime loop, {} s @ 1 kHz", l.duration_s),
                 Some(l.cycles_per_s),
-                l.loop_latency_us.as_ref()
+                Some(&l.loop_latency_us)
             )
         ),
         Some(Err(e)) => println!("{}", failed_row("realtime loop", e)),
@@ -1634,8 +1634,8 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             goal_met: ratio.map(|r| r >= GOAL_RATIO),
             goal_verdict_of_interval: interval.map(|i| i.verdict(GOAL_RATIO)),
             ring_rtt_us: median_ring.map(|r| r.rtt_us),
-            lockstep_loop_latency_us: median_lockstep.and_then(|l| l.loop_latency_us),
-            realtime_loop_latency_us: realtime_ok.and_then(|l| l.loop_latency_us),
+            lockstep_loop_latency_us: median_lockstep.map(|l| l.loop_latency_us),
+            realtime_loop_latency_us: realtime_ok.map(|l| l.loop_latency_us),
             realtime_tick_jitter_us: realtime_ok.and_then(|l| l.tick_jitter_us),
             realtime_commands_late: realtime_ok.and_then(|l| l.commands_late),
         },

@@ -230,6 +230,48 @@ fn write_histograms(
     Ok(())
 }
 
+/// The four topics the supervisor watches, each through its tap (lockstep: batches,
+/// one sample per 128 frames to read from the other core) or by subscribing to it
+/// (real time).
+struct WatchedTopics {
+    measurements: bus::Observer<MeasurementFrame>,
+    truth: bus::Observer<TruthFrame>,
+    estimates: bus::Observer<EstimateFrame>,
+    commands: bus::Observer<CommandFrame>,
+}
+
+impl WatchedTopics {
+    fn open(bus: &Bus, tapped: bool) -> Result<Self, bus::BusError> {
+        Ok(Self {
+            measurements: bus.observer(Topic::Measurement, tapped)?,
+            truth: bus.observer(Topic::Truth, tapped)?,
+            estimates: bus.observer(Topic::Estimate, tapped)?,
+            commands: bus.observer(Topic::Command, tapped)?,
+        })
+    }
+
+    /// Hands `watch` every frame received since the last call.
+    fn drain_into(&mut self, watch: &mut Watch<'_>) -> Result<(), bus::BusError> {
+        self.measurements.drain(|f| watch.put_measurement(f))?;
+        self.truth.drain(|f| watch.put_truth(f))?;
+        self.estimates.drain(|f| watch.put_estimate(f))?;
+        self.commands.drain(|f| watch.put_command(f))
+    }
+
+    /// The frame counts per topic, as the report's `observed` shows them.
+    fn report(&self) -> BTreeMap<String, bus::node::InputReport> {
+        [
+            ("measurement", self.measurements.counters()),
+            ("truth", self.truth.counters()),
+            ("estimate", self.estimates.counters()),
+            ("command", self.commands.counters()),
+        ]
+        .into_iter()
+        .map(|(k, c)| (k.to_owned(), bus::node::InputReport::from(c)))
+        .collect()
+    }
+}
+
 /// A finished multi-process run.
 pub struct MultiProcessResult {
     pub end: RunEnd,
@@ -523,13 +565,7 @@ fn run_with_bus(
     } else {
         None
     };
-    // In lockstep through the stages' taps (batches: one sample per 128 frames to read
-    // from the other core); in real time by subscribing to each topic itself.
-    let tapped = !realtime;
-    let mut measurements = bus.observer::<MeasurementFrame>(Topic::Measurement, tapped)?;
-    let mut truth = bus.observer::<TruthFrame>(Topic::Truth, tapped)?;
-    let mut estimates = bus.observer::<EstimateFrame>(Topic::Estimate, tapped)?;
-    let mut commands = bus.observer::<CommandFrame>(Topic::Command, tapped)?;
+    let mut watched = WatchedTopics::open(&bus, !realtime)?;
     let control = bus.run_control_output()?;
 
     let mut children = Children::default();
@@ -660,10 +696,7 @@ fn run_with_bus(
         }
         next_tick = (next_tick + tick_ns).max(woke + tick_ns / 2);
 
-        measurements.drain(|f| watch.put_measurement(f))?;
-        truth.drain(|f| watch.put_truth(f))?;
-        estimates.drain(|f| watch.put_estimate(f))?;
-        commands.drain(|f| watch.put_command(f))?;
+        watched.drain_into(&mut watch)?;
         let now = bus::now_ns();
         if let Some(e) = watch.record_ready(now) {
             end = e;
@@ -800,12 +833,7 @@ fn run_with_bus(
     children.finish(Duration::from_secs(5));
     // What the stages sent before they stopped (their last tap batches), then the
     // timing of every cycle left, however the run ended.
-    let drained = measurements
-        .drain(|f| watch.put_measurement(f))
-        .and_then(|()| truth.drain(|f| watch.put_truth(f)))
-        .and_then(|()| estimates.drain(|f| watch.put_estimate(f)))
-        .and_then(|()| commands.drain(|f| watch.put_command(f)));
-    if let Err(e) = drained {
+    if let Err(e) = watched.drain_into(&mut watch) {
         eprintln!("warning: the frames after the run's end could not be read: {e}");
     }
     watch.account_remaining();
@@ -859,21 +887,7 @@ fn run_with_bus(
             processes.insert(role.to_owned(), value);
         }
     }
-    let observed = [
-        (
-            "measurement",
-            bus::node::InputReport::from(measurements.counters()),
-        ),
-        ("truth", bus::node::InputReport::from(truth.counters())),
-        (
-            "estimate",
-            bus::node::InputReport::from(estimates.counters()),
-        ),
-        ("command", bus::node::InputReport::from(commands.counters())),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_owned(), v))
-    .collect();
+    let observed = watched.report();
     let deadline_report = watch.deadline_report(&deadlines, steal.is_some());
     let timing = watch.timing_report();
     let cycles_without_record = watch.cycles_without_record;
