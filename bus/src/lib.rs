@@ -27,8 +27,8 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
 /// Event ids on every event service.
 pub const EVENT_DATA: usize = 1;
