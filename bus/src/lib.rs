@@ -20,7 +20,7 @@ use std::time::Duration;
 
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameCounters, MeasurementFrame, TapBatch,
-    TapBatchFill, Tappable, TruthFrame,
+    Tappable, TruthFrame,
 };
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
@@ -28,7 +28,6 @@ use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
 /// Event ids on every event service.
 pub const EVENT_DATA: usize = 1;
@@ -489,10 +488,7 @@ impl Bus {
         let what = format!("open the {} tap for publishing", topic.short_name());
         Ok(Tap {
             publisher: self.publisher(&topic.tap_service_name(&self.run)?, &what)?,
-            filling: std::cell::RefCell::new(TapFilling {
-                fill: TapBatchFill::default(),
-                sample: None,
-            }),
+            batch: std::cell::RefCell::new(Box::new(TapBatch::empty())),
         })
     }
 
@@ -707,39 +703,16 @@ trait TapSink<F> {
 }
 
 /// A topic's tap: frames gathered into a [`TapBatch`], sent as one sample when it is
-/// full, holds the final frame, or is [`TAP_MAX_AGE_NS`] old. Each frame is written
-/// straight into a sample loaned from the tap's publisher, so the batch is never
-/// copied whole (two 19 KB copies a batch, through the loop core's caches, before).
+/// full, holds the final frame, or is [`TAP_MAX_AGE_NS`] old. The batch lives on the
+/// heap from the start (no allocation per frame).
 struct Tap<F: Tappable> {
     publisher: Publisher<ipc::Service, TapBatch<F>, ()>,
-    filling: std::cell::RefCell<TapFilling<F>>,
-}
-
-struct TapFilling<F: Tappable> {
-    fill: TapBatchFill,
-    /// The batch being filled: loaned at its first frame, sent when due.
-    sample: Option<SampleMutUninit<ipc::Service, core::mem::MaybeUninit<TapBatch<F>>, ()>>,
+    batch: std::cell::RefCell<Box<TapBatch<F>>>,
 }
 
 impl<F: Tappable> TapSink<F> for Tap<F> {
     fn push(&self, frame: &F) -> Result<(), BusError> {
-        let due = {
-            let mut filling = self.filling.borrow_mut();
-            let TapFilling { fill, sample } = &mut *filling;
-            let sample = match sample {
-                Some(s) => s,
-                None => sample.insert(self.publisher.loan_uninit().map_err(iox("loan tap"))?),
-            };
-            // A batch is sent as soon as it is full, so a slot is always free here.
-            let Some((slot, due)) = fill.add(frame.header(), TAP_MAX_AGE_NS) else {
-                return Err(BusError::Iceoryx {
-                    what: "tap".into(),
-                    detail: "a full batch was not sent".into(),
-                });
-            };
-            TapBatch::write_frame(sample.payload_mut(), slot, frame);
-            due
-        };
+        let due = self.batch.borrow_mut().push(frame, TAP_MAX_AGE_NS);
         if due {
             self.flush()?;
         }
@@ -747,23 +720,23 @@ impl<F: Tappable> TapSink<F> for Tap<F> {
     }
 
     fn flush(&self) -> Result<(), BusError> {
-        let mut filling = self.filling.borrow_mut();
-        let TapFilling { fill, sample } = &mut *filling;
-        let Some(mut batch) = sample.take() else {
+        let mut batch = self.batch.borrow_mut();
+        if batch.count == 0 {
             return Ok(());
-        };
-        TapBatch::finish(batch.payload_mut(), fill, now_ns());
-        // SAFETY: `write_frame` wrote the first `fill.count` frames and `finish` every
-        // other field and slot, so the whole payload is initialised.
-        let batch = unsafe { batch.assume_init() };
-        fill.restart();
-        batch.send().map_err(iox("send tap"))?;
+        }
+        batch.header.publish_time_ns = now_ns();
+        let sample = self.publisher.loan_uninit().map_err(iox("loan tap"))?;
+        sample
+            .write_payload(**batch)
+            .send()
+            .map_err(iox("send tap"))?;
+        batch.restart();
         Ok(())
     }
 
     fn sent(&self) -> u64 {
         // The batch's number is the count of batches sent before it.
-        self.filling.borrow().fill.sequence
+        self.batch.borrow().header.sequence
     }
 }
 

@@ -265,112 +265,50 @@ unsafe impl<F: Tappable> ZeroCopySend for TapBatch<F> {
 }
 
 impl<F: Tappable> TapBatch<F> {
+    /// An empty batch (sequence 0).
+    pub fn empty() -> Self {
+        Self {
+            header: FrameHeader::new(FrameKind::TapBatch, 0, 0, 0),
+            count: 0,
+            frame_kind: F::KIND as u16,
+            reserved: 0,
+            frames: [F::blank(); TAP_BATCH_CAPACITY],
+        }
+    }
+
     /// The frames it holds; `None` if `count` is out of range (a corrupt batch).
     pub fn frames(&self) -> Option<&[F]> {
         self.frames.get(..self.count as usize)
     }
 
-    /// Writes `frame` into slot `slot` of a batch that may not be initialised yet (a
-    /// sample loaned from the tap's publisher: the stage writes each frame straight into
-    /// shared memory, and the batch is never copied whole). A slot past the capacity is
-    /// left alone ([`TapBatchFill::add`] never hands one out).
-    pub fn write_frame(batch: &mut core::mem::MaybeUninit<Self>, slot: usize, frame: &F) {
-        if slot >= TAP_BATCH_CAPACITY {
-            return;
+    /// Adds `frame`; returns whether the batch must be sent now: it is full, `frame` is
+    /// the stage's final one, or the batch's first frame was published `max_age_ns` or
+    /// more before `frame` (so that a slow loop's frames still reach the supervisor
+    /// soon). Call only on a batch that is not full.
+    pub fn push(&mut self, frame: &F, max_age_ns: u64) -> bool {
+        let n = self.count as usize;
+        self.frames[n.min(TAP_BATCH_CAPACITY - 1)] = *frame;
+        self.count = (n + 1).min(TAP_BATCH_CAPACITY) as u32;
+        let h = frame.header();
+        if n == 0 {
+            self.header.sample_time_ns = h.sample_time_ns;
         }
-        let p = batch.as_mut_ptr();
-        // SAFETY: `slot` is in bounds of `(*p).frames`, which lives in `batch`
-        // (exclusively borrowed); the place is formed from the raw pointer without a
-        // reference to the uninitialised batch, and writing a `Copy` frame reads nothing.
-        unsafe {
-            core::ptr::addr_of_mut!((*p).frames)
-                .cast::<F>()
-                .add(slot)
-                .write(*frame)
-        };
-    }
-
-    /// Completes a batch filled by [`TapBatch::write_frame`] as `fill` describes it: the
-    /// header, the count and kind, and blank frames in the unused slots, so that every
-    /// field of the batch is then initialised.
-    pub fn finish(
-        batch: &mut core::mem::MaybeUninit<Self>,
-        fill: &TapBatchFill,
-        publish_time_ns: u64,
-    ) {
-        let p = batch.as_mut_ptr();
-        let count = (fill.count as usize).min(TAP_BATCH_CAPACITY);
-        let mut header = FrameHeader::new(
-            FrameKind::TapBatch,
-            fill.sequence,
-            fill.sample_time_ns,
-            fill.flags,
-        );
-        header.publish_time_ns = publish_time_ns;
-        // SAFETY: every pointer is to a field of `*p`, in bounds of `batch`, which is
-        // exclusively borrowed; only writes, of plain `Copy` values.
-        unsafe {
-            core::ptr::addr_of_mut!((*p).header).write(header);
-            core::ptr::addr_of_mut!((*p).count).write(count as u32);
-            core::ptr::addr_of_mut!((*p).frame_kind).write(F::KIND as u16);
-            core::ptr::addr_of_mut!((*p).reserved).write(0);
-            let frames = core::ptr::addr_of_mut!((*p).frames).cast::<F>();
-            for slot in count..TAP_BATCH_CAPACITY {
-                frames.add(slot).write(F::blank());
-            }
+        if h.flags & FLAG_FINAL != 0 {
+            self.header.flags |= FLAG_FINAL;
         }
-    }
-}
-
-/// The bookkeeping of the tap batch a stage is filling: which slot the next frame
-/// takes, and what the batch's header will say. Kept apart from the batch because the
-/// batch is written in place, in shared memory, and only read by the supervisor.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct TapBatchFill {
-    /// The batch's number: the batches sent before it.
-    pub sequence: u64,
-    /// Frames in the batch so far.
-    pub count: u32,
-    /// `FLAG_FINAL` once the stage's final frame is in.
-    pub flags: u32,
-    /// The first frame's sample time.
-    pub sample_time_ns: u64,
-    /// The first frame's publish time (the batch's age is measured from it).
-    pub first_publish_time_ns: u64,
-}
-
-impl TapBatchFill {
-    /// Counts a frame with header `frame` into the batch. Returns the slot it goes in
-    /// and whether the batch must be sent now: it is full, the frame is the stage's
-    /// final one, or the batch's first frame was published `max_age_ns` or more before
-    /// it (so that a slow loop's frames still reach the supervisor soon). `None` when
-    /// the batch is already full (send it first).
-    pub fn add(&mut self, frame: &FrameHeader, max_age_ns: u64) -> Option<(usize, bool)> {
-        let slot = self.count as usize;
-        if slot >= TAP_BATCH_CAPACITY {
-            return None;
-        }
-        if slot == 0 {
-            self.sample_time_ns = frame.sample_time_ns;
-            self.first_publish_time_ns = frame.publish_time_ns;
-        }
-        self.count += 1;
-        self.flags |= frame.flags & FLAG_FINAL;
-        let age = frame
+        let age = h
             .publish_time_ns
-            .saturating_sub(self.first_publish_time_ns);
-        let due = self.count as usize == TAP_BATCH_CAPACITY
-            || self.flags & FLAG_FINAL != 0
-            || age >= max_age_ns;
-        Some((slot, due))
+            .saturating_sub(self.frames[0].header().publish_time_ns);
+        self.count as usize == TAP_BATCH_CAPACITY
+            || self.header.flags & FLAG_FINAL != 0
+            || age >= max_age_ns
     }
 
     /// After sending: empty, with the next batch number.
     pub fn restart(&mut self) {
-        *self = Self {
-            sequence: self.sequence + 1,
-            ..Self::default()
-        };
+        self.header.sequence += 1;
+        self.header.flags = 0;
+        self.count = 0;
     }
 }
 
@@ -597,132 +535,49 @@ mod tap_batch_tests {
         m
     }
 
-    /// A batch as a stage fills it: in place, then finished.
-    struct Filling {
-        fill: TapBatchFill,
-        batch: Box<core::mem::MaybeUninit<TapBatch<MeasurementFrame>>>,
-    }
-
-    impl Filling {
-        fn new() -> Self {
-            Self {
-                fill: TapBatchFill::default(),
-                batch: Box::new(core::mem::MaybeUninit::uninit()),
-            }
-        }
-
-        /// Adds `frame`; whether the batch is due.
-        fn add(&mut self, frame: &MeasurementFrame) -> bool {
-            let (slot, due) = self.fill.add(&frame.header, 1_000_000).expect("not full");
-            TapBatch::write_frame(&mut self.batch, slot, frame);
-            due
-        }
-
-        /// The batch as it would be sent at `now`, and the fill restarted.
-        fn send(&mut self, now: u64) -> TapBatch<MeasurementFrame> {
-            TapBatch::finish(&mut self.batch, &self.fill, now);
-            self.fill.restart();
-            // SAFETY: `finish` initialised every field not written by `write_frame`.
-            unsafe { self.batch.assume_init_read() }
-        }
-    }
-
     #[test]
     fn a_batch_is_due_when_full_final_or_old_and_keeps_order() {
         let n = TAP_BATCH_CAPACITY as u64;
-        let mut b = Filling::new();
+        let mut b = TapBatch::<MeasurementFrame>::empty();
         for k in 0..n - 1 {
-            assert!(!b.add(&measurement(k, 100 + k, 0)), "due at {k}");
+            assert!(
+                !b.push(&measurement(k, 100 + k, 0), 1_000_000),
+                "due at {k}"
+            );
         }
-        assert!(b.add(&measurement(n - 1, 100 + n - 1, 0)), "full");
-        assert_eq!(
-            b.fill.add(&measurement(n, 0, 0).header, 1),
-            None,
-            "no slot past the capacity"
+        assert!(
+            b.push(&measurement(n - 1, 100 + n - 1, 0), 1_000_000),
+            "full"
         );
-        let sent = b.send(7);
-        let frames = sent.frames().expect("count in range");
+        let frames = b.frames().expect("count in range");
         assert_eq!(frames.len(), TAP_BATCH_CAPACITY);
         assert!(frames
             .iter()
             .enumerate()
-            .all(|(i, f)| *f == measurement(i as u64, 100 + i as u64, 0)));
-        assert_eq!(
-            (
-                sent.header.sequence,
-                sent.header.sample_time_ns,
-                sent.header.publish_time_ns
-            ),
-            (0, 0, 7)
-        );
-        assert!(sent.shape_ok());
+            .all(|(i, f)| f.header.sequence == i as u64));
+        assert_eq!(b.header.sample_time_ns, 0);
+        assert!(b.shape_ok());
 
-        assert_eq!((b.fill.count, b.fill.sequence, b.fill.flags), (0, 1, 0));
-        assert!(!b.add(&measurement(n, 1_000, 0)));
-        assert_eq!(b.fill.sample_time_ns, n * 1000);
+        b.restart();
+        assert_eq!((b.count, b.header.sequence, b.header.flags), (0, 1, 0));
+        assert!(!b.push(&measurement(n, 1_000, 0), 1_000_000));
+        assert_eq!(b.header.sample_time_ns, n * 1000);
         // The final frame sends at once, and marks the batch.
-        assert!(b.add(&measurement(n + 1, 1_001, FLAG_FINAL)));
-        let sent = b.send(8);
-        assert_ne!(sent.header.flags & FLAG_FINAL, 0);
-        assert_eq!(sent.header.sequence, 1);
-        // The unused slots are blank, not what an earlier batch left there.
-        assert!(sent.frames[2..]
-            .iter()
-            .all(|f| *f == MeasurementFrame::blank()));
+        assert!(b.push(&measurement(n + 1, 1_001, FLAG_FINAL), 1_000_000));
+        assert_ne!(b.header.flags & FLAG_FINAL, 0);
 
-        assert!(!b.add(&measurement(n + 2, 5_000, 0)));
+        b.restart();
+        assert!(!b.push(&measurement(n + 2, 5_000, 0), 1_000_000));
         // A frame published max_age after the batch's first sends it.
-        assert!(b.add(&measurement(n + 3, 1_005_000, 0)));
-        let sent = b.send(9);
-        assert_eq!(sent.frames().map(<[_]>::len), Some(2));
-        assert_eq!(
-            sent.header.flags, 0,
-            "the final flag is the batch's that held it"
-        );
-    }
-
-    #[test]
-    fn random_fills_send_exactly_the_frames_written_in_order() {
-        // A small deterministic generator: many fills of random lengths and ages.
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
-        let mut b = Filling::new();
-        let mut sequence = 0;
-        for batch in 0..200u64 {
-            let len = 1 + (next() % TAP_BATCH_CAPACITY as u64);
-            let mut written = Vec::new();
-            for i in 0..len {
-                let f = measurement(sequence, 10 * i, 0);
-                sequence += 1;
-                let due = b.add(&f);
-                written.push(f);
-                assert_eq!(
-                    due,
-                    i + 1 == TAP_BATCH_CAPACITY as u64,
-                    "batch {batch} frame {i}"
-                );
-            }
-            let sent = b.send(batch);
-            assert_eq!(sent.frames(), Some(&written[..]), "batch {batch}");
-            assert_eq!(sent.header.sequence, batch);
-            assert_eq!(sent.header.sample_time_ns, written[0].header.sample_time_ns);
-            assert!(sent.frames[written.len()..]
-                .iter()
-                .all(|f| *f == MeasurementFrame::blank()));
-        }
+        assert!(b.push(&measurement(n + 3, 1_005_000, 0), 1_000_000));
+        assert_eq!(b.frames().map(<[_]>::len), Some(2));
     }
 
     #[test]
     fn a_corrupt_count_or_kind_is_refused_by_the_checks() {
         let mut counters = FrameCounters::default();
-        let mut filling = Filling::new();
-        filling.add(&measurement(0, 1, 0));
-        let b = filling.send(2);
+        let mut b = TapBatch::<MeasurementFrame>::empty();
+        b.push(&measurement(0, 1, 0), 1_000_000);
         assert!(counters.check(&b).is_ok());
         for corrupt in [0u32, TAP_BATCH_CAPACITY as u32 + 1] {
             let mut bad = b;
