@@ -89,7 +89,8 @@ for pair in $(seq 1 "$pairs"); do
         "$SUPERVISOR" bench --rounds 1 --skip-realtime --ring-seconds 12 --lockstep-duration 1 \
             --out "$scratch/bench.json" >"$scratch/bench.log" 2>&1 &
         a=$!
-        lockstep_run "$SUPERVISOR" target/release "$scratch/b" &
+        # The loop from the same build as the ring: the supervisor's own directory.
+        lockstep_run "$SUPERVISOR" "$(dirname "$SUPERVISOR")" "$scratch/b" &
         b=$!
     elif [ $((pair % 2)) = 1 ]; then
         lockstep_run "$(supervisor_of "$dir_a")" "$dir_a" "$scratch/a" &
