@@ -116,8 +116,6 @@ fn assert_timing_accounted(s: &serde_json::Value, cycles: f64, lockstep: bool) {
     assert!(num(t, "/end_to_end/max_us") <= 1.002 * sum("max_us"), "{t}");
     if lockstep {
         assert!(num(t, "/end_to_end/min_us") >= 0.998 * sum("min_us"), "{t}");
-    }
-    if lockstep {
         // Measurement to measurement: one cycle fewer than frames.
         assert_eq!(num(t, "/cycles/cycles"), cycles - 1.0, "{t}");
         assert!(t["tick_jitter"].is_null(), "{t}");
