@@ -41,6 +41,8 @@ use crate::multiprocess::{self, ports, ExpectedPorts, Port, RunOptions};
 use crate::sim::RunEnd;
 use crate::validate::{self, Scenario, MAX_CYCLES};
 
+pub mod pool;
+
 /// The loop's rate in both loop stages, Hz.
 pub const RATE_HZ: f64 = 1000.0;
 /// Round trips the ring runs before it starts measuring (page faults, first
@@ -101,9 +103,21 @@ pub struct BenchArgs {
     /// Do not ask for SCHED_FIFO and mlockall (ring nodes and loop processes).
     #[arg(long)]
     pub no_rt: bool,
-    /// Where to write the JSON (default: runs/bench-<time>.json).
+    /// Where to write the JSON (default: runs/bench-<time>.json; with `--pool`, only
+    /// where given).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Measure nothing: judge the goal over earlier bench runs, their JSON files given
+    /// here, each run's median ratio counted once (the rounds of one run share the
+    /// host's moment, so one run's interval says less than it seems). Pool runs of one
+    /// build only.
+    #[arg(
+        long,
+        value_name = "FILE",
+        num_args = 1..,
+        conflicts_with_all = ["ring_seconds", "lockstep_duration", "realtime_duration", "rounds", "skip_realtime", "no_rt"]
+    )]
+    pub pool: Vec<PathBuf>,
 }
 
 /// A node of the bare ring.
@@ -1219,7 +1233,7 @@ fn median_index(values: &[(usize, f64)]) -> Option<usize> {
 }
 
 /// A distribution-free confidence interval for the median of some values.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MedianInterval {
     pub low: f64,
     pub high: f64,
@@ -1347,6 +1361,9 @@ fn load_text(load: Option<[f64; 3]>) -> String {
 
 /// `supervisor bench`.
 pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
+    if !args.pool.is_empty() {
+        return pool::run(&args.pool, args.out.as_deref());
+    }
     check_args(args)?;
     let lockstep_scenario = paper_scenario("lockstep-duration", args.lockstep_duration)?;
     let realtime_scenario = if args.skip_realtime {
@@ -1607,7 +1624,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
 
     // The JSON.
     let report = BenchReport {
-        bench: "bare iceoryx2 ring vs the real loop",
+        bench: pool::REPORT_KIND,
         started: humantime::format_rfc3339_seconds(started).to_string(),
         cores,
         options: BenchOptions {
@@ -1689,7 +1706,49 @@ mod tests {
             skip_realtime: false,
             no_rt: false,
             out: None,
+            pool: Vec::new(),
         }
+    }
+
+    /// A report as [`run`] writes it, with no rounds: for the readers of reports.
+    pub(super) fn report_json(ratio: Option<f64>, interval: Option<MedianInterval>) -> String {
+        let report = BenchReport {
+            bench: pool::REPORT_KIND,
+            started: "2026-12-15T09:29:18Z".to_owned(),
+            cores: 2,
+            options: BenchOptions {
+                ring_seconds: 2.0,
+                ring_warmup_round_trips: RING_WARMUP_ROUND_TRIPS,
+                lockstep_duration_s: 100.0,
+                realtime_duration_s: 10.0,
+                rounds: 21,
+                skip_realtime: true,
+                preset: "paper",
+                rate_hz: RATE_HZ,
+                rt_priority: Some(80),
+                cores: [Some(1), Some(1), Some(1), Some(0)],
+            },
+            comparison: Comparison {
+                median_round: Some(0),
+                ring_round_trips_per_s: None,
+                lockstep_cycles_per_s: None,
+                lockstep_over_ring: None,
+                lockstep_over_ring_unstolen: None,
+                lockstep_over_ring_unstalled: ratio,
+                lockstep_over_ring_unstalled_interval: interval,
+                goal: "",
+                goal_met: None,
+                goal_verdict_of_interval: None,
+                ring_rtt_us: None,
+                lockstep_loop_latency_us: None,
+                realtime_loop_latency_us: None,
+                realtime_tick_jitter_us: None,
+                realtime_commands_late: None,
+            },
+            rounds: Vec::new(),
+            realtime: Stage::Skipped { skipped: true },
+        };
+        serde_json::to_string_pretty(&report).unwrap_or_default()
     }
 
     #[test]

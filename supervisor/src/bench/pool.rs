@@ -1,0 +1,331 @@
+//! `supervisor bench --pool FILE...`: the goal judged over several bench runs.
+//!
+//! The rounds of one run share the host's moment (its speed that hour, its neighbours'
+//! load), so they are not independent samples of the loop against the ring: on this
+//! shared host one run's median moved from 0.881 to 0.921 within a morning while each
+//! run's own interval was narrower than that. Pooling counts each run's median ratio
+//! once and applies the bench's own distribution-free interval of the median
+//! ([`median_interval`]) to those values, so the verdict rests on how many runs, at how
+//! many moments, fall on either side of the goal.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::{median_interval, BenchError, MedianInterval, GOAL_RATIO, MEDIAN_CONFIDENCE};
+use crate::exit;
+
+/// What `supervisor bench` writes in its reports' `bench` field.
+pub(super) const REPORT_KIND: &str = "bare iceoryx2 ring vs the real loop";
+
+/// The part of a bench report that pooling reads.
+#[derive(Deserialize)]
+struct ReportView {
+    bench: String,
+    started: String,
+    options: OptionsView,
+    comparison: ComparisonView,
+}
+
+#[derive(Deserialize)]
+struct OptionsView {
+    rounds: u32,
+}
+
+#[derive(Deserialize)]
+struct ComparisonView {
+    lockstep_over_ring_unstalled: Option<f64>,
+    lockstep_over_ring_unstalled_interval: Option<MedianInterval>,
+}
+
+/// One bench run, as pooling sees it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PooledRun {
+    pub file: PathBuf,
+    pub started: String,
+    pub rounds: u32,
+    /// The run's median unstalled ratio (null when none of its rounds had one).
+    pub ratio: Option<f64>,
+    /// The interval of that median over the run's own rounds.
+    pub interval_of_its_rounds: Option<MedianInterval>,
+}
+
+/// The runs and what they say together.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Pool {
+    pub goal: &'static str,
+    pub runs: Vec<PooledRun>,
+    /// Runs with a ratio: the values pooled.
+    pub runs_judged: usize,
+    pub runs_at_or_above_goal: usize,
+    /// The median of the runs' ratios (the lower middle one of an even count).
+    pub median_ratio: Option<f64>,
+    pub goal_met: Option<bool>,
+    /// Where the true median of a run's ratio lies (null under 6 runs).
+    pub interval: Option<MedianInterval>,
+    /// "met", "not met" or "undecided", by the interval.
+    pub goal_verdict_of_interval: Option<&'static str>,
+}
+
+/// Reads one bench report; `text` is the content of `file`.
+pub fn read_run(file: &Path, text: &str) -> Result<PooledRun, BenchError> {
+    let refuse = |why: String| {
+        BenchError::BadFlag(format!(
+            "`--pool` {}: {why}; give the JSON files `supervisor bench` writes (runs/bench-*.json)",
+            file.display()
+        ))
+    };
+    let report: ReportView =
+        serde_json::from_str(text).map_err(|e| refuse(format!("not a bench report ({e})")))?;
+    if report.bench != REPORT_KIND {
+        return Err(refuse(format!(
+            "its `bench` is {:?}, where a bench report has {REPORT_KIND:?}",
+            report.bench
+        )));
+    }
+    if let Some(r) = report
+        .comparison
+        .lockstep_over_ring_unstalled
+        .filter(|r| !(r.is_finite() && *r > 0.0))
+    {
+        return Err(refuse(format!(
+            "`comparison.lockstep_over_ring_unstalled` = {r}, where a ratio of two rates is a positive number"
+        )));
+    }
+    Ok(PooledRun {
+        file: file.to_path_buf(),
+        started: report.started,
+        rounds: report.options.rounds,
+        ratio: report.comparison.lockstep_over_ring_unstalled,
+        interval_of_its_rounds: report.comparison.lockstep_over_ring_unstalled_interval,
+    })
+}
+
+/// Pools `runs`: each run's ratio counted once.
+pub fn pool(runs: Vec<PooledRun>) -> Pool {
+    let mut ratios: Vec<f64> = runs.iter().filter_map(|r| r.ratio).collect();
+    ratios.sort_by(f64::total_cmp);
+    let median_ratio = ratios.get(ratios.len().saturating_sub(1) / 2).copied();
+    let interval = median_interval(&ratios, MEDIAN_CONFIDENCE);
+    Pool {
+        goal: "each run's median unstalled ratio (lockstep cycles/s over ring round trips/s) >= 0.9, judged on the median over the runs",
+        runs_judged: ratios.len(),
+        runs_at_or_above_goal: ratios.iter().filter(|r| **r >= GOAL_RATIO).count(),
+        median_ratio,
+        goal_met: median_ratio.map(|r| r >= GOAL_RATIO),
+        interval,
+        goal_verdict_of_interval: interval.map(|i| i.verdict(GOAL_RATIO)),
+        runs,
+    }
+}
+
+/// Reads `files`, prints the pooled verdict and writes it to `out` if given.
+pub fn run(files: &[PathBuf], out: Option<&Path>) -> Result<u8, BenchError> {
+    let mut runs = Vec::with_capacity(files.len());
+    let mut seen: Vec<PathBuf> = Vec::with_capacity(files.len());
+    for file in files {
+        let text = std::fs::read_to_string(file).map_err(|e| {
+            BenchError::BadFlag(format!(
+                "`--pool` {}: cannot read it ({e}); give the JSON files `supervisor bench` writes",
+                file.display()
+            ))
+        })?;
+        // A run given twice would count twice.
+        let canonical = std::fs::canonicalize(file).unwrap_or_else(|_| file.clone());
+        if seen.contains(&canonical) {
+            return Err(BenchError::BadFlag(format!(
+                "`--pool` {}: given twice; each run counts once",
+                file.display()
+            )));
+        }
+        seen.push(canonical);
+        runs.push(read_run(file, &text)?);
+    }
+    let pooled = pool(runs);
+    print(&pooled);
+    if let Some(out) = out {
+        let text = serde_json::to_string_pretty(&pooled)
+            .map_err(|e| BenchError::Failed(format!("cannot serialize the pool: {e}")))?;
+        std::fs::write(out, text + "\n").map_err(super::io_error(out))?;
+        println!("  wrote {}", out.display());
+    }
+    Ok(exit::COMPLETED)
+}
+
+fn print(pooled: &Pool) {
+    let ratio_text = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
+    let interval_text = |i: Option<MedianInterval>| {
+        i.map_or_else(|| "-".to_owned(), |i| format!("{:.3}-{:.3}", i.low, i.high))
+    };
+    println!("quadloop bench pool: {} runs", pooled.runs.len());
+    println!(
+        "  {:<22} {:>6} {:>7} {:>22}  file",
+        "started", "rounds", "ratio", "interval of its rounds"
+    );
+    for run in &pooled.runs {
+        println!(
+            "  {:<22} {:>6} {:>7} {:>22}  {}",
+            run.started,
+            run.rounds,
+            ratio_text(run.ratio),
+            interval_text(run.interval_of_its_rounds),
+            run.file.display()
+        );
+    }
+    let without = pooled.runs.len() - pooled.runs_judged;
+    if without > 0 {
+        println!("  {without} run(s) without a ratio (every round failed): left out");
+    }
+    let Some(median) = pooled.median_ratio else {
+        println!("  no run has a ratio: nothing to judge");
+        return;
+    };
+    println!(
+        "  median of the {} runs' ratios: {median:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; {} of {} runs at or above it",
+        pooled.runs_judged,
+        if median >= GOAL_RATIO { "met" } else { "NOT met" },
+        pooled.runs_at_or_above_goal,
+        pooled.runs_judged,
+    );
+    match pooled.interval {
+        Some(i) => println!(
+            "  the median's {:.1}% interval, each run one value: {:.3} to {:.3}; judged on it, the goal is {}",
+            i.coverage * 1e2,
+            i.low,
+            i.high,
+            i.verdict(GOAL_RATIO)
+        ),
+        None => println!(
+            "  too few runs for a {:.0}% interval of the median (6 at least)",
+            MEDIAN_CONFIDENCE * 1e2
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_with(ratio: Option<f64>) -> PooledRun {
+        PooledRun {
+            file: PathBuf::from("r.json"),
+            started: "2026-12-15T10:00:00Z".to_owned(),
+            rounds: 21,
+            ratio,
+            interval_of_its_rounds: None,
+        }
+    }
+
+    #[test]
+    fn each_run_counts_once_and_the_interval_is_the_bench_s_own() {
+        let ratios = [
+            0.884, 0.881, 0.910, 0.910, 0.921, 0.908, 0.908, 0.940, 0.908,
+        ];
+        let pooled = pool(ratios.iter().map(|r| run_with(Some(*r))).collect());
+        assert_eq!(pooled.runs_judged, 9);
+        assert_eq!(pooled.runs_at_or_above_goal, 7);
+        assert_eq!(pooled.median_ratio, Some(0.908));
+        assert_eq!(pooled.goal_met, Some(true));
+        let expected = median_interval(&ratios, MEDIAN_CONFIDENCE);
+        assert!(expected.is_some());
+        assert_eq!(pooled.interval, expected);
+        // Nine values at 95%: the 2nd smallest to the 2nd largest (coverage 96.1%).
+        let i = pooled.interval.unwrap_or(MedianInterval {
+            low: f64::NAN,
+            high: f64::NAN,
+            coverage: f64::NAN,
+        });
+        assert_eq!((i.low, i.high), (0.884, 0.921));
+        assert_eq!(pooled.goal_verdict_of_interval, Some("undecided"));
+    }
+
+    #[test]
+    fn a_run_without_a_ratio_is_listed_but_not_judged() {
+        let mut runs: Vec<PooledRun> = [0.95, 0.93, 0.91, 0.92, 0.94, 0.96]
+            .iter()
+            .map(|r| run_with(Some(*r)))
+            .collect();
+        runs.push(run_with(None));
+        let pooled = pool(runs);
+        assert_eq!(pooled.runs.len(), 7);
+        assert_eq!(pooled.runs_judged, 6);
+        assert_eq!(pooled.runs_at_or_above_goal, 6);
+        assert_eq!(pooled.median_ratio, Some(0.93));
+        assert_eq!(pooled.goal_verdict_of_interval, Some("met"));
+    }
+
+    #[test]
+    fn under_six_runs_there_is_a_median_but_no_interval() {
+        let pooled = pool(vec![run_with(Some(0.85)), run_with(Some(0.87))]);
+        assert_eq!(pooled.median_ratio, Some(0.85));
+        assert_eq!(pooled.goal_met, Some(false));
+        assert_eq!(pooled.interval, None);
+        assert_eq!(pooled.goal_verdict_of_interval, None);
+        assert_eq!(pool(Vec::new()).median_ratio, None);
+    }
+
+    /// The report's fields as the bench writes them, read back: a rename on either
+    /// side fails here.
+    #[test]
+    fn a_report_as_the_bench_writes_it_is_read() {
+        let interval = MedianInterval {
+            low: 0.894,
+            high: 0.985,
+            coverage: 0.973,
+        };
+        let text = super::super::tests::report_json(Some(0.908), Some(interval));
+        let run = read_run(Path::new("runs/b.json"), &text);
+        assert!(run.is_ok(), "{:?}", run.err());
+        let run = run.unwrap_or_else(|_| run_with(None));
+        assert_eq!(run.ratio, Some(0.908));
+        assert_eq!(run.interval_of_its_rounds, Some(interval));
+        assert_eq!(run.rounds, 21);
+        assert_eq!(run.started, "2026-12-15T09:29:18Z");
+    }
+
+    #[test]
+    fn other_files_are_refused_with_the_file_and_what_is_wrong() {
+        let summary = r#"{"scenario": "paper", "loop": {}}"#;
+        let e = read_run(Path::new("runs/x/summary.json"), summary)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("runs/x/summary.json"), "{e}");
+        assert!(e.contains("missing field `bench`"), "{e}");
+        assert!(e.contains("runs/bench-*.json"), "{e}");
+
+        let other = super::super::tests::report_json(Some(0.9), None)
+            .replace(REPORT_KIND, "something else");
+        let e = read_run(Path::new("o.json"), &other)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("\"something else\""), "{e}");
+
+        let e = read_run(
+            Path::new("n.json"),
+            &super::super::tests::report_json(Some(-1.0), None),
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(
+            e.contains("`comparison.lockstep_over_ring_unstalled` = -1"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_file_given_twice_is_refused() {
+        let dir = std::env::temp_dir().join(format!("quadloop-pool-test-{}", std::process::id()));
+        let made = std::fs::create_dir_all(&dir);
+        assert!(made.is_ok(), "{made:?}");
+        let file = dir.join("bench.json");
+        let written = std::fs::write(&file, super::super::tests::report_json(Some(0.91), None));
+        assert!(written.is_ok(), "{written:?}");
+        let twice = run(&[file.clone(), dir.join(".").join("bench.json")], None);
+        let _ = std::fs::remove_dir_all(&dir);
+        let e = twice.err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("given twice"), "{e}");
+    }
+}
