@@ -21,7 +21,6 @@ pub(super) const REPORT_KIND: &str = "bare iceoryx2 ring vs the real loop";
 /// The part of a bench report that pooling reads.
 #[derive(Deserialize)]
 struct ReportView {
-    bench: String,
     started: String,
     options: OptionsView,
     comparison: ComparisonView,
@@ -75,14 +74,28 @@ pub fn read_run(file: &Path, text: &str) -> Result<PooledRun, BenchError> {
             file.display()
         ))
     };
-    let report: ReportView =
-        serde_json::from_str(text).map_err(|e| refuse(format!("not a bench report ({e})")))?;
-    if report.bench != REPORT_KIND {
-        return Err(refuse(format!(
-            "its `bench` is {:?}, where a bench report has {REPORT_KIND:?}",
-            report.bench
-        )));
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| refuse(format!("not JSON ({e})")))?;
+    match value.get("bench") {
+        Some(serde_json::Value::String(kind)) if kind == REPORT_KIND => {}
+        Some(other) => {
+            return Err(refuse(format!(
+                "its `bench` is {other}, where a bench report has {REPORT_KIND:?}"
+            )))
+        }
+        None => return Err(refuse("it has no `bench` field".to_owned())),
     }
+    // Present but null is a run whose rounds all failed; absent is an older report.
+    if value
+        .pointer("/comparison/lockstep_over_ring_unstalled")
+        .is_none()
+    {
+        return Err(refuse(
+            "a report of an older bench: it has no `comparison.lockstep_over_ring_unstalled`, the ratio the goal is judged on".to_owned(),
+        ));
+    }
+    let report: ReportView = serde_json::from_value(value)
+        .map_err(|e| refuse(format!("not a report of this bench ({e})")))?;
     if let Some(r) = report
         .comparison
         .lockstep_over_ring_unstalled
@@ -291,8 +304,21 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.contains("runs/x/summary.json"), "{e}");
-        assert!(e.contains("missing field `bench`"), "{e}");
+        assert!(e.contains("it has no `bench` field"), "{e}");
         assert!(e.contains("runs/bench-*.json"), "{e}");
+
+        // A report of the bench from before the unstalled ratio.
+        let older = super::super::tests::report_json(Some(0.9), None)
+            .replace("\"lockstep_over_ring_unstalled\"", "\"some_older_ratio\"");
+        let e = read_run(Path::new("old.json"), &older)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("an older bench"), "{e}");
+        assert!(
+            e.contains("`comparison.lockstep_over_ring_unstalled`"),
+            "{e}"
+        );
 
         let other = super::super::tests::report_json(Some(0.9), None)
             .replace(REPORT_KIND, "something else");
