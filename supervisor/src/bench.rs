@@ -1568,11 +1568,16 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         );
         match interval {
             Some(i) => println!(
-                "  the median's {:.1}% interval: {:.3} to {:.3}; judged on it, the goal is {}",
+                "  the median's {:.1}% interval: {:.3} to {:.3}; judged on it, the goal is {}{}",
                 i.coverage * 1e2,
                 i.low,
                 i.high,
-                i.verdict(GOAL_RATIO)
+                i.verdict(GOAL_RATIO),
+                if i.verdict(GOAL_RATIO) == "undecided" {
+                    " (one run's rounds share the host's moment: pool several runs with `supervisor bench --pool`)"
+                } else {
+                    ""
+                }
             ),
             None => println!(
                 "  too few rounds for a {:.0}% interval of the median (6 at least)",
