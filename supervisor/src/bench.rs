@@ -1295,6 +1295,29 @@ pub fn median_interval(values: &[f64], confidence: f64) -> Option<MedianInterval
     })
 }
 
+/// The line that gives `interval` of the median over `values` ("rounds", "runs") and
+/// the goal's verdict on it, followed by `if_undecided` when it straddles the goal.
+fn interval_line(interval: Option<MedianInterval>, values: &str, if_undecided: &str) -> String {
+    let Some(i) = interval else {
+        return format!(
+            "  too few {values} for a {:.0}% interval of the median (6 at least)",
+            MEDIAN_CONFIDENCE * 1e2
+        );
+    };
+    let verdict = i.verdict(GOAL_RATIO);
+    let hint = if verdict == "undecided" {
+        if_undecided
+    } else {
+        ""
+    };
+    format!(
+        "  the median's {:.1}% interval over the {values}: {:.3} to {:.3}; judged on it, the goal is {verdict}{hint}",
+        i.coverage * 1e2,
+        i.low,
+        i.high,
+    )
+}
+
 fn default_out() -> PathBuf {
     let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
         .to_string()
@@ -1566,24 +1589,14 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             ratio_text(ratio_raw),
             ratio_text(ratio_unstolen),
         );
-        match interval {
-            Some(i) => println!(
-                "  the median's {:.1}% interval: {:.3} to {:.3}; judged on it, the goal is {}{}",
-                i.coverage * 1e2,
-                i.low,
-                i.high,
-                i.verdict(GOAL_RATIO),
-                if i.verdict(GOAL_RATIO) == "undecided" {
-                    " (one run's rounds share the host's moment: pool several runs with `supervisor bench --pool`)"
-                } else {
-                    ""
-                }
-            ),
-            None => println!(
-                "  too few rounds for a {:.0}% interval of the median (6 at least)",
-                MEDIAN_CONFIDENCE * 1e2
-            ),
-        }
+        println!(
+            "{}",
+            interval_line(
+                interval,
+                "rounds",
+                " (one run's rounds share the host's moment: pool several runs with `supervisor bench --pool`)"
+            )
+        );
     }
     if let Some(r) = median_ring {
         println!(

@@ -12,7 +12,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::{median_interval, BenchError, MedianInterval, GOAL_RATIO, MEDIAN_CONFIDENCE};
+use super::{
+    interval_line, median_index, median_interval, BenchError, MedianInterval, GOAL_RATIO,
+    MEDIAN_CONFIDENCE,
+};
 use crate::exit;
 
 /// What `supervisor bench` writes in its reports' `bench` field.
@@ -116,9 +119,13 @@ pub fn read_run(file: &Path, text: &str) -> Result<PooledRun, BenchError> {
 
 /// Pools `runs`: each run's ratio counted once.
 pub fn pool(runs: Vec<PooledRun>) -> Pool {
-    let mut ratios: Vec<f64> = runs.iter().filter_map(|r| r.ratio).collect();
-    ratios.sort_by(f64::total_cmp);
-    let median_ratio = ratios.get(ratios.len().saturating_sub(1) / 2).copied();
+    let judged: Vec<(usize, f64)> = runs
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.ratio.map(|v| (i, v)))
+        .collect();
+    let ratios: Vec<f64> = judged.iter().map(|v| v.1).collect();
+    let median_ratio = median_index(&judged).and_then(|i| runs.get(i).and_then(|r| r.ratio));
     let interval = median_interval(&ratios, MEDIAN_CONFIDENCE);
     Pool {
         goal: "each run's median unstalled ratio (lockstep cycles/s over ring round trips/s) >= 0.9, judged on the median over the runs",
@@ -200,19 +207,7 @@ fn print(pooled: &Pool) {
         pooled.runs_at_or_above_goal,
         pooled.runs_judged,
     );
-    match pooled.interval {
-        Some(i) => println!(
-            "  the median's {:.1}% interval, each run one value: {:.3} to {:.3}; judged on it, the goal is {}",
-            i.coverage * 1e2,
-            i.low,
-            i.high,
-            i.verdict(GOAL_RATIO)
-        ),
-        None => println!(
-            "  too few runs for a {:.0}% interval of the median (6 at least)",
-            MEDIAN_CONFIDENCE * 1e2
-        ),
-    }
+    println!("{}", interval_line(pooled.interval, "runs", ""));
 }
 
 #[cfg(test)]
