@@ -1,0 +1,111 @@
+//! The run's figures: the paper's Figures 2-5 (position, attitude, velocity and
+//! angular velocity), drawn from a run record.
+//!
+//! Each figure has three stacked subplots, one per axis, showing the truth (solid
+//! blue), the observer's estimate (dashed red) and the reference (dotted black).
+//! Yaw `psi` has truth only: the estimate and the reference come out of the
+//! flatness map, which assumes zero yaw. Angles are drawn in degrees and angular
+//! rates in deg/s; the axis labels say so.
+//!
+//! Every figure is written twice, as `<name>.png` (1200x900 px) and `<name>.svg`.
+//!
+//! # Latency figures
+//!
+//! [`write_latency_figures`] draws two more figures:
+//!
+//! - `latency_percentiles`: the latency histograms as HdrHistogram's plotter shows
+//!   percentile distributions. The x axis is the "nines" axis,
+//!   `log10(1 / (1 - percentile))`, ticked "0%", "90%", "99%", "99.9%", ... up to the
+//!   tick the data needs. The y axis is linear, in us. Each curve follows the
+//!   histogram's quantile steps (5 per half distance to 100 %, as HdrHistogram
+//!   prints them) and ends with its maximum, the 100 % point, placed at
+//!   `log10(count)` (or just right of the last step). The legend gives p50, p99,
+//!   p99.9, the maximum and the count of each histogram. Empty histograms are left out.
+//! - `latency_timeline`: at the top, the end-to-end latency of every judged cycle
+//!   against time, decimated like the flight figures, with the deadline dashed (the
+//!   y axis turns logarithmic when the data and the deadline span more than two
+//!   decades); below it, one row of ticks per miss class (one tick per pixel column
+//!   with misses) and, on the right-hand axis, the cumulative count of misses.
+//!
+//! With nothing to draw, they still come out, with a "no samples" note.
+//!
+//! # Decimation
+//!
+//! Long runs (100k rows and more) are decimated to at most
+//! [`MAX_POINTS_PER_SERIES`] points per series so that the SVGs stay small. The
+//! samples are cut into `MAX_POINTS_PER_SERIES / 2` consecutive buckets and each
+//! bucket keeps its minimum and its maximum, in time order. Unlike a plain stride
+//! this keeps every extremum, in particular the short peaking transient of a
+//! high-gain observer, and the y-ranges computed from the decimated series equal
+//! those of the full series. Records short enough are drawn in full.
+//!
+//! When drawing, each series is further simplified in pixel space
+//! (Ramer-Douglas-Peucker, 0.4 px tolerance), which is visually lossless: it
+//! removes the sub-pixel steps that make plotters' thick lines spiky in the PNGs
+//! and shrinks the SVGs (about 60-80 kB each for a smooth 10,000-row run).
+//! A series whose drawn path is longer than about eight plot widths, i.e. a noisy
+//! one, is drawn solid in its colour even if dashed (dashes along noise are
+//! illegible and each dash is a separate SVG element), and beneath the others.
+//!
+//! # Non-finite values
+//!
+//! Samples whose time or value is NaN or infinite are dropped: they take no part in
+//! the axis ranges and the line is broken there instead of bridging the gap.
+//!
+//! # Layout of this module
+//!
+//! `series` prepares the numbers (decimation, axis ranges, pixel-space
+//! simplification), `draw` is the drawing base both families share (font, chart
+//! frame and mesh look, strokes, legends, notes, writing PNG and SVG), and
+//! `flight` and `latency` hold the two families of figures. [`synthetic`] makes
+//! the deterministic inputs the tests and the `render_figures` example draw.
+
+use std::path::PathBuf;
+
+mod draw;
+mod flight;
+mod latency;
+mod series;
+pub mod synthetic;
+#[cfg(test)]
+mod test_support;
+
+pub use flight::write_flight_figures;
+pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
+pub use series::MAX_POINTS_PER_SERIES;
+
+/// Why the figures could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The record has no rows, so there is nothing to draw.
+    #[error("cannot draw the figures into {dir}: the run record has no rows")]
+    EmptyRecord {
+        /// The folder the figures were to go to.
+        dir: PathBuf,
+    },
+    /// The output folder could not be created.
+    #[error("cannot create the figure folder {dir}: {source}")]
+    CreateDir {
+        /// The folder that could not be created.
+        dir: PathBuf,
+        /// The underlying I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The embedded font could not be registered with the plotting library.
+    #[error("cannot draw {path}: the embedded font could not be loaded ({message})")]
+    Font {
+        /// The figure that needed the font.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The plotting library failed to draw or to write a figure.
+    #[error("cannot draw {path}: {message}")]
+    Draw {
+        /// The figure file that failed.
+        path: PathBuf,
+        /// The plotting library's error.
+        message: String,
+    },
+}
