@@ -13,6 +13,10 @@
 
 use std::time::Duration;
 
+use frames::{Frame, LAYOUT_VERSION};
+
+use crate::{now_ns, BusError, Output, Role, UnknownRole};
+
 /// What a corrupt frame gets wrong.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Corruption {
@@ -25,30 +29,28 @@ pub enum Corruption {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Fault {
     Delay {
-        role: String,
+        role: Role,
         delay: Duration,
         every: u64,
     },
     Drop {
-        role: String,
+        role: Role,
         every: u64,
     },
     Corrupt {
-        role: String,
+        role: Role,
         kind: Corruption,
         at: u64,
     },
     Kill {
-        role: String,
+        role: Role,
         at_s: f64,
     },
     Freeze {
-        role: String,
+        role: Role,
         at_s: f64,
     },
 }
-
-const ROLES: [&str; 3] = ["plant", "estimator", "controller"];
 
 /// A spec that could not be read: names the spec, the part and what is accepted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -65,12 +67,12 @@ impl Fault {
             problem,
         };
         let parts: Vec<&str> = spec.split(':').collect();
-        let role = parts.get(1).copied().unwrap_or_default();
-        if !ROLES.contains(&role) {
-            return Err(err(format!(
-                "role `{role}` is not plant, estimator or controller"
-            )));
-        }
+        let role: Role = parts
+            .get(1)
+            .copied()
+            .unwrap_or_default()
+            .parse()
+            .map_err(|e: UnknownRole| err(e.to_string()))?;
         let keyed = |part: Option<&&str>, key: &str| -> Result<String, FaultSpecError> {
             part.and_then(|p| p.strip_prefix(&format!("{key}=")))
                 .map(str::to_owned)
@@ -93,43 +95,21 @@ impl Fault {
                 .filter(|t| t.is_finite() && *t >= 0.0)
                 .ok_or_else(|| err(format!("`t={text}` must be a number of seconds >= 0")))
         };
-        let role = role.to_owned();
         match (parts.first().copied(), parts.len()) {
-            (Some("delay"), 4) => {
-                let ms = parts[2]
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|m| m.is_finite() && *m > 0.0)
-                    .ok_or_else(|| {
-                        err(format!("delay `{}` must be a number of ms > 0", parts[2]))
-                    })?;
-                Ok(Fault::Delay {
-                    role,
-                    delay: Duration::from_secs_f64(ms / 1e3),
-                    every: count(keyed(parts.get(3), "every")?, "every")?,
-                })
-            }
+            (Some("delay"), 4) => Ok(Fault::Delay {
+                role,
+                delay: delay(parts[2]).map_err(err)?,
+                every: count(keyed(parts.get(3), "every")?, "every")?,
+            }),
             (Some("drop"), 3) => Ok(Fault::Drop {
                 role,
                 every: count(keyed(parts.get(2), "every")?, "every")?,
             }),
-            (Some("corrupt"), 4) => {
-                let kind = match parts[2] {
-                    "nan" => Corruption::Nan,
-                    "version" => Corruption::Version,
-                    "sequence" => Corruption::Sequence,
-                    other => {
-                        return Err(err(format!(
-                            "corruption `{other}` is not nan, version or sequence"
-                        )))
-                    }
-                };
-                Ok(Fault::Corrupt {
-                    role,
-                    kind,
-                    at: count(keyed(parts.get(3), "at")?, "at")?,
-                })
-            }
+            (Some("corrupt"), 4) => Ok(Fault::Corrupt {
+                role,
+                kind: corruption(parts[2]).map_err(err)?,
+                at: count(keyed(parts.get(3), "at")?, "at")?,
+            }),
             (Some("kill"), 3) => Ok(Fault::Kill {
                 role,
                 at_s: seconds(keyed(parts.get(2), "t")?)?,
@@ -142,13 +122,13 @@ impl Fault {
         }
     }
 
-    pub fn role(&self) -> &str {
+    pub fn role(&self) -> Role {
         match self {
             Fault::Delay { role, .. }
             | Fault::Drop { role, .. }
             | Fault::Corrupt { role, .. }
             | Fault::Kill { role, .. }
-            | Fault::Freeze { role, .. } => role,
+            | Fault::Freeze { role, .. } => *role,
         }
     }
 
@@ -158,6 +138,27 @@ impl Fault {
             self,
             Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
         )
+    }
+}
+
+/// A delay spec's `<ms>`; the problem's text if it is not a number of ms > 0.
+fn delay(ms: &str) -> Result<Duration, String> {
+    ms.parse::<f64>()
+        .ok()
+        .filter(|m| m.is_finite() && *m > 0.0)
+        .map(|m| Duration::from_secs_f64(m / 1e3))
+        .ok_or_else(|| format!("delay `{ms}` must be a number of ms > 0"))
+}
+
+/// A corrupt spec's kind; the problem's text if it is none of them.
+fn corruption(kind: &str) -> Result<Corruption, String> {
+    match kind {
+        "nan" => Ok(Corruption::Nan),
+        "version" => Ok(Corruption::Version),
+        "sequence" => Ok(Corruption::Sequence),
+        other => Err(format!(
+            "corruption `{other}` is not nan, version or sequence"
+        )),
     }
 }
 
@@ -171,7 +172,7 @@ pub struct FaultPlan {
 
 impl FaultPlan {
     /// The process-side faults among `specs` that concern `role`.
-    pub fn for_role(specs: &[String], role: &str) -> Result<Self, FaultSpecError> {
+    pub fn for_role(specs: &[String], role: Role) -> Result<Self, FaultSpecError> {
         let mut faults = Vec::new();
         for spec in specs {
             let f = Fault::parse(spec)?;
@@ -224,10 +225,6 @@ impl FaultPlan {
         None
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.faults.is_empty()
-    }
-
     /// `(spec as debug text, times applied)` for the report.
     pub fn report(&self) -> Vec<(String, u64)> {
         self.faults
@@ -244,18 +241,18 @@ impl FaultPlan {
     /// NaN) if corrupted. The one place every process applies its faults.
     /// `computed_ns`: the clock reading that ended the frame's computation, its publish
     /// time; after a delay the clock is read again, so the delay is in the frame's time.
-    pub fn publish<F: frames::Frame>(
+    pub fn publish<F: Frame>(
         &mut self,
-        output: &crate::Output<F>,
+        output: &Output<F>,
         frame: &mut F,
         k: u64,
         computed_ns: u64,
         poison: impl FnOnce(&mut F),
-    ) -> Result<bool, crate::BusError> {
+    ) -> Result<bool, BusError> {
         let mut stamp = computed_ns;
         if let Some(delay) = self.delay(k) {
             std::thread::sleep(delay);
-            stamp = crate::now_ns();
+            stamp = now_ns();
         }
         if self.drop(k) {
             return Ok(false);
@@ -269,13 +266,11 @@ impl FaultPlan {
 }
 
 /// Makes a corrupt copy of `frame`.
-pub fn corrupted<F: frames::Frame>(frame: &F, kind: Corruption, poison: impl FnOnce(&mut F)) -> F {
+pub fn corrupted<F: Frame>(frame: &F, kind: Corruption, poison: impl FnOnce(&mut F)) -> F {
     let mut bad = *frame;
     match kind {
         Corruption::Nan => poison(&mut bad),
-        Corruption::Version => {
-            bad.header_mut().layout_version = frames::LAYOUT_VERSION.wrapping_add(1)
-        }
+        Corruption::Version => bad.header_mut().layout_version = LAYOUT_VERSION.wrapping_add(1),
         Corruption::Sequence => {
             let h = bad.header_mut();
             h.sequence = h.sequence.saturating_sub(1);
@@ -293,7 +288,7 @@ mod tests {
         assert_eq!(
             Fault::parse("delay:estimator:3:every=100"),
             Ok(Fault::Delay {
-                role: "estimator".into(),
+                role: Role::Estimator,
                 delay: Duration::from_millis(3),
                 every: 100
             })
@@ -328,12 +323,24 @@ mod tests {
             "drop:controller:every=50".to_owned(),
             "kill:estimator:t=1".to_owned(),
         ];
-        let mut p = FaultPlan::for_role(&specs, "estimator").expect("valid");
+        let mut p = FaultPlan::for_role(&specs, Role::Estimator).expect("valid");
         let delayed: Vec<u64> = (0..350).filter(|&k| p.delay(k).is_some()).collect();
         assert_eq!(delayed, vec![100, 200, 300]);
         assert!(!p.drop(50));
         assert_eq!(p.applied, vec![3]);
-        let mut c = FaultPlan::for_role(&specs, "controller").expect("valid");
+        let mut c = FaultPlan::for_role(&specs, Role::Controller).expect("valid");
         assert!(c.drop(100) && !c.drop(101));
+    }
+
+    #[test]
+    fn a_faults_report_text_names_its_role_quoted() {
+        // The reports show this text, and the supervisor finds the fault that ended a
+        // process by its role's quoted name in it.
+        let specs = vec!["drop:controller:every=50".to_owned()];
+        let plan = FaultPlan::for_role(&specs, Role::Controller).expect("valid");
+        assert_eq!(
+            plan.report(),
+            vec![("Drop { role: \"controller\", every: 50 }".to_owned(), 0)]
+        );
     }
 }

@@ -7,8 +7,7 @@ mod common;
 
 use std::time::Duration;
 
-use bus::node::{AllocationWindow, CountingAllocator};
-use bus::{Bus, Topic};
+use bus::{AllocationWindow, Bus, CountingAllocator, Topic};
 use frames::{MeasurementFrame, NO_SEQUENCE};
 
 #[global_allocator]

@@ -1,5 +1,5 @@
 //! A run command wakes every loop process through the listener of the input it sleeps
-//! on (`EVENT_CONTROL`), so a process has one descriptor to sleep on; data wake-ups
+//! on (`Event::Control`), so a process has one descriptor to sleep on; data wake-ups
 //! stay data wake-ups, and the control frame itself is read from a polled input.
 
 mod common;

@@ -8,16 +8,15 @@ use std::process::ExitCode;
 
 use crate::{ControllerConfig, FlatnessController};
 use bus::fault::FaultPlan;
-use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, RunControl, Scheduling, Turn};
-use bus::{Bus, RunId, Topic};
-use clap::Parser;
-use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameKind, COMMAND_INFEASIBLE,
-    COMMAND_OK,
+use bus::{
+    apply_scheduling, Bus, BusError, InputReport, Mode, Output, ProcessArgs, Role, RunId,
+    Scheduling, Stage, StageLoop, Topic,
 };
+use clap::Parser;
+use frames::{CommandFrame, EstimateFrame, FrameHeader, FrameKind, COMMAND_INFEASIBLE, COMMAND_OK};
 use quadloop_core::clock::ns_to_s;
 use quadloop_core::config_file::ScenarioFile;
-use quadloop_core::{FlatState, TrajectorySpec, VehicleParams};
+use quadloop_core::{FlatState, Trajectory, TrajectorySpec, VehicleParams};
 use serde::Serialize;
 
 #[derive(Parser)]
@@ -27,7 +26,7 @@ use serde::Serialize;
 )]
 struct Args {
     #[command(flatten)]
-    node: NodeArgs,
+    process: ProcessArgs,
     /// Thrust the dynamic compensator starts from, N (default: the nominal hover thrust).
     #[arg(long)]
     initial_thrust_n: Option<f64>,
@@ -51,11 +50,111 @@ struct Report {
     scheduling: Scheduling,
 }
 
+/// The controller's part of the stage loop: one command per estimate.
+struct Control {
+    controller: FlatnessController,
+    trajectory: Trajectory,
+    faults: FaultPlan,
+    /// The thrust the compensator started from: the command held if the first
+    /// estimate is already infeasible.
+    initial_thrust_n: f64,
+    last_good: Option<CommandFrame>,
+    /// Why the controller stopped computing, if it did.
+    infeasible: Option<String>,
+    published: u64,
+}
+
+impl Stage<EstimateFrame, CommandFrame> for Control {
+    type Error = BusError;
+    const PRODUCER_GONE: &'static str = "estimator-gone";
+
+    fn step(
+        &mut self,
+        e: &EstimateFrame,
+        commands: &Output<CommandFrame>,
+    ) -> Result<Option<&'static str>, BusError> {
+        if self.infeasible.is_some() {
+            return Ok(None);
+        }
+        let begun = bus::now_ns();
+        let mut frame = self.command(e);
+        let computed = bus::now_ns();
+        // The supervisor's compute-time histogram is built from this.
+        frame.header.set_compute_ns(computed - begun);
+        if !self
+            .faults
+            .publish(commands, &mut frame, e.header.sequence, computed, |f| {
+                f.tau1 = f64::NAN
+            })?
+        {
+            return Ok(None);
+        }
+        self.published += 1;
+        if frame.status == COMMAND_OK {
+            self.last_good = Some(frame);
+        }
+        Ok(None)
+    }
+}
+
+impl Control {
+    /// The command answering `e`; if the controller cannot compute one, the last good
+    /// command marked infeasible (and the controller computes nothing more).
+    fn command(&mut self, e: &EstimateFrame) -> CommandFrame {
+        let reference = self.trajectory.sample(ns_to_s(e.header.sample_time_ns));
+        let header = FrameHeader::new(
+            FrameKind::Command,
+            e.header.sequence,
+            e.header.sample_time_ns,
+            e.header.flags,
+        );
+        match self
+            .controller
+            .step(&reference, &FlatState { axes: e.chains }, e.interval_s)
+        {
+            Ok(out) => CommandFrame {
+                header,
+                tau1: out.command.tau1,
+                tau1_dot: out.command.tau1_dot,
+                tau1_ddot: out.command.tau1_ddot,
+                tau2: out.command.tau2,
+                tau3: out.command.tau3,
+                snap_command: out.snap_command,
+                attitude_estimate: [
+                    out.attitude.theta,
+                    out.attitude.phi,
+                    out.attitude.theta_dot,
+                    out.attitude.phi_dot,
+                ],
+                estimate_sequence: e.header.sequence,
+                saturation: out.saturated.0,
+                status: COMMAND_OK,
+            },
+            Err(err) => {
+                self.infeasible = Some(format!(
+                    "t = {:.4} s: {err}",
+                    ns_to_s(e.header.sample_time_ns)
+                ));
+                let mut hold = self.last_good.unwrap_or(CommandFrame::thrust_only(
+                    header,
+                    self.initial_thrust_n,
+                    e.header.sequence,
+                ));
+                hold.header = header;
+                hold.estimate_sequence = e.header.sequence;
+                hold.status = COMMAND_INFEASIBLE;
+                hold
+            }
+        }
+    }
+}
+
 fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
-    let node = &args.node;
-    let scheduling = apply_scheduling("controller", node.core, node.rt_priority);
-    let file = ScenarioFile::read(&node.scenario)?;
+    let process = &args.process;
+    let role = Role::Controller;
+    let scheduling = apply_scheduling(role.as_str(), process.core, process.rt_priority);
+    let file = ScenarioFile::read(&process.scenario)?;
     let vehicle: VehicleParams = file.section("vehicle")?;
     let config: ControllerConfig = file.section("controller")?;
     let trajectory = file
@@ -65,118 +164,42 @@ fn run() -> anyhow::Result<ExitCode> {
     let initial = args
         .initial_thrust_n
         .unwrap_or_else(|| vehicle.hover_thrust_n());
-    let mut controller =
+    let controller =
         FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
 
-    let mut faults = FaultPlan::for_role(&node.fault, "controller")?;
-    let run = RunId::new(&node.run_id)?;
-    let bus = Bus::join(&run, "controller")?;
-    let mut estimates = bus.input::<EstimateFrame>(Topic::Estimate, 64)?;
-    // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
-    let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
-    let commands = node
-        .mode
-        .stage_output::<CommandFrame>(&bus, Topic::Command)?;
-
-    let mut last_good: Option<CommandFrame> = None;
-    let mut infeasible: Option<String> = None;
-    let mut published = 0u64;
-    let mut run_control = RunControl::default();
-    let end = 'run: loop {
-        let wake = match run_control.wait_for_input(&mut estimates, &mut control)? {
-            Turn::Input(wake) => wake,
-            Turn::Waiting => continue,
-            Turn::End(end) => break 'run end,
-        };
-        while let Some(e) = estimates.receive()? {
-            if infeasible.is_some() {
-                continue;
-            }
-            let begun = bus::now_ns();
-            let reference = trajectory.sample(ns_to_s(e.header.sample_time_ns));
-            let header = FrameHeader::new(
-                FrameKind::Command,
-                e.header.sequence,
-                e.header.sample_time_ns,
-                e.header.flags,
-            );
-            let mut frame =
-                match controller.step(&reference, &FlatState { axes: e.chains }, e.interval_s) {
-                    Ok(out) => CommandFrame {
-                        header,
-                        tau1: out.command.tau1,
-                        tau1_dot: out.command.tau1_dot,
-                        tau1_ddot: out.command.tau1_ddot,
-                        tau2: out.command.tau2,
-                        tau3: out.command.tau3,
-                        snap_command: out.snap_command,
-                        attitude_estimate: [
-                            out.attitude.theta,
-                            out.attitude.phi,
-                            out.attitude.theta_dot,
-                            out.attitude.phi_dot,
-                        ],
-                        estimate_sequence: e.header.sequence,
-                        saturation: out.saturated.0,
-                        status: COMMAND_OK,
-                    },
-                    Err(err) => {
-                        infeasible = Some(format!(
-                            "t = {:.4} s: {err}",
-                            ns_to_s(e.header.sample_time_ns)
-                        ));
-                        let mut hold = last_good.unwrap_or(CommandFrame::thrust_only(
-                            header,
-                            initial,
-                            e.header.sequence,
-                        ));
-                        hold.header = header;
-                        hold.estimate_sequence = e.header.sequence;
-                        hold.status = COMMAND_INFEASIBLE;
-                        hold
-                    }
-                };
-            let computed = bus::now_ns();
-            // The supervisor's compute-time histogram is built from this.
-            frame.header.set_compute_ns(computed - begun);
-            if !faults.publish(&commands, &mut frame, e.header.sequence, computed, |f| {
-                f.tau1 = f64::NAN
-            })? {
-                continue;
-            }
-            published += 1;
-            if frame.status == COMMAND_OK {
-                last_good = Some(frame);
-            }
-        }
-        if !wake.data {
-            // Quiet: what the tap holds goes to the supervisor now.
-            commands.flush_tap()?;
-        }
-        if wake.producer_gone && estimates.producer_gone() {
-            break 'run "estimator-gone";
-        }
+    let mut control = Control {
+        controller,
+        trajectory,
+        faults: FaultPlan::for_role(&process.fault, role)?,
+        initial_thrust_n: initial,
+        last_good: None,
+        infeasible: None,
+        published: 0,
     };
+    let run = RunId::new(&process.run_id)?;
+    let bus = Bus::join(&run, role.as_str())?;
+    let mut ports = StageLoop::open(&bus, process.mode, Topic::Estimate, Topic::Command)?;
+    let end = ports.run(&mut control)?;
     let report = Report {
-        role: "controller",
-        mode: node.mode,
-        commands_published: published,
-        samples_sent: commands.samples_sent(),
-        infeasible,
-        faults_applied: faults.report(),
-        estimate_input: InputReport::from(&estimates.counters),
-        control_input: InputReport::from(&control.counters),
+        role: role.as_str(),
+        mode: process.mode,
+        commands_published: control.published,
+        samples_sent: ports.output.samples_sent(),
+        infeasible: control.infeasible,
+        faults_applied: control.faults.report(),
+        estimate_input: InputReport::from(&ports.input.counters),
+        control_input: InputReport::from(&ports.control.counters),
         end,
-        loop_allocations: run_control.loop_allocations(),
+        loop_allocations: ports.loop_allocations(),
         scheduling,
     };
-    if let Some(path) = &node.report {
-        bus::node::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
+    if let Some(path) = &process.report {
+        bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// The process's entry point (the `controller` executable is this function).
 pub fn main() -> ExitCode {
-    bus::node::process_main("controller", run)
+    bus::process_main(Role::Controller, run)
 }

@@ -8,10 +8,12 @@ use std::process::ExitCode;
 
 use crate::{HighGainObserver, ObserverConfig};
 use bus::fault::FaultPlan;
-use bus::node::{apply_scheduling, InputReport, Mode, NodeArgs, RunControl, Scheduling, Turn};
-use bus::{Bus, RunId, Topic};
+use bus::{
+    apply_scheduling, Bus, BusError, InputReport, Mode, Output, ProcessArgs, Role, RunId,
+    Scheduling, Stage, StageLoop, Topic,
+};
 use clap::Parser;
-use frames::{ControlFrame, EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
+use frames::{EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
 use quadloop_core::clock::{ns_to_s, period_ns};
 use quadloop_core::config_file::ScenarioFile;
 use serde::Serialize;
@@ -23,7 +25,7 @@ use serde::Serialize;
 )]
 struct Args {
     #[command(flatten)]
-    node: NodeArgs,
+    process: ProcessArgs,
 }
 
 #[derive(Serialize)]
@@ -44,96 +46,105 @@ struct Report {
     scheduling: Scheduling,
 }
 
+/// The estimator's part of the stage loop: one observer step per measurement.
+struct Estimation {
+    observer: HighGainObserver,
+    faults: FaultPlan,
+    /// The sample time of the last measurement the observer took.
+    previous_ns: Option<u64>,
+    published: u64,
+    refused: u64,
+}
+
+impl Stage<MeasurementFrame, EstimateFrame> for Estimation {
+    type Error = BusError;
+    const PRODUCER_GONE: &'static str = "plant-gone";
+
+    fn step(
+        &mut self,
+        m: &MeasurementFrame,
+        estimates: &Output<EstimateFrame>,
+    ) -> Result<Option<&'static str>, BusError> {
+        let interval = self
+            .previous_ns
+            .map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
+        let begun = bus::now_ns();
+        let stepped = self
+            .observer
+            .step(m.position, interval, m.applied_snap_command);
+        let computed = bus::now_ns();
+        let Ok(estimate) = stepped else {
+            self.refused += 1;
+            return Ok(None);
+        };
+        self.previous_ns = Some(m.header.sample_time_ns);
+        let mut frame = EstimateFrame {
+            header: FrameHeader::new(
+                FrameKind::Estimate,
+                m.header.sequence,
+                m.header.sample_time_ns,
+                m.header.flags,
+            ),
+            chains: estimate.axes,
+            measurement_sequence: m.header.sequence,
+            interval_s: interval,
+        };
+        // The supervisor's compute-time histogram is built from this.
+        frame.header.set_compute_ns(computed - begun);
+        if self
+            .faults
+            .publish(estimates, &mut frame, m.header.sequence, computed, |f| {
+                f.chains[0][1] = f64::NAN
+            })?
+        {
+            self.published += 1;
+        }
+        Ok(None)
+    }
+}
+
 fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
-    let node = &args.node;
-    let scheduling = apply_scheduling("estimator", node.core, node.rt_priority);
-    let file = ScenarioFile::read(&node.scenario)?;
+    let process = &args.process;
+    let role = Role::Estimator;
+    let scheduling = apply_scheduling(role.as_str(), process.core, process.rt_priority);
+    let file = ScenarioFile::read(&process.scenario)?;
     let config: ObserverConfig = file.section("observer")?;
     let rate_hz: f64 = file.section("loop.rate_hz")?;
-    let mut observer = HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz)))
+    let observer = HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz)))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
 
-    let mut faults = FaultPlan::for_role(&node.fault, "estimator")?;
-    let run = RunId::new(&node.run_id)?;
-    let bus = Bus::join(&run, "estimator")?;
-    let mut measurements = bus.input::<MeasurementFrame>(Topic::Measurement, 64)?;
-    // Polled: a run command wakes this process through its input (`EVENT_CONTROL`).
-    let mut control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
-    let estimates = node
-        .mode
-        .stage_output::<EstimateFrame>(&bus, Topic::Estimate)?;
-
-    let mut previous_ns: Option<u64> = None;
-    let (mut published, mut refused) = (0u64, 0u64);
-    let mut run_control = RunControl::default();
-    let end = 'run: loop {
-        let wake = match run_control.wait_for_input(&mut measurements, &mut control)? {
-            Turn::Input(wake) => wake,
-            Turn::Waiting => continue,
-            Turn::End(end) => break 'run end,
-        };
-        while let Some(m) = measurements.receive()? {
-            let interval =
-                previous_ns.map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
-            let begun = bus::now_ns();
-            let stepped = observer.step(m.position, interval, m.applied_snap_command);
-            let computed = bus::now_ns();
-            let estimate = match stepped {
-                Ok(e) => e,
-                Err(_) => {
-                    refused += 1;
-                    continue;
-                }
-            };
-            previous_ns = Some(m.header.sample_time_ns);
-            let mut frame = EstimateFrame {
-                header: FrameHeader::new(
-                    FrameKind::Estimate,
-                    m.header.sequence,
-                    m.header.sample_time_ns,
-                    m.header.flags,
-                ),
-                chains: estimate.axes,
-                measurement_sequence: m.header.sequence,
-                interval_s: interval,
-            };
-            // The supervisor's compute-time histogram is built from this.
-            frame.header.set_compute_ns(computed - begun);
-            if faults.publish(&estimates, &mut frame, m.header.sequence, computed, |f| {
-                f.chains[0][1] = f64::NAN
-            })? {
-                published += 1;
-            }
-        }
-        if !wake.data {
-            // Quiet: what the tap holds goes to the supervisor now.
-            estimates.flush_tap()?;
-        }
-        if wake.producer_gone && measurements.producer_gone() {
-            break 'run "plant-gone";
-        }
+    let mut estimation = Estimation {
+        observer,
+        faults: FaultPlan::for_role(&process.fault, role)?,
+        previous_ns: None,
+        published: 0,
+        refused: 0,
     };
+    let run = RunId::new(&process.run_id)?;
+    let bus = Bus::join(&run, role.as_str())?;
+    let mut ports = StageLoop::open(&bus, process.mode, Topic::Measurement, Topic::Estimate)?;
+    let end = ports.run(&mut estimation)?;
     let report = Report {
-        role: "estimator",
-        mode: node.mode,
-        estimates_published: published,
-        samples_sent: estimates.samples_sent(),
-        refused_samples: refused,
-        faults_applied: faults.report(),
-        measurement_input: InputReport::from(&measurements.counters),
-        control_input: InputReport::from(&control.counters),
+        role: role.as_str(),
+        mode: process.mode,
+        estimates_published: estimation.published,
+        samples_sent: ports.output.samples_sent(),
+        refused_samples: estimation.refused,
+        faults_applied: estimation.faults.report(),
+        measurement_input: InputReport::from(&ports.input.counters),
+        control_input: InputReport::from(&ports.control.counters),
         end,
-        loop_allocations: run_control.loop_allocations(),
+        loop_allocations: ports.loop_allocations(),
         scheduling,
     };
-    if let Some(path) = &node.report {
-        bus::node::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
+    if let Some(path) = &process.report {
+        bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// The process's entry point (the `estimator` executable is this function).
 pub fn main() -> ExitCode {
-    bus::node::process_main("estimator", run)
+    bus::process_main(Role::Estimator, run)
 }

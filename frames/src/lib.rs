@@ -44,8 +44,6 @@ pub const FLAG_LOCKSTEP: u32 = 1 << 1;
 /// Measurement flag: the command answering the previous measurement had not arrived by
 /// this tick, so the plant held the last one over the interval (a deadline miss).
 pub const FLAG_COMMAND_LATE: u32 = 1 << 2;
-/// Measurement flag: the plant is in its failsafe behaviour.
-pub const FLAG_FAILSAFE: u32 = 1 << 3;
 
 /// The header every frame starts with (40 bytes).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]

@@ -13,8 +13,10 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use bus::fault::FaultPlan;
-use bus::node::{apply_scheduling, AllocationWindow, InputReport, Mode, NodeArgs, Scheduling};
-use bus::{now_ns, Bus, Input, Output, RunId, Topic};
+use bus::{
+    apply_scheduling, now_ns, AllocationWindow, Bus, Input, InputReport, Mode, Output, ProcessArgs,
+    Role, RunId, Scheduling, Topic,
+};
 use clap::Parser;
 use frames::{
     CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame,
@@ -35,7 +37,7 @@ use crate::{Plant, PlantConfig};
 )]
 struct Args {
     #[command(flatten)]
-    node: NodeArgs,
+    process: ProcessArgs,
     /// How long the vehicle levels itself after a failsafe before the process ends, s.
     #[arg(long, default_value = "0.5")]
     failsafe_hold_s: f64,
@@ -247,7 +249,7 @@ impl Loop {
             let (t_ns, lateness, woke) = if k == 0 {
                 (0, 0, start)
             } else {
-                bus::node::sleep_until_ns(tick);
+                bus::sleep_until_ns(tick);
                 let woke = now_ns();
                 (woke - start, woke.saturating_sub(tick), woke)
             };
@@ -308,6 +310,29 @@ impl Loop {
         Ok(End::Completed)
     }
 
+    /// Waits for the supervisor's go, then runs the loop in `mode`: how it ended, and
+    /// the loop's heap allocations (`None` without a go, or when not counted).
+    fn run_from_go(&mut self, mode: Mode) -> anyhow::Result<(End, Option<u64>)> {
+        loop {
+            match self.ports.control.latest_command()? {
+                Some(RunCommand::Run) => {
+                    let window = AllocationWindow::open();
+                    let end = match mode {
+                        Mode::Lockstep => self.lockstep()?,
+                        Mode::Realtime => self.realtime()?,
+                    };
+                    return Ok((end, window.close()));
+                }
+                Some(RunCommand::Stop) => return Ok((End::Stopped, None)),
+                Some(RunCommand::Failsafe) => return Ok((End::Failsafe, None)),
+                _ => {
+                    // The go wakes the command input (`Event::Control`).
+                    self.ports.command.wait(bus::INPUT_WAIT)?;
+                }
+            }
+        }
+    }
+
     /// The failsafe behaviour: level at hover thrust for `hold_s` of simulated time.
     fn hold_level(&mut self, hold_s: f64) -> FailsafeReport {
         let hold = LevelHold::new(self.plant.params());
@@ -326,11 +351,18 @@ impl Loop {
     }
 }
 
-fn run() -> anyhow::Result<ExitCode> {
-    let args = Args::parse();
-    let node = &args.node;
-    let scheduling = apply_scheduling("plant", node.core, node.rt_priority);
-    let file = ScenarioFile::read(&node.scenario)?;
+/// The vehicle, its faults and the loop's length, as the scenario and the flags say.
+struct Setup {
+    plant: Plant,
+    faults: FaultPlan,
+    cycles: u64,
+    period_ns: u64,
+}
+
+/// Reads and checks the scenario and the flags (in this order, which decides the
+/// error a run with several problems reports).
+fn setup(process: &ProcessArgs, failsafe_hold_s: f64) -> anyhow::Result<Setup> {
+    let file = ScenarioFile::read(&process.scenario)?;
     let vehicle: VehicleParams = file.section("vehicle")?;
     let config: PlantConfig = file.section("plant")?;
     let trajectory = file
@@ -348,31 +380,44 @@ fn run() -> anyhow::Result<ExitCode> {
         "loop.rate_hz = {rate_hz}: must be > 0"
     );
     anyhow::ensure!(
-        args.failsafe_hold_s.is_finite() && args.failsafe_hold_s >= 0.0,
-        "--failsafe-hold-s = {}: must be a number of seconds >= 0",
-        args.failsafe_hold_s
+        failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
+        "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
     );
-    let faults = FaultPlan::for_role(&node.fault, "plant")?;
+    let faults = FaultPlan::for_role(&process.fault, Role::Plant)?;
     let start = trajectory.sample(0.0).derivative(0);
     let plant = Plant::new(&config, &vehicle, RigidBodyState::at_rest(start))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(Setup {
+        plant,
+        faults,
+        cycles: cycles(duration_s, rate_hz) as u64,
+        period_ns: period_ns(rate_hz),
+    })
+}
 
-    let run = RunId::new(&node.run_id)?;
-    let bus = Bus::join(&run, "plant")?;
+fn run() -> anyhow::Result<ExitCode> {
+    let args = Args::parse();
+    let process = &args.process;
+    let role = Role::Plant;
+    let scheduling = apply_scheduling(role.as_str(), process.core, process.rt_priority);
+    let setup = setup(process, args.failsafe_hold_s)?;
+
+    let run = RunId::new(&process.run_id)?;
+    let bus = Bus::join(&run, role.as_str())?;
     let ports = Ports {
-        measurement: node.mode.stage_output(&bus, Topic::Measurement)?,
-        truth: node.mode.truth_output(&bus)?,
+        measurement: process.mode.stage_output(&bus, Topic::Measurement)?,
+        truth: process.mode.truth_output(&bus)?,
         command: bus.input(Topic::Command, 64)?,
         // Polled: a run command wakes the plant through its command input.
         control: bus.polled_input(Topic::Control, 8)?,
     };
     let mut lp = Loop {
-        plant,
+        plant: setup.plant,
         ports,
-        faults,
-        cycles: cycles(duration_s, rate_hz) as u64,
-        period_ns: period_ns(rate_hz),
-        flags: if node.mode == Mode::Lockstep {
+        faults: setup.faults,
+        cycles: setup.cycles,
+        period_ns: setup.period_ns,
+        flags: if process.mode == Mode::Lockstep {
             FLAG_LOCKSTEP
         } else {
             0
@@ -383,34 +428,14 @@ fn run() -> anyhow::Result<ExitCode> {
         last_command_snap: [0.0; 3],
         previous_command_received_ns: 0,
     };
-    // Wait for the supervisor's go.
-    let mut loop_allocations = None;
-    let end = loop {
-        match lp.ports.control.latest_command()? {
-            Some(RunCommand::Run) => {
-                let window = AllocationWindow::open();
-                let end = match node.mode {
-                    Mode::Lockstep => lp.lockstep()?,
-                    Mode::Realtime => lp.realtime()?,
-                };
-                loop_allocations = window.close();
-                break end;
-            }
-            Some(RunCommand::Stop) => break End::Stopped,
-            Some(RunCommand::Failsafe) => break End::Failsafe,
-            _ => {
-                // The go wakes the command input (`EVENT_CONTROL`).
-                lp.ports.command.wait(bus::node::INPUT_WAIT)?;
-            }
-        }
-    };
+    let (end, loop_allocations) = lp.run_from_go(process.mode)?;
     // The supervisor's failsafe, or a controller that went away: either way the
     // vehicle levels itself rather than fly on with the last command.
     let failsafe = matches!(end, End::Failsafe | End::ControllerGone)
         .then(|| lp.hold_level(args.failsafe_hold_s));
     let report = Report {
-        role: "plant",
-        mode: node.mode,
+        role: role.as_str(),
+        mode: process.mode,
         end,
         cycles_planned: lp.cycles,
         cycles_completed: lp.completed,
@@ -423,13 +448,13 @@ fn run() -> anyhow::Result<ExitCode> {
         control_input: InputReport::from(&lp.ports.control.counters),
         scheduling,
     };
-    if let Some(path) = &node.report {
-        bus::node::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
+    if let Some(path) = &process.report {
+        bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// The process's entry point (the `plant` executable is this function).
 pub fn main() -> ExitCode {
-    bus::node::process_main("plant", run)
+    bus::process_main(Role::Plant, run)
 }

@@ -1,7 +1,7 @@
 //! The `controller` executable: see `controller::process` for what it does.
 
 #[global_allocator]
-static ALLOCATOR: bus::node::CountingAllocator = bus::node::CountingAllocator;
+static ALLOCATOR: bus::CountingAllocator = bus::CountingAllocator;
 
 fn main() -> std::process::ExitCode {
     controller::process::main()

@@ -9,7 +9,7 @@
 //! 3. The real loop in realtime at 1 kHz: loop latency, tick jitter, late commands.
 //!
 //! Ring and lockstep run in rounds, back to back. Each counts its cycles one by one
-//! ([`bus::node::StallCount`]): the goal compares the rates over the cycles of 1 ms or
+//! ([`crate::histogram::StallCount`]): the goal compares the rates over the cycles of 1 ms or
 //! less, since the host's steal and the kernel's real-time throttling (50 ms a second
 //! on a core kept busy by SCHED_FIFO) fall into one phase's window and not the other's.
 //!
@@ -20,14 +20,11 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use bus::node::{
-    apply_scheduling, AllocationWindow, InputReport, LatencyHistogram, Mode, Percentiles,
-    StallCount, StallReport,
-};
-use bus::{now_ns, Bus, BusError, Input, Output, RunId, ServiceSet, Topic};
+use bus::{apply_scheduling, AllocationWindow, InputReport, Mode};
+use bus::{now_ns, Bus, BusError, Input, Output, RunId, Topic};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
     RunCommand, FLAG_FINAL, NO_SEQUENCE,
@@ -37,8 +34,11 @@ use serde::{Deserialize, Serialize};
 use crate::children::ChildExit;
 use crate::config;
 use crate::exit;
-use crate::multiprocess::{self, ports, ExpectedPorts, Port, RunOptions};
-use crate::sim::RunEnd;
+use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
+use crate::multiprocess::handshake::{self, ports, ExpectedPorts, NotConnected, Port};
+use crate::multiprocess::spawn;
+use crate::multiprocess::{self, RunOptions};
+use crate::record::RunEnd;
 use crate::validate::{self, Scenario, MAX_CYCLES};
 
 pub mod pool;
@@ -311,7 +311,7 @@ struct RingNodeReport {
     input: InputReport,
     /// Heap allocations inside the loop (null when the allocator does not count).
     loop_allocations: Option<u64>,
-    scheduling: bus::node::Scheduling,
+    scheduling: bus::Scheduling,
 }
 
 /// The part of A's report the bench reads back.
@@ -654,7 +654,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
         }
     };
     if let Some(path) = &args.report {
-        bus::node::write_report(path, &report).map_err(io_error(path))?;
+        bus::write_report(path, &report).map_err(io_error(path))?;
     }
     Ok(exit::COMPLETED)
 }
@@ -713,26 +713,6 @@ const RING_PORTS: [ExpectedPorts; 13] = [
     ports(Topic::Control, Port::Subscriber, 3, "a, b and c"),
 ];
 
-/// Every port of the ring connected, or who is missing.
-fn ring_readiness(services: &ServiceSet) -> Result<(), String> {
-    let missing: Vec<String> = RING_PORTS
-        .iter()
-        .filter_map(|e| e.missing(services, 0))
-        .collect();
-    if missing.is_empty() {
-        Ok(())
-    } else {
-        Err(missing.join("; "))
-    }
-}
-
-fn new_id(tag: &str) -> String {
-    let millis = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() % 1_000_000_000);
-    format!("{tag}{}-{millis}", std::process::id())
-}
-
 /// Runs the bare ring for `seconds`, with the cores and priority of `options`; its
 /// logs and reports go into `scratch`.
 pub fn run_ring(
@@ -743,12 +723,12 @@ pub fn run_ring(
     let exe = std::env::current_exe()
         .map_err(|e| BenchError::Failed(format!("cannot find this executable: {e}")))?;
     std::fs::create_dir_all(scratch).map_err(io_error(scratch))?;
-    let run = RunId::new(&new_id("bench"))?;
-    // The owner file first, so that no other supervisor takes the run for stale.
-    std::fs::create_dir_all(run.root_dir()).map_err(io_error(&run.root_dir()))?;
-    let owner = run.root_dir().join(bus::OWNER_FILE);
-    let result = std::fs::write(&owner, std::process::id().to_string())
-        .map_err(io_error(&owner))
+    let run = RunId::new(&spawn::new_run_id("bench"))?;
+    let result = spawn::claim(&run)
+        .map_err(|e| BenchError::Io {
+            path: e.path,
+            source: e.source,
+        })
         .and_then(|()| ring_with_bus(options, seconds, scratch, &exe, &run));
     // Every node is reaped by now: nothing of the ring stays behind.
     let cleanup = bus::remove_run_resources(&run);
@@ -776,8 +756,6 @@ fn ring_with_bus(
     let log_path = |role: RingRole| scratch.join(format!("ring-{}.log", role.as_str()));
     let spawned = Instant::now();
     for (i, role) in RingRole::ALL.into_iter().enumerate() {
-        let log_file = log_path(role);
-        let log = std::fs::File::create(&log_file).map_err(io_error(&log_file))?;
         let mut cmd = Command::new(exe);
         cmd.arg("ring-node")
             .arg("--role")
@@ -790,24 +768,25 @@ fn ring_with_bus(
             .arg(RING_WARMUP_ROUND_TRIPS.to_string())
             .arg("--report")
             .arg(report_path(role));
-        if let Some(core) = options.cores[i] {
+        if let Some(core) = options.placement.roles[i] {
             cmd.arg("--core").arg(core.to_string());
         }
         if let Some(p) = options.rt_priority {
             cmd.arg("--rt-priority").arg(p.to_string());
         }
-        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
-        let child = cmd.spawn().map_err(|e| {
-            BenchError::Failed(format!(
+        let log_file = log_path(role);
+        let child = spawn::spawn_logged(&mut cmd, &log_file).map_err(|e| match e {
+            spawn::SpawnError::Log(source) => io_error(&log_file)(source),
+            spawn::SpawnError::Start(e) => BenchError::Failed(format!(
                 "cannot start ring node {} ({}): {e}",
                 role.as_str(),
                 exe.display()
-            ))
+            )),
         })?;
         nodes.push(role.node_name(), child);
     }
     // The parent only watches: off the loop's core, without real-time priority.
-    apply_scheduling("bench", options.cores[3], None);
+    apply_scheduling("bench", options.placement.supervisor, None);
 
     let failed = |exit: &ChildExit, when: &str| {
         let role = RingRole::ALL
@@ -827,23 +806,15 @@ fn ring_with_bus(
     };
 
     let ready_timeout = options.ready_timeout;
-    loop {
-        match ring_readiness(&services) {
-            Ok(()) => break,
-            Err(missing) => {
-                if let Some(dead) = nodes.reap().first() {
-                    return Err(failed(dead, "ended before connecting"));
-                }
-                if spawned.elapsed() > ready_timeout {
-                    return Err(BenchError::Failed(format!(
-                        "ring nodes did not connect within {ready_timeout:?}: {missing}"
-                    )));
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
-        }
-    }
-    let connect_time_s = spawned.elapsed().as_secs_f64();
+    let connect_time_s = handshake::await_connected(&mut nodes, spawned, ready_timeout, || {
+        handshake::table_readiness(&RING_PORTS, &services)
+    })
+    .map_err(|not| match not {
+        NotConnected::Exited(dead) => failed(&dead, "ended before connecting"),
+        NotConnected::TimedOut(missing) => BenchError::Failed(format!(
+            "ring nodes did not connect within {ready_timeout:?}: {missing}"
+        )),
+    })?;
     control.send(RunCommand::Run)?;
 
     // Warm-up plus window, with a generous margin for a loaded machine.
@@ -874,16 +845,13 @@ fn ring_with_bus(
         std::thread::sleep(Duration::from_millis(10));
     }
 
-    let mut processes = BTreeMap::new();
-    for role in RingRole::ALL {
-        let path = report_path(role);
-        let value = std::fs::read_to_string(&path)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-        if let Some(value) = value {
-            processes.insert(role.node_name().to_owned(), value);
-        }
-    }
+    let processes: BTreeMap<String, serde_json::Value> = RingRole::ALL
+        .into_iter()
+        .filter_map(|role| {
+            let value = spawn::read_report(&report_path(role))?;
+            Some((role.node_name().to_owned(), value))
+        })
+        .collect();
     let a = processes
         .get(RingRole::A.node_name())
         .ok_or_else(|| {
@@ -971,8 +939,10 @@ pub fn run_loop(
     let result = multiprocess::run(scenario, options, &out_dir);
     let _ = std::fs::remove_dir_all(&out_dir);
     let result = result.map_err(|e| BenchError::Failed(e.to_string()))?;
-    let plant = result.report.processes.get("plant");
-    let timing = &result.report.timing;
+    let report = result.report;
+    let result = result.outcome;
+    let plant = report.processes.get("plant");
+    let timing = &report.timing;
     let end = match &result.end {
         RunEnd::Completed => "completed".to_owned(),
         RunEnd::Diverged { reason, t_s } => format!("diverged at t = {t_s:.4} s: {reason}"),
@@ -981,8 +951,7 @@ pub fn run_loop(
         RunEnd::Interrupted { signal } => format!("interrupted by signal {signal}"),
     };
     let cycles_completed = result.rows.len();
-    let scheduling = result
-        .report
+    let scheduling = report
         .processes
         .iter()
         .filter_map(|(role, r)| Some((role.clone(), r.get("scheduling")?.clone())))
@@ -1007,15 +976,14 @@ pub fn run_loop(
             .and_then(|p| p.get("commands_late"))
             .and_then(|v| v.as_u64()),
         cycle_stalls,
-        connect_time_s: result.report.connect_time_s,
-        frames_lost_by_supervisor: result
-            .report
+        connect_time_s: report.connect_time_s,
+        frames_lost_by_supervisor: report
             .observed
             .values()
             .map(|i| i.missing + i.rejected)
             .sum(),
         scheduling,
-        resources_left: result.report.resources_left,
+        resources_left: report.resources_left,
     })
 }
 
@@ -1400,7 +1368,8 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     }
     // Before anything pins this process to one core.
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let scratch = Scratch(std::env::temp_dir().join(format!("quadloop-{}", new_id("bench"))));
+    let scratch =
+        Scratch(std::env::temp_dir().join(format!("quadloop-{}", spawn::new_run_id("bench"))));
 
     let mut ring_options = RunOptions::defaults(Mode::Lockstep);
     // The runs' directories are scratch, removed after: figures would be drawn for no one.
@@ -1412,8 +1381,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
         mode,
         ..ring_options.clone()
     };
-    let loop_cores: Option<Vec<usize>> = ring_options.cores[..3].iter().copied().collect();
-    let mut steal = crate::steal::StealClock::new(loop_cores);
+    let mut steal = crate::steal::StealClock::new(ring_options.placement.loop_cores());
 
     let started = std::time::SystemTime::now();
     let mut rounds: Vec<(Phase<RingNumbers>, Phase<LoopNumbers>)> = Vec::new();
@@ -1488,8 +1456,8 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     let core_text = |c: Option<usize>| c.map_or_else(|| "any".to_owned(), |c| c.to_string());
     println!(
         "quadloop bench: {cores} cores; loop on core {}, supervisor on core {}; {rt_text}",
-        core_text(ring_options.cores[0]),
-        core_text(ring_options.cores[3]),
+        core_text(ring_options.placement.roles[0]),
+        core_text(ring_options.placement.supervisor),
     );
     let percent = |f: Option<f64>| f.map_or_else(|| "?".to_owned(), |f| format!("{:.1}%", f * 1e2));
     let ratio_text = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
@@ -1655,7 +1623,10 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
             preset: "paper",
             rate_hz: RATE_HZ,
             rt_priority: ring_options.rt_priority,
-            cores: ring_options.cores,
+            cores: {
+                let p = ring_options.placement;
+                [p.roles[0], p.roles[1], p.roles[2], p.supervisor]
+            },
         },
         comparison: Comparison {
             median_round: median,

@@ -8,10 +8,11 @@ use crate::config::{self, ScenarioConfig};
 use crate::exit;
 use crate::multiprocess::{self, RunOptions};
 use crate::output;
-use crate::sim::{self, RunEnd};
+use crate::record::RunEnd;
+use crate::sim;
 use crate::summary::Summary;
 use crate::validate::{self, Scenario};
-use bus::node::Mode;
+use bus::Mode;
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -102,10 +103,11 @@ struct RunArgs {
     /// Where the plant, estimator and controller binaries are (default: next to this one).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
-    /// A role started by someone else (a bridge to hardware or another simulator);
-    /// repeatable. The supervisor prints the flags it must be started with.
-    #[arg(long, value_parser = ["plant", "estimator", "controller"])]
-    external: Vec<String>,
+    /// A role (plant, estimator or controller) started by someone else (a bridge to
+    /// hardware or another simulator); repeatable. The supervisor prints the flags it
+    /// must be started with.
+    #[arg(long)]
+    external: Vec<bus::Role>,
     /// Output directory (default: a new folder under runs/).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -189,7 +191,7 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
         );
     }
     let result = sim::simulate(&scenario).map_err(Failure::config)?;
-    let summary = Summary::of_sim(&scenario, &result);
+    let summary = Summary::of(&scenario, &result, None);
     let dir = match &args.out {
         Some(dir) => dir.clone(),
         None => output::new_run_dir(std::path::Path::new("runs"), &scenario.config.name)
@@ -227,12 +229,10 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
                 "`--cores` = {cores:?}: give four cores, for plant,estimator,controller,supervisor"
             )));
         }
-        options.cores = [
-            Some(cores[0]),
-            Some(cores[1]),
-            Some(cores[2]),
-            Some(cores[3]),
-        ];
+        options.placement = multiprocess::Placement {
+            roles: [Some(cores[0]), Some(cores[1]), Some(cores[2])],
+            supervisor: Some(cores[3]),
+        };
     }
     if args.no_rt {
         options.rt_priority = None;
@@ -254,12 +254,13 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         None => output::new_run_dir(std::path::Path::new("runs"), &scenario.config.name)
             .map_err(Failure::internal)?,
     };
-    let result = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
-    let summary = Summary::of_run(&scenario, &result);
-    output::write_run(&dir, &summary, &result.rows, !args.no_plots).map_err(Failure::internal)?;
+    let run = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
+    let summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
+    output::write_run(&dir, &summary, &run.outcome.rows, !args.no_plots)
+        .map_err(Failure::internal)?;
     print_summary(&summary, &dir);
-    print_loop(&result.report);
-    Ok(exit_code(&result.end))
+    print_loop(&run.report);
+    Ok(exit_code(&run.outcome.end))
 }
 
 fn print_loop(r: &multiprocess::LoopReport) {

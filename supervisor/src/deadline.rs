@@ -19,6 +19,7 @@
 //! The failsafe is due after `failsafe_consecutive_misses` misses in a row that are not
 //! host stalls, or when a stage has been silent for longer than `failsafe_silence`.
 
+use bus::Role;
 use serde::{Deserialize, Serialize};
 
 /// The three stages of one cycle.
@@ -170,7 +171,7 @@ pub enum Verdict {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum FailsafeReason {
     ConsecutiveMisses { misses: u32 },
-    Silence { stage: &'static str, silent_ms: u64 },
+    Silence { stage: Role, silent_ms: u64 },
 }
 
 impl std::fmt::Display for FailsafeReason {
@@ -403,24 +404,19 @@ impl DeadlineMonitor {
     }
 
     /// Whether the failsafe is due, given the consecutive misses so far and how long
-    /// ago (`now - last_seen[stage]`) each stage last produced a frame.
-    pub fn failsafe_due(&self, now: u64, last_seen: [u64; 3]) -> Option<FailsafeReason> {
-        self.failsafe_due_reported(now, last_seen, [true; 3])
-    }
-
-    /// [`DeadlineMonitor::failsafe_due`] where a stage counts as silent only if the
-    /// transport has also reported it (`reported[stage]`: iceoryx2's deadline on its
-    /// event service was missed and it has not notified since).
-    pub fn failsafe_due_reported(
+    /// ago (`now - last_seen[role]`) each loop process last produced a frame. A process
+    /// counts as silent only if the transport has also reported it (`reported[role]`:
+    /// iceoryx2's deadline on its event service was missed and it has not notified
+    /// since; all `true` where no transport watch runs and the frames alone decide).
+    pub fn failsafe_due(
         &self,
         now: u64,
         last_seen: [u64; 3],
         reported: [bool; 3],
     ) -> Option<FailsafeReason> {
         let limit = self.silence_limit_ns;
-        let names = ["plant", "estimator", "controller"];
-        for ((name, seen), _) in names
-            .iter()
+        for ((role, seen), _) in Role::ALL
+            .into_iter()
             .zip(last_seen)
             .zip(reported)
             .filter(|(_, reported)| *reported)
@@ -435,7 +431,7 @@ impl DeadlineMonitor {
             let silent = now.saturating_sub(seen).saturating_sub(excused);
             if silent > limit {
                 return Some(FailsafeReason::Silence {
-                    stage: name,
+                    stage: role,
                     silent_ms: silent / 1_000_000,
                 });
             }
@@ -460,6 +456,9 @@ impl DeadlineMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every process's silence reported by the transport: the frames alone decide.
+    const ALL_REPORTED: [bool; 3] = [true; 3];
 
     const MS: u64 = 1_000_000;
 
@@ -513,7 +512,11 @@ mod tests {
         );
         // Stalls do not count towards the failsafe.
         assert_eq!(
-            m.failsafe_due(t6.measurement_published, [t6.measurement_published; 3]),
+            m.failsafe_due(
+                t6.measurement_published,
+                [t6.measurement_published; 3],
+                ALL_REPORTED
+            ),
             None
         );
     }
@@ -528,34 +531,37 @@ mod tests {
         for k in 0..2 {
             m.observe(&timing(k, [10, 2000, 5]), false);
         }
-        assert_eq!(m.failsafe_due(0, [0; 3]), None);
+        assert_eq!(m.failsafe_due(0, [0; 3], ALL_REPORTED), None);
         m.observe(&timing(2, [10, 5, 5]), true);
         assert_eq!(
-            m.failsafe_due(0, [0; 3]),
+            m.failsafe_due(0, [0; 3], ALL_REPORTED),
             Some(FailsafeReason::ConsecutiveMisses { misses: 3 })
         );
 
         let quiet = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
         let now = 10_000 * MS;
         assert_eq!(
-            quiet.failsafe_due(now, [now - MS, now - 49 * MS, now]),
+            quiet.failsafe_due(now, [now - MS, now - 49 * MS, now], ALL_REPORTED),
             None
         );
         assert_eq!(
-            quiet.failsafe_due(now, [now, now - 60 * MS, now]),
+            quiet.failsafe_due(now, [now, now - 60 * MS, now], ALL_REPORTED),
             Some(FailsafeReason::Silence {
-                stage: "estimator",
+                stage: Role::Estimator,
                 silent_ms: 60
             })
         );
         // A 20 ms host stall inside a 60 ms silence excuses 20 ms of it, not all.
         let mut stalled = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
         stalled.observe_wakeup(now - 40 * MS, now - 20 * MS);
-        assert_eq!(stalled.failsafe_due(now, [now, now - 60 * MS, now]), None);
         assert_eq!(
-            stalled.failsafe_due(now + 20 * MS, [now, now - 60 * MS, now]),
+            stalled.failsafe_due(now, [now, now - 60 * MS, now], ALL_REPORTED),
+            None
+        );
+        assert_eq!(
+            stalled.failsafe_due(now + 20 * MS, [now, now - 60 * MS, now], ALL_REPORTED),
             Some(FailsafeReason::Silence {
-                stage: "estimator",
+                stage: Role::Estimator,
                 silent_ms: 60
             })
         );
@@ -571,14 +577,20 @@ mod tests {
         assert_eq!((c.steal_events, c.stolen_ns), (2, 30 * MS));
         let now = 1_070 * MS;
         // Silent since 1005 ms: 65 ms, of which 30 ms stolen -> 35 ms, within 50.
-        assert_eq!(m.failsafe_due(now, [now, now - 65 * MS, now]), None);
+        assert_eq!(
+            m.failsafe_due(now, [now, now - 65 * MS, now], ALL_REPORTED),
+            None
+        );
         // Silent since 1015 ms: 55 ms, only the later 20 ms stolen in it -> 35 ms.
-        assert_eq!(m.failsafe_due(now, [now, now - 55 * MS, now]), None);
+        assert_eq!(
+            m.failsafe_due(now, [now, now - 55 * MS, now], ALL_REPORTED),
+            None
+        );
         // Silent since 985 ms: 85 - 30 = 55 ms > 50.
         assert_eq!(
-            m.failsafe_due(now, [now, now - 85 * MS, now]),
+            m.failsafe_due(now, [now, now - 85 * MS, now], ALL_REPORTED),
             Some(FailsafeReason::Silence {
-                stage: "estimator",
+                stage: Role::Estimator,
                 silent_ms: 55
             })
         );
@@ -592,17 +604,22 @@ mod tests {
     fn lockstep_waits_a_second_of_silence_not_the_real_time_limit() {
         let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS).for_lockstep();
         let now = 10_000 * MS;
-        assert_eq!(m.failsafe_due(now, [now - 600 * MS, now, now]), None);
         assert_eq!(
-            m.failsafe_due(now, [now, now, now - 1_100 * MS]),
+            m.failsafe_due(now, [now - 600 * MS, now, now], ALL_REPORTED),
+            None
+        );
+        assert_eq!(
+            m.failsafe_due(now, [now, now, now - 1_100 * MS], ALL_REPORTED),
             Some(FailsafeReason::Silence {
-                stage: "controller",
+                stage: Role::Controller,
                 silent_ms: 1_100
             })
         );
         // The real-time monitor judges the same 600 ms as silence.
         let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
-        assert!(m.failsafe_due(now, [now - 600 * MS, now, now]).is_some());
+        assert!(m
+            .failsafe_due(now, [now - 600 * MS, now, now], ALL_REPORTED)
+            .is_some());
     }
 
     #[test]
@@ -610,14 +627,11 @@ mod tests {
         let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
         let now = 10_000 * MS;
         let seen = [now, now - 60 * MS, now];
+        assert_eq!(m.failsafe_due(now, seen, [true, false, true]), None);
         assert_eq!(
-            m.failsafe_due_reported(now, seen, [true, false, true]),
-            None
-        );
-        assert_eq!(
-            m.failsafe_due_reported(now, seen, [false, true, false]),
+            m.failsafe_due(now, seen, [false, true, false]),
             Some(FailsafeReason::Silence {
-                stage: "estimator",
+                stage: Role::Estimator,
                 silent_ms: 60
             })
         );
@@ -665,7 +679,7 @@ mod tests {
         for _ in 0..5 {
             m.observe(&t, true);
         }
-        assert_eq!(m.failsafe_due(0, [0; 3]), None);
+        assert_eq!(m.failsafe_due(0, [0; 3], ALL_REPORTED), None);
     }
 
     #[test]

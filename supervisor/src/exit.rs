@@ -14,8 +14,8 @@ pub const FAILSAFE: u8 = 4;
 pub const INTERRUPTED: u8 = 5;
 
 /// The exit code of a run that ended so.
-pub fn of(end: &crate::sim::RunEnd) -> u8 {
-    use crate::sim::RunEnd;
+pub fn of(end: &crate::record::RunEnd) -> u8 {
+    use crate::record::RunEnd;
     match end {
         RunEnd::Completed => COMPLETED,
         RunEnd::Diverged { .. } => DIVERGED,

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod config;
 pub mod deadline;
 pub mod exit;
+pub mod histogram;
 pub mod multiprocess;
 pub mod output;
 pub mod plots;

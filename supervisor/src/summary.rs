@@ -2,66 +2,9 @@
 
 use serde::Serialize;
 
-use crate::multiprocess::MultiProcessResult;
-use crate::sim::{CycleRecord, RunEnd, SimResult};
+use crate::multiprocess::LoopReport;
+use crate::record::{RunEnd, RunOutcome};
 use crate::validate::Scenario;
-
-/// Running statistics of a run, updated once per cycle without allocating.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RunStatistics {
-    settle_s: f64,
-    cycles: u64,
-    sum_sq_tracking: [f64; 3],
-    max_tracking: [f64; 3],
-    max_estimation: [[f64; 4]; 3],
-    max_inputs: [f64; 4],
-    saturated_cycles: u64,
-}
-
-impl RunStatistics {
-    pub fn new(settle_s: f64) -> Self {
-        Self {
-            settle_s,
-            cycles: 0,
-            sum_sq_tracking: [0.0; 3],
-            max_tracking: [0.0; 3],
-            max_estimation: [[0.0; 4]; 3],
-            max_inputs: [0.0; 4],
-            saturated_cycles: 0,
-        }
-    }
-
-    pub fn add(&mut self, record: &CycleRecord) {
-        let row = &record.row;
-        self.cycles += 1;
-        for i in 0..3 {
-            let e = row.position[i] - row.position_ref[i];
-            self.sum_sq_tracking[i] += e * e;
-            self.max_tracking[i] = self.max_tracking[i].max(e.abs());
-        }
-        if row.t >= self.settle_s {
-            for i in 0..3 {
-                for k in 0..4 {
-                    let e = (record.estimate.axes[i][k] - record.truth_chain.axes[i][k]).abs();
-                    self.max_estimation[i][k] = self.max_estimation[i][k].max(e);
-                }
-            }
-        }
-        for (m, u) in self.max_inputs.iter_mut().zip(row.inputs) {
-            *m = m.max(u.abs());
-        }
-        self.saturated_cycles += u64::from(record.saturated);
-    }
-
-    pub fn cycles(&self) -> u64 {
-        self.cycles
-    }
-
-    pub fn rms_tracking(&self) -> [f64; 3] {
-        let n = self.cycles.max(1) as f64;
-        self.sum_sq_tracking.map(|s| (s / n).sqrt())
-    }
-}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -148,40 +91,12 @@ pub struct Performance {
 }
 
 impl Summary {
-    pub fn of_sim(scenario: &Scenario, result: &SimResult) -> Self {
-        Self::new(
-            scenario,
-            &result.end,
-            &result.statistics,
-            result.wall_time_s,
-            "in-process",
-            None,
-        )
-    }
-
-    pub fn of_run(scenario: &Scenario, result: &MultiProcessResult) -> Self {
-        let mode = result.report.mode.as_str();
-        let report = serde_json::to_value(&result.report).ok();
-        Self::new(
-            scenario,
-            &result.end,
-            &result.statistics,
-            result.wall_time_s,
-            mode,
-            report,
-        )
-    }
-
-    fn new(
-        scenario: &Scenario,
-        end: &RunEnd,
-        s: &RunStatistics,
-        wall_time_s: f64,
-        mode: &'static str,
-        loop_report: Option<serde_json::Value>,
-    ) -> Self {
+    /// The summary of a finished run; `loop_report` of a multi-process run, whose mode
+    /// it gives (an in-process run has none).
+    pub fn of(scenario: &Scenario, outcome: &RunOutcome, loop_report: Option<&LoopReport>) -> Self {
         let c = &scenario.config;
-        let (status, reason, t_s) = match end {
+        let s = &outcome.statistics;
+        let (status, reason, t_s) = match &outcome.end {
             RunEnd::Completed => ("completed", None, None),
             RunEnd::Diverged { reason, t_s } => ("diverged", Some(reason.clone()), Some(*t_s)),
             RunEnd::Failed { reason } => ("failed", Some(reason.clone()), None),
@@ -192,15 +107,16 @@ impl Summary {
                 None,
             ),
         };
+        let [x, y, z] = s.max_estimation();
         Self {
             status,
             reason,
             t_s,
             preset: c.name.clone(),
-            mode,
+            mode: loop_report.map_or("in-process", |r| r.mode.as_str()),
             rate_hz: scenario.rate_hz,
             duration_s: scenario.duration_s,
-            cycles: s.cycles,
+            cycles: s.cycles(),
             cycles_planned: scenario.cycles,
             seed: c.plant.noise.seed,
             noise_std_m: c.plant.noise.std_m,
@@ -214,27 +130,23 @@ impl Summary {
             forced_checks: scenario.forced.clone(),
             tracking: Tracking {
                 rms_m: s.rms_tracking(),
-                max_m: s.max_tracking,
+                max_m: s.max_tracking(),
             },
             estimation: Estimation {
-                settle_s: s.settle_s,
-                max_abs_after_s: AxisChains {
-                    x: s.max_estimation[0],
-                    y: s.max_estimation[1],
-                    z: s.max_estimation[2],
-                },
+                settle_s: s.settle_s(),
+                max_abs_after_s: AxisChains { x, y, z },
             },
             inputs: Inputs {
-                max_abs: s.max_inputs,
+                max_abs: s.max_inputs(),
             },
             saturation: Saturation {
-                cycles: s.saturated_cycles,
+                cycles: s.saturated_cycles(),
             },
             performance: Performance {
-                wall_time_s,
-                cycles_per_second: s.cycles as f64 / wall_time_s.max(1e-12),
+                wall_time_s: outcome.wall_time_s,
+                cycles_per_second: s.cycles() as f64 / outcome.wall_time_s.max(1e-12),
             },
-            loop_report,
+            loop_report: loop_report.and_then(|r| serde_json::to_value(r).ok()),
         }
     }
 }

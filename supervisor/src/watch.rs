@@ -1,11 +1,12 @@
-//! What the supervisor does while a multi-process run flies: collect every cycle's
-//! frames into the record, account deadlines, keep the histograms, apply the
-//! supervisor-side faults, and decide when the run must end (completed, diverged,
-//! failsafe, interrupted). Pure bookkeeping: the I/O stays in `multiprocess`.
+//! The bookkeeping of a flying multi-process run: collect every cycle's frames into the
+//! record, account every cycle's timing and deadline, keep the histograms, and say
+//! when the record shows the run must end (diverged, failsafe due). Pure: frames in,
+//! record and verdicts out; the I/O and the supervisor's clock stay in
+//! `multiprocess::supervise`.
 
 use serde::Serialize;
 
-use bus::node::{LatencyHistogram, Percentiles, StallCount, StallReport};
+use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
 use frames::{
     CommandFrame, EstimateFrame, MeasurementFrame, TruthFrame, COMMAND_INFEASIBLE,
     FLAG_COMMAND_LATE,
@@ -16,9 +17,7 @@ use quadloop_core::{ActuatorCommand, FlatState, RigidBodyState};
 use crate::deadline::{
     CycleTiming, DeadlineConfig, DeadlineMonitor, FailsafeReason, MissCounts, Stage, Verdict,
 };
-use crate::record::TrajectoryRow;
-use crate::sim::{ObservedCycle, RecordContext, RunEnd};
-use crate::summary::RunStatistics;
+use crate::record::{ObservedCycle, RecordContext, RunEnd, RunStatistics, TrajectoryRow};
 
 /// One cycle's frames as they arrive.
 #[derive(Clone, Copy, Default)]
@@ -156,6 +155,20 @@ pub struct Watch<'a> {
     final_seen_ns: Option<u64>,
 }
 
+/// Whether a cycle's timing can be accounted yet.
+enum CycleAccount {
+    /// A frame it needs may still come.
+    Pending,
+    /// Its measurement was dropped: nothing to account.
+    Dropped,
+    Ready {
+        timing: CycleTiming,
+        sample_time_ns: u64,
+        /// The plant reports that the command had not come in time.
+        lost: bool,
+    },
+}
+
 /// How many cycles the deadline judgment waits for a late frame before deciding it was
 /// dropped.
 const JUDGE_LAG: usize = 50;
@@ -285,7 +298,7 @@ impl<'a> Watch<'a> {
     }
 
     /// Records every cycle that is complete, in order; a cycle whose frames were dropped
-    /// is skipped (no row) once the loop is [`record_lag`] cycles further on, or once
+    /// is skipped (no row) once the loop is `record_lag` cycles further on, or once
     /// the plant's final frame has been in for 100 ms. Returns how the run must end if a
     /// cycle diverged or the controller gave up.
     pub fn record_ready(&mut self, now_ns: u64) -> Option<RunEnd> {
@@ -344,95 +357,117 @@ impl<'a> Watch<'a> {
                 self.next_timed_cycle += 1;
                 continue;
             }
-            // Once the plant has said whether the command came in time (its next truth
-            // frame) and the cycle's own frames are in, or, for frames that were
-            // dropped, once the loop is far enough on (lockstep: tap batches apart).
-            let later = self.all_frames_in
-                || self
-                    .slots
-                    .get(k + record_lag(self.timed))
-                    .is_some_and(|s| s.truth.is_some());
-            let complete =
-                (self.slots[k].estimate.is_some() && self.slots[k].command.is_some()) || later;
-            let (Some(m), Some(next), true) =
-                (self.slots[k].measurement, self.slots[k + 1].truth, complete)
-            else {
-                if later {
-                    // A measurement the plant dropped: nothing to account.
+            match self.cycle_timing(k) {
+                CycleAccount::Pending => return,
+                CycleAccount::Dropped => self.next_timed_cycle += 1,
+                CycleAccount::Ready {
+                    timing,
+                    sample_time_ns,
+                    lost,
+                } => {
+                    self.record_latencies(&timing, sample_time_ns);
                     self.next_timed_cycle += 1;
-                    continue;
+                    if self.timed {
+                        self.judge(&timing, sample_time_ns, lost);
+                    }
                 }
-                return;
+            }
+        }
+    }
+
+    /// Whether cycle k can be accounted: once the plant has said whether the command
+    /// came in time (its next truth frame) and the cycle's own frames are in, or, for
+    /// frames that were dropped, once the loop is far enough on (lockstep: tap batches
+    /// apart).
+    fn cycle_timing(&self, k: usize) -> CycleAccount {
+        let later = self.all_frames_in
+            || self
+                .slots
+                .get(k + record_lag(self.timed))
+                .is_some_and(|s| s.truth.is_some());
+        let slot = &self.slots[k];
+        let complete = (slot.estimate.is_some() && slot.command.is_some()) || later;
+        let (Some(m), Some(next), true) = (slot.measurement, self.slots[k + 1].truth, complete)
+        else {
+            // A measurement the plant dropped: nothing to account.
+            return if later {
+                CycleAccount::Dropped
+            } else {
+                CycleAccount::Pending
             };
-            let received = next.previous_command_received_ns;
-            let timing = CycleTiming {
+        };
+        let received = next.previous_command_received_ns;
+        CycleAccount::Ready {
+            timing: CycleTiming {
                 cycle: k as u64,
                 measurement_published: m.header.publish_time_ns,
-                estimate_published: self.slots[k].estimate.map(|e| e.header.publish_time_ns),
-                command_published: self.slots[k].command.map(|c| c.header.publish_time_ns),
+                estimate_published: slot.estimate.map(|e| e.header.publish_time_ns),
+                command_published: slot.command.map(|c| c.header.publish_time_ns),
                 command_received: (received != 0).then_some(received),
-                tick_lateness: self.slots[k].truth.map_or(0, |t| t.tick_lateness_ns),
-            };
-            let lost = next.header.flags & FLAG_COMMAND_LATE != 0;
-            for (h, l) in self
-                .histograms
-                .stages
-                .iter_mut()
-                .zip(timing.stage_latencies())
-            {
-                if let Some(l) = l {
-                    h.record_ns(l);
-                }
+                tick_lateness: slot.truth.map_or(0, |t| t.tick_lateness_ns),
+            },
+            sample_time_ns: m.header.sample_time_ns,
+            lost: next.header.flags & FLAG_COMMAND_LATE != 0,
+        }
+    }
+
+    /// Records one cycle's stage and end-to-end latencies.
+    fn record_latencies(&mut self, timing: &CycleTiming, sample_time_ns: u64) {
+        for (h, l) in self
+            .histograms
+            .stages
+            .iter_mut()
+            .zip(timing.stage_latencies())
+        {
+            if let Some(l) = l {
+                h.record_ns(l);
             }
-            // A command that came after the next tick has no arrival time from the plant:
-            // its end-to-end latency is counted up to its publication (a lower bound),
-            // so that late cycles stay in the histogram and the timeline. A cycle
-            // without a command (dropped) has no end-to-end latency at all.
-            let end_to_end = timing.end_to_end().or_else(|| {
-                timing
-                    .command_published
-                    .map(|p| p.saturating_sub(timing.measurement_published))
-            });
-            if let Some(e) = end_to_end {
-                self.histograms.end_to_end.record_ns(e);
-                let t = ns_to_s(m.header.sample_time_ns);
-                self.end_to_end_series.push((t, e as f64 / 1e3));
-                if t >= self.current_interval.0 + self.interval_s {
-                    let start = (t / self.interval_s).floor() * self.interval_s;
-                    let closed = std::mem::replace(
-                        &mut self.current_interval,
-                        (start, LatencyHistogram::new()),
-                    );
-                    self.intervals.push(closed);
-                }
-                self.current_interval.1.record_ns(e);
+        }
+        // A command that came after the next tick has no arrival time from the plant:
+        // its end-to-end latency is counted up to its publication (a lower bound),
+        // so that late cycles stay in the histogram and the timeline. A cycle
+        // without a command (dropped) has no end-to-end latency at all.
+        let end_to_end = timing.end_to_end().or_else(|| {
+            timing
+                .command_published
+                .map(|p| p.saturating_sub(timing.measurement_published))
+        });
+        let Some(e) = end_to_end else {
+            return;
+        };
+        self.histograms.end_to_end.record_ns(e);
+        let t = ns_to_s(sample_time_ns);
+        self.end_to_end_series.push((t, e as f64 / 1e3));
+        if t >= self.current_interval.0 + self.interval_s {
+            let start = (t / self.interval_s).floor() * self.interval_s;
+            let closed =
+                std::mem::replace(&mut self.current_interval, (start, LatencyHistogram::new()));
+            self.intervals.push(closed);
+        }
+        self.current_interval.1.record_ns(e);
+    }
+
+    /// Judges one cycle's deadline and keeps the miss, if it is one.
+    fn judge(&mut self, timing: &CycleTiming, sample_time_ns: u64, lost: bool) {
+        let verdict = self.monitor.observe(timing, lost);
+        let event = |class, stage: Option<Stage>, late_by_ns: u64| MissEvent {
+            cycle: timing.cycle,
+            t_s: ns_to_s(sample_time_ns),
+            class,
+            stage: stage.map(Stage::name),
+            late_by_us: late_by_ns as f64 / 1e3,
+        };
+        let miss = match verdict {
+            Verdict::OnTime => return,
+            Verdict::StageLate { stage, late_by_ns } => {
+                event("stage-late", Some(stage), late_by_ns)
             }
-            self.next_timed_cycle += 1;
-            if !self.timed {
-                continue;
-            }
-            let verdict = self.monitor.observe(&timing, lost);
-            let event = |class, stage: Option<Stage>, late_by_ns: u64| MissEvent {
-                cycle: k as u64,
-                t_s: ns_to_s(m.header.sample_time_ns),
-                class,
-                stage: stage.map(Stage::name),
-                late_by_us: late_by_ns as f64 / 1e3,
-            };
-            let miss = match verdict {
-                Verdict::OnTime => None,
-                Verdict::StageLate { stage, late_by_ns } => {
-                    Some(event("stage-late", Some(stage), late_by_ns))
-                }
-                Verdict::HostStall { late_by_ns } => Some(event("host-stall", None, late_by_ns)),
-                Verdict::TickLate { lateness_ns } => Some(event("tick-late", None, lateness_ns)),
-                Verdict::Lost => Some(event("lost", None, 0)),
-            };
-            if let Some(miss) = miss {
-                if self.misses.len() < self.misses.capacity() {
-                    self.misses.push(miss);
-                }
-            }
+            Verdict::HostStall { late_by_ns } => event("host-stall", None, late_by_ns),
+            Verdict::TickLate { lateness_ns } => event("tick-late", None, lateness_ns),
+            Verdict::Lost => event("lost", None, 0),
+        };
+        if self.misses.len() < self.misses.capacity() {
+            self.misses.push(miss);
         }
     }
 
@@ -474,7 +509,7 @@ impl<'a> Watch<'a> {
         if self.final_seen_ns.is_some() {
             return None;
         }
-        self.monitor.failsafe_due_reported(
+        self.monitor.failsafe_due(
             now_ns,
             self.last_seen,
             silence_reported.unwrap_or([true; 3]),

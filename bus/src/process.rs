@@ -1,0 +1,133 @@
+//! What every loop process does around its loop: the flags it takes, the mode it runs
+//! in, the report it leaves, and how an error ends it.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use frames::{FrameCounters, Tappable, TruthFrame};
+use serde::Serialize;
+
+use crate::{Bus, BusError, Output, Role, Topic};
+
+/// How a process paces its loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The plant ticks on an absolute clock; the others run when their input arrives.
+    Realtime,
+    /// The plant steps only once the command answering its measurement arrives.
+    Lockstep,
+}
+
+impl Mode {
+    /// A loop stage's output in this mode: in lockstep every frame is also copied into
+    /// the topic's tap, which the supervisor reads instead of the topic itself
+    /// (docs/architecture.md: reading every frame from the other core cost the lockstep
+    /// loop about a tenth of its cycles); in real time the supervisor subscribes to the
+    /// topic and the frame goes out alone.
+    pub fn stage_output<F: Tappable>(self, bus: &Bus, topic: Topic) -> Result<Output<F>, BusError> {
+        match self {
+            Mode::Lockstep => bus.tapped_output(topic),
+            Mode::Realtime => bus.output(topic),
+        }
+    }
+
+    /// The simulated plant's truth output in this mode: for the supervisor alone and
+    /// never notified; in lockstep through the tap only, in real time on its topic
+    /// (which the supervisor polls).
+    pub fn truth_output(self, bus: &Bus) -> Result<Output<TruthFrame>, BusError> {
+        match self {
+            Mode::Lockstep => bus.tap_output(Topic::Truth),
+            Mode::Realtime => bus.polled_output(Topic::Truth),
+        }
+    }
+
+    /// The name on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+    }
+}
+
+/// The flags every loop process takes (the supervisor passes exactly these; a
+/// process started by hand takes the same). Each process flattens them into its own
+/// command line.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcessArgs {
+    /// The run's id: its iceoryx2 namespace, prefix and root (`quadloop/<run-id>/...`).
+    #[arg(long)]
+    pub run_id: String,
+    /// The scenario TOML (the supervisor writes the validated one into the run dir).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub mode: Mode,
+    /// Pin this process to one core.
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Ask for SCHED_FIFO at this priority (and mlockall); falls back with a warning.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Where to write this process's JSON report at exit.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Inject a fault (repeatable); see `bus::fault` for the forms, e.g.
+    /// `delay:estimator:3:every=100`. Faults for other roles are ignored.
+    #[arg(long)]
+    pub fault: Vec<String>,
+}
+
+/// One input's counts, as reports show them.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct InputReport {
+    pub received: u64,
+    pub accepted: u64,
+    pub rejected: u64,
+    pub rejected_by_reason: std::collections::BTreeMap<String, u64>,
+    pub missing: u64,
+    pub gaps: u64,
+}
+
+impl From<&FrameCounters> for InputReport {
+    fn from(c: &FrameCounters) -> Self {
+        Self {
+            received: c.received,
+            accepted: c.accepted,
+            rejected: c.rejected_total(),
+            rejected_by_reason: c
+                .rejected_by_reason()
+                .map(|(name, n)| (name.to_owned(), n))
+                .collect(),
+            missing: c.missing,
+            gaps: c.gaps,
+        }
+    }
+}
+
+/// Writes a process's report as JSON (the supervisor merges them into summary.json).
+pub fn write_report(path: &Path, report: &impl Serialize) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    std::fs::write(path, text + "\n")
+}
+
+/// Writes a process's report to `path`, naming the file if it cannot be written.
+pub fn write_process_report(path: &Path, report: &impl Serialize) -> Result<(), String> {
+    write_report(path, report).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// A loop process's entry point around its `run`: an error is printed as
+/// `<role>: error: ...` (with its causes) and exits with code 1.
+pub fn process_main<E: std::fmt::Display>(
+    role: Role,
+    run: impl FnOnce() -> Result<ExitCode, E>,
+) -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{role}: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

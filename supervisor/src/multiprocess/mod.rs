@@ -1,0 +1,460 @@
+//! `supervisor run`: the loop as three OS processes over iceoryx2.
+//!
+//! The supervisor validates, removes what dead earlier runs left, creates every service
+//! of the run, starts `plant`, `estimator` and `controller` (found next to its own
+//! executable) with the flags each documents in `--help`, waits until every port is
+//! connected, says go, and then only watches: it subscribes to the truth, estimate and
+//! command frames and assembles the same record `supervisor sim` writes. It never sits
+//! in the data path.
+//!
+//! [`run`] reads as the steps of a run; each step is a part with one job:
+//! `spawn` starts the processes, `handshake` waits for their ports, `supervise`
+//! watches the flight to its end, [`report`] writes what it leaves behind.
+
+pub(crate) mod handshake;
+pub mod report;
+mod silence;
+pub(crate) mod spawn;
+mod supervise;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use bus::{apply_scheduling, Bus, Mode, Role, RunId, ServiceSet};
+use frames::RunCommand;
+
+pub use crate::children::ChildExit;
+use crate::children::Children;
+use crate::record::{RecordContext, RunEnd, RunOutcome};
+use crate::validate::Scenario;
+use crate::watch::Watch;
+use handshake::NotConnected;
+pub use report::{DeathReport, InjectedFault, LoopReport, SilenceWatchReport};
+use silence::RunSilence;
+use supervise::{Supervision, WatchedTopics};
+
+/// How to run the processes.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub mode: Mode,
+    /// Where each process runs.
+    pub placement: Placement,
+    /// SCHED_FIFO priority of the loop processes (the supervisor takes 10 less);
+    /// `None`: default scheduling.
+    pub rt_priority: Option<i32>,
+    /// Where the role binaries are.
+    pub bin_dir: PathBuf,
+    /// Roles started by someone else (a bridge to hardware or another simulator): the
+    /// supervisor does not launch them and waits for them to connect.
+    pub external: Vec<Role>,
+    /// How long the processes have to connect.
+    pub ready_timeout: Duration,
+    /// Faults to inject (`bus::fault` specs); the processes apply theirs, the
+    /// supervisor kill and freeze.
+    pub faults: Vec<String>,
+    /// Draw the latency figures.
+    pub plots: bool,
+}
+
+impl RunOptions {
+    /// Defaults for this machine: with two or more cores the loop on core 1 and the
+    /// supervisor on core 0 (a hop between processes costs several times more across
+    /// cores than on one: docs/performance.md), SCHED_FIFO 80 where permitted,
+    /// binaries next to the running executable.
+    pub fn defaults(mode: Mode) -> Self {
+        let placement = if core_count() >= 2 {
+            Placement {
+                roles: [Some(1); 3],
+                supervisor: Some(0),
+            }
+        } else {
+            Placement {
+                roles: [Some(0); 3],
+                supervisor: Some(0),
+            }
+        };
+        Self {
+            mode,
+            placement,
+            rt_priority: Some(80),
+            bin_dir: default_bin_dir(),
+            external: Vec::new(),
+            ready_timeout: Duration::from_secs(10),
+            faults: Vec::new(),
+            plots: true,
+        }
+    }
+
+    fn launches(&self, role: Role) -> bool {
+        !self.external.contains(&role)
+    }
+}
+
+/// Which core each process is pinned to (`None`: not pinned).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Placement {
+    /// The loop processes', by [`Role::index`].
+    pub roles: [Option<usize>; 3],
+    pub supervisor: Option<usize>,
+}
+
+impl Placement {
+    pub fn core(&self, role: Role) -> Option<usize> {
+        self.roles[role.index()]
+    }
+
+    /// The loop's cores, or `None` if one of the loop processes floats.
+    pub fn loop_cores(&self) -> Option<Vec<usize>> {
+        self.roles.iter().copied().collect()
+    }
+}
+
+fn core_count() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// The directory of the running executable (where `cargo build` puts all four).
+pub fn default_bin_dir() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Bus(#[from] bus::BusError),
+    #[error("cannot start {role} ({path}): {source}; build the workspace first (`cargo build --release --workspace`) or pass --bin-dir")]
+    Spawn {
+        role: String,
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    NotReady(String),
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+impl From<spawn::WriteError> for RunError {
+    fn from(e: spawn::WriteError) -> Self {
+        RunError::Io {
+            path: e.path,
+            source: e.source,
+        }
+    }
+}
+
+/// A finished multi-process run: its outcome, as `sim`'s, and the loop's report.
+pub struct MultiProcessRun {
+    pub outcome: RunOutcome,
+    pub report: LoopReport,
+}
+
+/// Runs `scenario` as three processes; every file of the run goes into `out_dir`.
+pub fn run(
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+) -> Result<MultiProcessRun, RunError> {
+    std::fs::create_dir_all(out_dir).map_err(|source| RunError::Io {
+        path: out_dir.display().to_string(),
+        source,
+    })?;
+    let mut stale_removed = 0;
+    for stale in bus::stale_runs() {
+        stale_removed += bus::remove_run_resources(&stale)?;
+    }
+    let run = RunId::new(&spawn::new_run_id("r"))?;
+    let result = spawn::claim(&run)
+        .map_err(RunError::from)
+        .and_then(|()| write_scenario(scenario, out_dir))
+        .and_then(|scenario_path| {
+            run_with_bus(
+                scenario,
+                options,
+                out_dir,
+                &run,
+                &scenario_path,
+                stale_removed,
+            )
+        });
+    // Whatever happened, nothing of this run stays behind.
+    let _ = bus::remove_run_resources(&run);
+    result.map(|mut r| {
+        r.report.resources_left = bus::run_resources(&run).len();
+        r
+    })
+}
+
+/// Writes the scenario exactly as validated, for the processes to read.
+fn write_scenario(scenario: &Scenario, out_dir: &Path) -> Result<PathBuf, RunError> {
+    let mut config = scenario.config.clone();
+    config.run.duration_s = Some(scenario.duration_s);
+    let path = out_dir.join("scenario.toml");
+    std::fs::write(&path, crate::config::to_toml(&config)).map_err(|source| RunError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// A run's services and the supervisor's own ports on them.
+struct RunBus {
+    services: ServiceSet,
+    silence: RunSilence,
+    topics: WatchedTopics,
+    control: bus::RunControlOutput,
+}
+
+impl RunBus {
+    fn open(bus: &Bus, scenario: &Scenario, options: &RunOptions) -> Result<Self, RunError> {
+        let run = bus.run();
+        // Event deadline: the longest silence allowed on a data service; it serves the
+        // silence watch alone, so only real time sets one.
+        let deadline = Duration::from_secs_f64(scenario.config.deadlines.failsafe_silence_ms / 1e3);
+        let realtime = options.mode == Mode::Realtime;
+        let services = bus.create_services(realtime.then_some(deadline), !realtime)?;
+        let silence = RunSilence::start(run, options.mode, deadline, options.placement.supervisor);
+        Ok(Self {
+            services,
+            silence,
+            topics: WatchedTopics::open(bus, !realtime)?,
+            control: bus.run_control_output()?,
+        })
+    }
+}
+
+fn run_with_bus(
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+    run: &RunId,
+    scenario_path: &Path,
+    stale_removed: usize,
+) -> Result<MultiProcessRun, RunError> {
+    let bus = Bus::join(run, "supervisor")?;
+    let mut ports = RunBus::open(&bus, scenario, options)?;
+    let spawned = Instant::now();
+    let mut children = spawn_roles(scenario, options, run, scenario_path, out_dir)?;
+    // Only now, so that the children do not inherit the supervisor's core and priority.
+    let supervisor_scheduling = apply_scheduling(
+        "supervisor",
+        options.placement.supervisor,
+        options.rt_priority.map(|p| (p - 10).max(1)),
+    );
+    announce_external(scenario, options, run, scenario_path);
+    let connect_time_s = connect(&ports, &mut children, options, spawned, out_dir)?;
+    ports.control.send(RunCommand::Run)?;
+    let mut flight = fly(scenario, options, run, &mut ports, &mut children)?;
+    let silence_watch = ports.silence.finish();
+    stop(&ports.control, &mut children, &flight.end);
+    land(&mut flight, &mut ports.topics, scenario, options, out_dir)?;
+    let report = LoopReport {
+        run_id: run.as_str().to_owned(),
+        mode: options.mode,
+        stale_resources_removed: stale_removed,
+        connect_time_s,
+        observed: ports.topics.report(),
+        processes: report::process_reports(out_dir),
+        exits: std::mem::take(&mut children.exits),
+        supervisor_scheduling,
+        resources_left: 0,
+        timing: flight.supervision.watch.timing_report(),
+        deadlines: flight
+            .supervision
+            .deadline_report(&scenario.config.deadlines),
+        cycles_without_record: flight.supervision.watch.cycles_without_record,
+        faults: options.faults.clone(),
+        faults_injected_by_supervisor: std::mem::take(&mut flight.supervision.injected),
+        deaths: std::mem::take(&mut flight.supervision.deaths),
+        silence_watch,
+    };
+    let Watch {
+        rows, statistics, ..
+    } = flight.supervision.watch;
+    Ok(MultiProcessRun {
+        outcome: RunOutcome {
+            end: flight.end,
+            rows,
+            statistics,
+            wall_time_s: flight.wall_time_s,
+        },
+        report,
+    })
+}
+
+/// A run from the go to its end: the supervisor's watch of it and how it ended.
+struct Flight<'a> {
+    supervision: Supervision<'a>,
+    end: RunEnd,
+    /// From the go to the end, s.
+    wall_time_s: f64,
+    /// The go, on the wall clock (the latency log's epoch).
+    started_at: std::time::SystemTime,
+}
+
+/// Watches the run from the go until it ends.
+fn fly<'a>(
+    scenario: &'a Scenario,
+    options: &RunOptions,
+    run: &'a RunId,
+    ports: &mut RunBus,
+    children: &mut Children,
+) -> Result<Flight<'a>, RunError> {
+    // The run's wall time starts at the go, when the processes do: setting up the
+    // watch below (its rows, locked into memory) takes tens of milliseconds of it.
+    let started = Instant::now();
+    ports.silence.go();
+    let go_ns = bus::now_ns();
+    let started_at = std::time::SystemTime::now();
+    let plant_params = scenario.config.plant.true_params(&scenario.config.vehicle);
+    let watch = Watch::new(
+        RecordContext::new(scenario, &plant_params),
+        scenario.config.evaluation.settle_s,
+        scenario.cycles as usize,
+        &scenario.config.deadlines,
+        scenario.period_ns,
+        options.mode == Mode::Realtime,
+        go_ns,
+    );
+    let mut supervision = Supervision::new(
+        watch,
+        run,
+        &options.faults,
+        options.placement.loop_cores(),
+        scenario.period_ns,
+        go_ns,
+    );
+    let end = supervision.until_end(&mut ports.topics, children, &ports.silence)?;
+    Ok(Flight {
+        supervision,
+        end,
+        wall_time_s: started.elapsed().as_secs_f64(),
+        started_at,
+    })
+}
+
+/// After the processes stopped: what the stages sent last (their last tap batches),
+/// the timing of every cycle left, however the run ended, and the timing files.
+fn land(
+    flight: &mut Flight<'_>,
+    topics: &mut WatchedTopics,
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+) -> Result<(), RunError> {
+    let watch = &mut flight.supervision.watch;
+    if let Err(e) = topics.drain_into(watch) {
+        eprintln!("warning: the frames after the run's end could not be read: {e}");
+    }
+    watch.account_remaining();
+    watch.close_intervals();
+    report::write_histograms(out_dir, watch, flight.started_at)?;
+    if options.plots {
+        let title = format!(
+            "{} - {} Hz, {}",
+            scenario.config.name,
+            scenario.rate_hz,
+            options.mode.as_str()
+        );
+        report::draw_latency_figures(out_dir, watch, &title);
+    }
+    Ok(())
+}
+
+/// Starts every role the supervisor launches; if one cannot start, stops those that
+/// did.
+fn spawn_roles(
+    scenario: &Scenario,
+    options: &RunOptions,
+    run: &RunId,
+    scenario_path: &Path,
+    out_dir: &Path,
+) -> Result<Children, RunError> {
+    let mut children = Children::default();
+    for role in Role::ALL.into_iter().filter(|r| options.launches(*r)) {
+        match spawn::spawn_role(
+            role,
+            options,
+            run,
+            scenario_path,
+            out_dir,
+            scenario.initial_thrust_n,
+        ) {
+            Ok(child) => children.push(role.as_str(), child),
+            Err(e) => {
+                children.finish(Duration::from_millis(500));
+                return Err(e);
+            }
+        }
+    }
+    Ok(children)
+}
+
+/// Tells how to start each external role.
+fn announce_external(scenario: &Scenario, options: &RunOptions, run: &RunId, scenario_path: &Path) {
+    for role in &options.external {
+        eprintln!(
+            "waiting for external {role}: start it with --run-id {} --scenario {} --mode {}{}",
+            run.as_str(),
+            scenario_path.display(),
+            options.mode.as_str(),
+            if *role == Role::Controller {
+                format!(" --initial-thrust-n {}", scenario.initial_thrust_n)
+            } else {
+                String::new()
+            }
+        );
+    }
+}
+
+/// The handshake: go only once every port is there; a child that dies first, or the
+/// time running out, ends the run before it starts.
+fn connect(
+    ports: &RunBus,
+    children: &mut Children,
+    options: &RunOptions,
+    spawned: Instant,
+    out_dir: &Path,
+) -> Result<f64, RunError> {
+    let watched = ports.silence.watched_topics();
+    let connected = handshake::await_connected(children, spawned, options.ready_timeout, || {
+        handshake::run_readiness(&ports.services, options.mode, &options.external, watched)
+    });
+    connected.map_err(|not| {
+        children.finish(Duration::from_millis(500));
+        RunError::NotReady(match not {
+            NotConnected::Exited(dead) => format!(
+                "{} exited before connecting (code {:?}, signal {:?}); see {}",
+                dead.role,
+                dead.code,
+                dead.signal,
+                out_dir.join(format!("{}.log", dead.role)).display()
+            ),
+            NotConnected::TimedOut(missing) => format!(
+                "processes did not connect within {:?}: {missing}",
+                options.ready_timeout
+            ),
+        })
+    })
+}
+
+/// Tells the processes how the run ended (stop, or failsafe) and waits for them.
+fn stop(control: &bus::RunControlOutput, children: &mut Children, end: &RunEnd) {
+    let command = match end {
+        RunEnd::Failsafe { .. } => RunCommand::Failsafe,
+        _ => RunCommand::Stop,
+    };
+    let _ = control.send(command);
+    // A frozen child cannot stop: let it continue so that it can, or be killed.
+    for pid in children.pids() {
+        // SAFETY: signalling our own child by pid.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+    }
+    children.finish(Duration::from_secs(5));
+}

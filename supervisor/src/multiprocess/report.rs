@@ -1,0 +1,181 @@
+//! What a multi-process run leaves behind beyond the record: the loop's report for
+//! summary.json's "loop" section, the latency histograms as `.hgrm`/`.hlog` files, and
+//! the latency figures. Written after the run, from what the watch kept; nothing here
+//! runs while the loop flies.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use bus::{Mode, Scheduling};
+use serde::Serialize;
+
+use bus::Role;
+
+use super::RunError;
+use crate::children::ChildExit;
+use crate::watch::{DeadlineReport, TimingReport, Watch};
+
+/// What the run's loop looked like, for summary.json's "loop" section.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopReport {
+    pub run_id: String,
+    pub mode: Mode,
+    /// Stale iceoryx2 resources of dead earlier runs removed before this one.
+    pub stale_resources_removed: usize,
+    /// Time from spawning to every port connected, s.
+    pub connect_time_s: f64,
+    /// Frames the supervisor observed, per topic (its own passive subscriptions).
+    pub observed: BTreeMap<String, bus::InputReport>,
+    pub processes: BTreeMap<String, serde_json::Value>,
+    pub exits: Vec<ChildExit>,
+    pub supervisor_scheduling: Scheduling,
+    /// iceoryx2 files of this run left after cleanup (0 on a clean run).
+    pub resources_left: usize,
+    /// The loop's latencies, compute times, tick jitter and cycles, from the frames'
+    /// stamps (both modes).
+    pub timing: TimingReport,
+    /// Deadline accounting (realtime runs).
+    pub deadlines: Option<DeadlineReport>,
+    /// Cycles with a dropped frame, which have no row in trajectory.csv.
+    pub cycles_without_record: u64,
+    /// Every fault asked for.
+    pub faults: Vec<String>,
+    /// The faults the supervisor applied itself (kill, freeze), with when.
+    pub faults_injected_by_supervisor: Vec<InjectedFault>,
+    /// Children that died during the run, and how fast the supervisor acted.
+    pub deaths: Vec<DeathReport>,
+    /// iceoryx2's own silence detection (realtime runs; `None` in lockstep, or when it
+    /// could not start, which the log says).
+    pub silence_watch: Option<SilenceWatchReport>,
+}
+
+/// What iceoryx2's deadlines reported.
+#[derive(Debug, Clone, Serialize)]
+pub struct SilenceWatchReport {
+    /// "iceoryx2 WaitSet::attach_deadline on the event services".
+    pub mechanism: &'static str,
+    pub deadline_ms: f64,
+    /// Deadline misses iceoryx2 reported, per topic (a stage silent for the deadline,
+    /// and again for every further deadline it stays silent).
+    pub missed_deadlines: BTreeMap<&'static str, u64>,
+    /// Why the watch stopped early, if it did.
+    pub failure: Option<String>,
+}
+
+/// A fault the supervisor applied.
+#[derive(Debug, Clone, Serialize)]
+pub struct InjectedFault {
+    pub spec: String,
+    pub at_s: f64,
+    /// The role it was applied to.
+    #[serde(skip)]
+    pub role: Role,
+    #[serde(skip)]
+    pub at_ns: u64,
+}
+
+/// A child that died during the run.
+#[derive(Debug, Clone, Serialize)]
+pub struct DeathReport {
+    pub exit: ChildExit,
+    /// The last cycle the supervisor saw a frame of it.
+    pub last_cycle_seen: Option<u64>,
+    /// From its death (the injected kill, else its last frame) to the supervisor's
+    /// failsafe.
+    pub detected_after_ms: f64,
+    pub detected_after_cycles: f64,
+    /// The nodes iceoryx2's own liveness check found dead (and cleaned up).
+    pub iceoryx_dead_nodes: Vec<String>,
+}
+
+/// The reports the loop processes wrote into `out_dir` (`ROLE.json`), by role; a
+/// process that wrote none (an external one, or one that died) is left out.
+pub(super) fn process_reports(out_dir: &Path) -> BTreeMap<String, serde_json::Value> {
+    Role::ALL
+        .into_iter()
+        .filter_map(|role| {
+            let path = out_dir.join(format!("{role}.json"));
+            super::spawn::read_report(&path).map(|value| (role.as_str().to_owned(), value))
+        })
+        .collect()
+}
+
+/// Writes the supervisor's latency histograms as .hgrm files (values in us) and the
+/// end-to-end latency's interval log (.hlog).
+pub(super) fn write_histograms(
+    out_dir: &Path,
+    watch: &Watch<'_>,
+    run_started: std::time::SystemTime,
+) -> Result<(), RunError> {
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| RunError::Io { path, source }
+    };
+    if !watch.intervals.is_empty() {
+        let path = out_dir.join("latency_end_to_end.hlog");
+        let intervals: Vec<crate::histogram::LogInterval<'_>> = watch
+            .intervals
+            .iter()
+            .map(|(start, h)| crate::histogram::LogInterval {
+                start_s: *start,
+                duration_s: watch.interval_s,
+                histogram: h.inner(),
+            })
+            .collect();
+        crate::histogram::write_hlog(&path, run_started, "end-to-end", &intervals)
+            .map_err(io(&path))?;
+    }
+    let h = &watch.histograms;
+    let files = [
+        ("latency_plant_to_estimator.hgrm", &h.stages[0]),
+        ("latency_estimator_to_controller.hgrm", &h.stages[1]),
+        ("latency_controller_to_plant.hgrm", &h.stages[2]),
+        ("latency_end_to_end.hgrm", &h.end_to_end),
+        ("plant_compute.hgrm", &h.compute[0]),
+        ("estimator_compute.hgrm", &h.compute[1]),
+        ("controller_compute.hgrm", &h.compute[2]),
+        ("plant_tick_jitter.hgrm", &h.tick_jitter),
+    ];
+    for (name, hist) in files {
+        if hist.inner().is_empty() {
+            continue;
+        }
+        let path = out_dir.join(name);
+        std::fs::write(&path, crate::histogram::hgrm_text(hist.inner(), 1000.0))
+            .map_err(io(&path))?;
+    }
+    Ok(())
+}
+
+/// Draws the latency figures; a figure that fails is a warning, not a lost run (the
+/// numbers are already written).
+pub(super) fn draw_latency_figures(out_dir: &Path, watch: &Watch<'_>, title: &str) {
+    let h = &watch.histograms;
+    let named = [
+        ("plant -> estimator", &h.stages[0]),
+        ("estimator -> controller", &h.stages[1]),
+        ("controller -> plant", &h.stages[2]),
+        ("end to end", &h.end_to_end),
+    ];
+    let histograms: Vec<crate::plots::NamedHistogram<'_>> = named
+        .iter()
+        .map(|(label, hist)| crate::plots::NamedHistogram {
+            label,
+            histogram: hist.inner(),
+        })
+        .collect();
+    let misses = watch.miss_times();
+    let series = crate::plots::LatencySeries {
+        end_to_end: &watch.end_to_end_series,
+        misses: &misses,
+        // Lockstep runs against no clock: no deadline line.
+        deadline_us: if watch.timed() {
+            watch.monitor.deadline_ns() as f64 / 1e3
+        } else {
+            f64::NAN
+        },
+    };
+    if let Err(e) = crate::plots::write_latency_figures(out_dir, &histograms, &series, title) {
+        eprintln!("warning: latency figures: {e}");
+    }
+}

@@ -1,0 +1,276 @@
+//! The supervisor's watch of a flying run: on its own tick it drains the frames into
+//! the [`Watch`], applies the faults it injects itself, and ends the run when it is
+//! complete, diverged, failsafe (a death, a silence, too many misses), interrupted or
+//! broken. It never sits in the data path.
+
+use std::collections::BTreeMap;
+
+use bus::fault::Fault;
+use bus::{Bus, Role, RunId, Topic};
+use frames::{CommandFrame, EstimateFrame, MeasurementFrame, TruthFrame};
+use quadloop_core::clock::ns_to_s;
+
+use super::report::{DeathReport, InjectedFault};
+use super::silence::RunSilence;
+use crate::children::{ChildExit, Children};
+use crate::record::RunEnd;
+use crate::watch::Watch;
+
+/// A run with no frame for this long is broken, whatever the failsafe says.
+const NO_FRAMES_NS: u64 = 5_000_000_000;
+
+/// How often the progress line is redrawn.
+const PROGRESS_NS: u64 = 200_000_000;
+
+/// The four topics the supervisor watches, each through its tap (lockstep: batches,
+/// one sample per 128 frames to read from the other core) or by subscribing to it
+/// (real time).
+pub(super) struct WatchedTopics {
+    measurements: bus::Observer<MeasurementFrame>,
+    truth: bus::Observer<TruthFrame>,
+    estimates: bus::Observer<EstimateFrame>,
+    commands: bus::Observer<CommandFrame>,
+}
+
+impl WatchedTopics {
+    pub(super) fn open(bus: &Bus, tapped: bool) -> Result<Self, bus::BusError> {
+        Ok(Self {
+            measurements: bus.observer(Topic::Measurement, tapped)?,
+            truth: bus.observer(Topic::Truth, tapped)?,
+            estimates: bus.observer(Topic::Estimate, tapped)?,
+            commands: bus.observer(Topic::Command, tapped)?,
+        })
+    }
+
+    /// Hands `watch` every frame received since the last call.
+    pub(super) fn drain_into(&mut self, watch: &mut Watch<'_>) -> Result<(), bus::BusError> {
+        self.measurements.drain(|f| watch.put_measurement(f))?;
+        self.truth.drain(|f| watch.put_truth(f))?;
+        self.estimates.drain(|f| watch.put_estimate(f))?;
+        self.commands.drain(|f| watch.put_command(f))
+    }
+
+    /// The frame counts per topic, as the report's `observed` shows them.
+    pub(super) fn report(&self) -> BTreeMap<String, bus::InputReport> {
+        [
+            ("measurement", self.measurements.counters()),
+            ("truth", self.truth.counters()),
+            ("estimate", self.estimates.counters()),
+            ("command", self.commands.counters()),
+        ]
+        .into_iter()
+        .map(|(k, c)| (k.to_owned(), bus::InputReport::from(c)))
+        .collect()
+    }
+}
+
+/// The supervisor's side of a flying run: its clock, the faults it has still to
+/// apply, and what it has seen die.
+pub(super) struct Supervision<'a> {
+    pub watch: Watch<'a>,
+    run: &'a RunId,
+    period_ns: u64,
+    go_ns: u64,
+    tick_ns: u64,
+    next_tick: u64,
+    steal: Option<crate::steal::StealClock>,
+    progress: crate::progress::Progress,
+    last_progress_ns: u64,
+    pending_faults: Vec<Fault>,
+    pub injected: Vec<InjectedFault>,
+    pub deaths: Vec<DeathReport>,
+}
+
+impl<'a> Supervision<'a> {
+    /// `loop_cores`: the loop's cores (`None` if one of them floats), whose vCPU steal
+    /// time tells a host stall the supervisor's own wake-ups cannot see.
+    pub(super) fn new(
+        watch: Watch<'a>,
+        run: &'a RunId,
+        faults: &[String],
+        loop_cores: Option<Vec<usize>>,
+        period_ns: u64,
+        go_ns: u64,
+    ) -> Self {
+        let steal = crate::steal::StealClock::new(loop_cores);
+        if steal.is_none() {
+            eprintln!("warning: no vCPU steal time in /proc/stat: misses while the host takes only the loop's core away are not told apart");
+        }
+        let tick_ns = 1_000_000u64.min(period_ns.max(100_000));
+        let cycles = watch.slots.len() as u64;
+        Self {
+            watch,
+            run,
+            period_ns,
+            go_ns,
+            tick_ns,
+            next_tick: go_ns + tick_ns,
+            steal,
+            progress: crate::progress::Progress::new(cycles),
+            last_progress_ns: go_ns,
+            pending_faults: faults
+                .iter()
+                .filter_map(|f| Fault::parse(f).ok())
+                .filter(|f| !f.applied_by_process())
+                .collect(),
+            injected: Vec::new(),
+            deaths: Vec::new(),
+        }
+    }
+
+    /// The deadline section of the report (realtime runs).
+    pub(super) fn deadline_report(
+        &self,
+        config: &crate::deadline::DeadlineConfig,
+    ) -> Option<crate::watch::DeadlineReport> {
+        self.watch.deadline_report(config, self.steal.is_some())
+    }
+
+    /// Watches the run, one tick at a time, until it ends.
+    pub(super) fn until_end(
+        &mut self,
+        topics: &mut WatchedTopics,
+        children: &mut Children,
+        silence: &RunSilence,
+    ) -> Result<RunEnd, bus::BusError> {
+        let end = loop {
+            self.wake();
+            topics.drain_into(&mut self.watch)?;
+            if let Some(end) = self.tick(children, silence) {
+                break end;
+            }
+        };
+        self.progress.finish();
+        Ok(end)
+    }
+
+    /// Sleeps to the next tick. The supervisor's own clock: a late wake-up is a host
+    /// stall.
+    fn wake(&mut self) {
+        bus::sleep_until_ns(self.next_tick);
+        let woke = bus::now_ns();
+        self.watch.monitor.observe_wakeup(self.next_tick, woke);
+        if let Some(steal) = self.steal.as_mut() {
+            self.watch.monitor.observe_steal(woke, steal.sample());
+        }
+        self.next_tick = (self.next_tick + self.tick_ns).max(woke + self.tick_ns / 2);
+    }
+
+    /// One tick over the frames drained: how the run ends, if it ends now.
+    fn tick(&mut self, children: &mut Children, silence: &RunSilence) -> Option<RunEnd> {
+        let now = bus::now_ns();
+        if let Some(end) = self.watch.record_ready(now) {
+            return Some(end);
+        }
+        self.watch.account_cycles();
+        if self.watch.done() {
+            return Some(RunEnd::Completed);
+        }
+        self.show_progress(now);
+        let t_s = ns_to_s(now.saturating_sub(self.go_ns));
+        self.apply_due_faults(children, t_s, now);
+        if let Some(dead) = children.reap().into_iter().find(|e| e.code != Some(0)) {
+            return Some(self.death(&dead, now, t_s));
+        }
+        if let Some(reason) = self.watch.failsafe_due(now, silence.reported()) {
+            return Some(RunEnd::Failsafe {
+                reason: reason.to_string(),
+                t_s,
+            });
+        }
+        if let Some(signal) = crate::signals::received() {
+            return Some(RunEnd::Interrupted { signal });
+        }
+        let last_frame = self.watch.last_seen.into_iter().max().unwrap_or(self.go_ns);
+        if now.saturating_sub(last_frame) > NO_FRAMES_NS {
+            return Some(RunEnd::Failed {
+                reason: format!("no frames for 5 s at cycle {}", self.watch.rows.len()),
+            });
+        }
+        None
+    }
+
+    fn show_progress(&mut self, now: u64) {
+        if now.saturating_sub(self.last_progress_ns) <= PROGRESS_NS {
+            return;
+        }
+        self.last_progress_ns = now;
+        let w = &self.watch;
+        let p99_us = w.histograms.end_to_end.inner().value_at_quantile(0.99) as f64 / 1e3;
+        self.progress
+            .update(w.rows.len() as u64, w.monitor.counts().misses(), p99_us);
+    }
+
+    /// Applies the faults the supervisor injects itself (kill, freeze) whose time has
+    /// come.
+    fn apply_due_faults(&mut self, children: &Children, t_s: f64, now: u64) {
+        let (due, later): (Vec<Fault>, Vec<Fault>) = std::mem::take(&mut self.pending_faults)
+            .into_iter()
+            .partition(|f| supervisor_signal(f).is_some_and(|(at_s, _)| t_s >= at_s));
+        self.pending_faults = later;
+        for fault in due {
+            if let (Some(pid), Some((_, signal))) = (
+                children.pid_of(fault.role().as_str()),
+                supervisor_signal(&fault),
+            ) {
+                // SAFETY: signalling our own child by pid.
+                unsafe { libc::kill(pid as i32, signal) };
+            }
+            self.injected.push(InjectedFault {
+                spec: format!("{fault:?}"),
+                role: fault.role(),
+                at_s: t_s,
+                at_ns: now,
+            });
+        }
+    }
+
+    /// A child died (waitpid said so): iceoryx2's dead-node scan cleans up after it,
+    /// and the run ends in failsafe.
+    fn death(&mut self, dead: &ChildExit, now: u64, t_s: f64) -> RunEnd {
+        let role: Option<Role> = dead.role.parse().ok();
+        let dead_nodes = bus::cleanup_dead_nodes(self.run).unwrap_or_default();
+        let since = self
+            .injected
+            .iter()
+            .rev()
+            .find(|f| Some(f.role) == role)
+            .map(|f| f.at_ns)
+            .or(role.map(|r| self.watch.last_seen[r.index()]))
+            .unwrap_or(now);
+        let last_cycle = role.and_then(|r| self.watch.last_cycle[r.index()]);
+        self.deaths.push(DeathReport {
+            exit: dead.clone(),
+            last_cycle_seen: last_cycle,
+            detected_after_ms: now.saturating_sub(since) as f64 / 1e6,
+            detected_after_cycles: now.saturating_sub(since) as f64 / self.period_ns as f64,
+            iceoryx_dead_nodes: dead_nodes
+                .iter()
+                .map(|d| format!("{} (pid {})", d.name, d.pid))
+                .collect(),
+        });
+        let how = match (dead.code, dead.signal) {
+            (_, Some(sig)) => format!("signal {sig}"),
+            (Some(code), None) => format!("exit code {code}"),
+            (None, None) => "unknown status".to_owned(),
+        };
+        RunEnd::Failsafe {
+            reason: format!(
+                "{} died ({how}) at about cycle {}",
+                dead.role,
+                last_cycle.map_or(0, |c| c + 1)
+            ),
+            t_s,
+        }
+    }
+}
+
+/// When and with which signal the supervisor applies `fault`; `None` for the faults
+/// the processes apply themselves.
+fn supervisor_signal(fault: &Fault) -> Option<(f64, i32)> {
+    match fault {
+        Fault::Kill { at_s, .. } => Some((*at_s, libc::SIGKILL)),
+        Fault::Freeze { at_s, .. } => Some((*at_s, libc::SIGSTOP)),
+        _ => None,
+    }
+}
