@@ -12,14 +12,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::{
-    interval_line, median_index, median_interval, BenchError, MedianInterval, GOAL_RATIO,
-    MEDIAN_CONFIDENCE,
-};
+use super::report::REPORT_KIND;
+use super::stats::{median_index, median_interval, MedianInterval};
+use super::table::{interval_line, met_text, ratio_text};
+use super::{write_json_report, BenchError, GOAL_RATIO, MEDIAN_CONFIDENCE};
 use crate::exit;
-
-/// What `supervisor bench` writes in its reports' `bench` field.
-pub(super) const REPORT_KIND: &str = "bare iceoryx2 ring vs the real loop";
 
 /// The part of a bench report that pooling reads.
 #[derive(Deserialize)]
@@ -164,16 +161,12 @@ pub fn run(files: &[PathBuf], out: Option<&Path>) -> Result<u8, BenchError> {
     let pooled = pool(runs);
     print(&pooled);
     if let Some(out) = out {
-        let text = serde_json::to_string_pretty(&pooled)
-            .map_err(|e| BenchError::Failed(format!("cannot serialize the pool: {e}")))?;
-        std::fs::write(out, text + "\n").map_err(super::io_error(out))?;
-        println!("  wrote {}", out.display());
+        write_json_report(out, &pooled, "the pool")?;
     }
     Ok(exit::COMPLETED)
 }
 
 fn print(pooled: &Pool) {
-    let ratio_text = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
     let interval_text = |i: Option<MedianInterval>| {
         i.map_or_else(|| "-".to_owned(), |i| format!("{:.3}-{:.3}", i.low, i.high))
     };
@@ -203,7 +196,7 @@ fn print(pooled: &Pool) {
     println!(
         "  median of the {} runs' ratios: {median:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; {} of {} runs at or above it",
         pooled.runs_judged,
-        if median >= GOAL_RATIO { "met" } else { "NOT met" },
+        met_text(median),
         pooled.runs_at_or_above_goal,
         pooled.runs_judged,
     );
@@ -281,7 +274,7 @@ mod tests {
             high: 0.985,
             coverage: 0.973,
         };
-        let text = super::super::tests::report_json(Some(0.908), Some(interval));
+        let text = super::super::report::tests::report_json(Some(0.908), Some(interval));
         let run = read_run(Path::new("runs/b.json"), &text);
         assert!(run.is_ok(), "{:?}", run.err());
         let run = run.unwrap_or_else(|_| run_with(None));
@@ -303,7 +296,7 @@ mod tests {
         assert!(e.contains("runs/bench-*.json"), "{e}");
 
         // A report of the bench from before the unstalled ratio.
-        let older = super::super::tests::report_json(Some(0.9), None)
+        let older = super::super::report::tests::report_json(Some(0.9), None)
             .replace("\"lockstep_over_ring_unstalled\"", "\"some_older_ratio\"");
         let e = read_run(Path::new("old.json"), &older)
             .err()
@@ -315,7 +308,7 @@ mod tests {
             "{e}"
         );
 
-        let other = super::super::tests::report_json(Some(0.9), None)
+        let other = super::super::report::tests::report_json(Some(0.9), None)
             .replace(REPORT_KIND, "something else");
         let e = read_run(Path::new("o.json"), &other)
             .err()
@@ -325,7 +318,7 @@ mod tests {
 
         let e = read_run(
             Path::new("n.json"),
-            &super::super::tests::report_json(Some(-1.0), None),
+            &super::super::report::tests::report_json(Some(-1.0), None),
         )
         .err()
         .map(|e| e.to_string())
@@ -342,7 +335,10 @@ mod tests {
         let made = std::fs::create_dir_all(&dir);
         assert!(made.is_ok(), "{made:?}");
         let file = dir.join("bench.json");
-        let written = std::fs::write(&file, super::super::tests::report_json(Some(0.91), None));
+        let written = std::fs::write(
+            &file,
+            super::super::report::tests::report_json(Some(0.91), None),
+        );
         assert!(written.is_ok(), "{written:?}");
         let twice = run(&[file.clone(), dir.join(".").join("bench.json")], None);
         let _ = std::fs::remove_dir_all(&dir);

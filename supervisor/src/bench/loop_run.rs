@@ -1,0 +1,114 @@
+//! One run of the real loop (three processes, `supervisor run`'s machinery) and the
+//! numbers the bench takes from it.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use bus::Mode;
+use serde::Serialize;
+
+use super::BenchError;
+use crate::histogram::{Percentiles, StallReport};
+use crate::multiprocess::{self, RunOptions};
+use crate::record::RunEnd;
+use crate::validate::Scenario;
+
+/// One run of the real loop, as the JSON shows it.
+#[derive(Debug, Serialize)]
+pub struct LoopNumbers {
+    pub mode: Mode,
+    pub rate_hz: f64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    pub cycles_planned: u64,
+    /// Rows the supervisor recorded.
+    pub cycles_completed: usize,
+    /// From the go to the last record, s.
+    pub wall_time_s: f64,
+    /// Lockstep: the plant's cycles per second from its first measurement published to
+    /// its last (their stamps), as the ring's A counts its round trips from its first
+    /// publish (the supervisor's wall time also holds its start-up and its last
+    /// drain); realtime: `cycles_completed / wall_time_s`.
+    pub cycles_per_s: f64,
+    /// "completed", or why not.
+    pub end: String,
+    /// Measurement published -> command received by the plant (the supervisor's
+    /// accounting from the frames' stamps).
+    pub loop_latency_us: Percentiles,
+    /// Actual minus intended wake-up of the plant's ticks (realtime only).
+    pub tick_jitter_us: Option<Percentiles>,
+    /// Ticks at which the answer to the previous measurement had not arrived.
+    pub commands_late: Option<u64>,
+    /// Lockstep: the plant's cycles, and which took over 1 ms (the host or the
+    /// kernel's throttling took the core away).
+    pub cycle_stalls: Option<StallReport>,
+    pub connect_time_s: f64,
+    /// Frames the supervisor missed or rejected.
+    pub frames_lost_by_supervisor: u64,
+    /// Each process's scheduling as it reported it.
+    pub scheduling: BTreeMap<String, serde_json::Value>,
+    /// iceoryx2 files of the run left after cleanup (0 on a clean run).
+    pub resources_left: usize,
+}
+
+/// How a run ended, in a word or a sentence: "completed", or why not.
+fn end_text(end: &RunEnd) -> String {
+    match end {
+        RunEnd::Completed => "completed".to_owned(),
+        RunEnd::Diverged { reason, t_s } => format!("diverged at t = {t_s:.4} s: {reason}"),
+        RunEnd::Failed { reason } => format!("failed: {reason}"),
+        RunEnd::Failsafe { reason, t_s } => format!("failsafe at t = {t_s:.4} s: {reason}"),
+        RunEnd::Interrupted { signal } => format!("interrupted by signal {signal}"),
+    }
+}
+
+/// Runs `scenario` as three processes in `mode`, in a scratch directory removed after.
+pub fn run_loop(
+    scenario: &Scenario,
+    options: &RunOptions,
+    scratch: &Path,
+) -> Result<LoopNumbers, BenchError> {
+    let out_dir = scratch.join(options.mode.as_str());
+    let result = multiprocess::run(scenario, options, &out_dir);
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let result = result.map_err(|e| BenchError::Failed(e.to_string()))?;
+    let report = result.report;
+    let result = result.outcome;
+    let plant = report.processes.get("plant");
+    let timing = &report.timing;
+    let cycles_completed = result.rows.len();
+    let scheduling = report
+        .processes
+        .iter()
+        .filter_map(|(role, r)| Some((role.clone(), r.get("scheduling")?.clone())))
+        .collect();
+    let cycle_stalls = timing.cycles;
+    let cycles_per_s = match cycle_stalls {
+        Some(s) if s.window_s > 0.0 => s.cycles as f64 / s.window_s,
+        _ => cycles_completed as f64 / result.wall_time_s.max(1e-12),
+    };
+    Ok(LoopNumbers {
+        mode: options.mode,
+        rate_hz: scenario.rate_hz,
+        duration_s: scenario.duration_s,
+        cycles_planned: scenario.cycles,
+        cycles_completed,
+        wall_time_s: result.wall_time_s,
+        cycles_per_s,
+        end: end_text(&result.end),
+        loop_latency_us: timing.end_to_end,
+        tick_jitter_us: timing.tick_jitter,
+        commands_late: plant
+            .and_then(|p| p.get("commands_late"))
+            .and_then(|v| v.as_u64()),
+        cycle_stalls,
+        connect_time_s: report.connect_time_s,
+        frames_lost_by_supervisor: report
+            .observed
+            .values()
+            .map(|i| i.missing + i.rejected)
+            .sum(),
+        scheduling,
+        resources_left: report.resources_left,
+    })
+}

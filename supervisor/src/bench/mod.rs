@@ -1,0 +1,393 @@
+//! `supervisor bench`: what the transport costs, measured side by side in one run.
+//!
+//! 1. A bare ring of three processes on the project's own bus and frame types but no
+//!    mathematics: A publishes a measurement, B answers it with an estimate, C answers
+//!    that with a command, and A, woken by the command, starts the next round trip at
+//!    once. The nodes are this executable started as `supervisor ring-node`, on the
+//!    core layout and priority `supervisor run` uses ([`RunOptions::defaults`]).
+//! 2. The real loop (`paper` preset, 1 kHz) in lockstep: cycles per second.
+//! 3. The real loop in realtime at 1 kHz: loop latency, tick jitter, late commands.
+//!
+//! Ring and lockstep run in rounds, back to back. Each counts its cycles one by one
+//! ([`crate::histogram::StallCount`]): the goal compares the rates over the cycles of 1 ms or
+//! less, since the host's steal and the kernel's real-time throttling (50 ms a second
+//! on a core kept busy by SCHED_FIFO) fall into one phase's window and not the other's.
+//!
+//! The bench prints a table and writes the same numbers as JSON. Every stage removes
+//! its iceoryx2 resources and its scratch files however it ends (a bench killed by a
+//! signal leaves them to the stale-run cleanup of the next run); a stage that fails is
+//! recorded with its error and the others still run (exit code 1 at the end).
+//!
+//! The parts: `ring_node` (a node of the bare ring) and `ring` (the ring's parent),
+//! `loop_run` (one run of the real loop), `rounds` (the rounds and the realtime run,
+//! each phase with its load and steal), `stats` (the ratios, the median and its
+//! interval, which [`pool`] shares), `table` (what is printed) and `report` (the JSON).
+
+use std::path::{Path, PathBuf};
+
+use bus::{BusError, Mode};
+use serde::Serialize;
+
+use crate::config;
+use crate::exit;
+use crate::multiprocess::RunOptions;
+use crate::validate::{self, Scenario, MAX_CYCLES};
+
+mod loop_run;
+pub mod pool;
+mod report;
+mod ring;
+mod ring_node;
+mod rounds;
+mod stats;
+mod table;
+
+pub use loop_run::{run_loop, LoopNumbers};
+pub use ring::{run_ring, RingNumbers};
+pub use ring_node::{ring_node, RingNodeArgs, RingRole};
+pub use stats::{median_interval, MedianInterval};
+
+/// The loop's rate in both loop stages, Hz.
+pub const RATE_HZ: f64 = 1000.0;
+/// Round trips the ring runs before it starts measuring (page faults, first
+/// connections, caches).
+pub const RING_WARMUP_ROUND_TRIPS: u64 = 1000;
+/// The longest bare ring accepted, s.
+pub const MAX_RING_SECONDS: f64 = 3600.0;
+/// The longest loop run accepted, s: [`MAX_CYCLES`] at [`RATE_HZ`].
+pub const MAX_LOOP_SECONDS: f64 = MAX_CYCLES as f64 / RATE_HZ;
+/// The shortest loop run accepted, s: one cycle.
+pub const MIN_LOOP_SECONDS: f64 = 1.0 / RATE_HZ;
+/// The project's goal: the real loop in lockstep within 10% of the bare ring.
+pub const GOAL_RATIO: f64 = 0.9;
+/// The confidence asked of the interval around the median ratio.
+pub const MEDIAN_CONFIDENCE: f64 = 0.95;
+/// The most rounds accepted.
+pub const MAX_ROUNDS: u32 = 100;
+
+/// `supervisor bench`'s flags.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Measured length of the bare ring, s (after 1000 warm-up round trips). The
+    /// default is about the wall time of the default lockstep run, so that each round
+    /// compares two windows of the same length.
+    #[arg(
+        long,
+        default_value_t = 2.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub ring_seconds: f64,
+    /// Simulated time of the lockstep run at 1 kHz, s (100 s = 100,000 cycles, about
+    /// 2 s of wall time here).
+    #[arg(
+        long,
+        default_value_t = 100.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub lockstep_duration: f64,
+    /// Length of the realtime run at 1 kHz, s.
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub realtime_duration: f64,
+    /// Rounds of bare ring and lockstep back to back (the ring first in odd rounds,
+    /// last in even ones): the goal is judged on the median round's ratio of the
+    /// rates over unstalled cycles, so that bursts of host load (which move single
+    /// rounds here from 0.83 to 1.01) cannot decide it; a median of 7 moved by
+    /// +-0.015 from run to run, which is why the default is 21 (about 2 minutes). With 6
+    /// rounds or more, the interval that holds the median with at least 95% is given too.
+    #[arg(long, default_value_t = 21, value_name = "N")]
+    pub rounds: u32,
+    /// Skip the realtime run.
+    #[arg(long)]
+    pub skip_realtime: bool,
+    /// Do not ask for SCHED_FIFO and mlockall (ring nodes and loop processes).
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Where to write the JSON (default: runs/bench-<time>.json; with `--pool`, only
+    /// where given).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Measure nothing: judge the goal over earlier bench runs, their JSON files given
+    /// here, each run's median ratio counted once (the rounds of one run share the
+    /// host's moment, so one run's interval says less than it seems). Pool runs of one
+    /// build only.
+    #[arg(
+        long,
+        value_name = "FILE",
+        num_args = 1..,
+        conflicts_with_all = ["ring_seconds", "lockstep_duration", "realtime_duration", "rounds", "skip_realtime", "no_rt"]
+    )]
+    pub pool: Vec<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A flag's value was refused (exit code 2).
+    #[error("{0}")]
+    BadFlag(String),
+    /// The scenario the bench runs was refused (exit code 2).
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error("{0}")]
+    Failed(String),
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+impl BenchError {
+    /// The exit code this error maps to ([`crate::exit`]).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            BenchError::BadFlag(_) | BenchError::Config(_) => exit::BAD_CONFIGURATION,
+            _ => exit::INTERNAL_ERROR,
+        }
+    }
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> BenchError {
+    let path = path.display().to_string();
+    move |source| BenchError::Io { path, source }
+}
+
+/// Writes `value` to `path` as pretty JSON and says so; `what` names it in the error
+/// of a value that cannot be serialized.
+fn write_json_report(path: &Path, value: &impl Serialize, what: &str) -> Result<(), BenchError> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| BenchError::Failed(format!("cannot serialize {what}: {e}")))?;
+    std::fs::write(path, text + "\n").map_err(io_error(path))?;
+    println!("  wrote {}", path.display());
+    Ok(())
+}
+
+fn check_seconds(
+    flag: &str,
+    value: f64,
+    min_exclusive: bool,
+    min: f64,
+    max: f64,
+) -> Result<(), BenchError> {
+    let above = if min_exclusive {
+        value > min
+    } else {
+        value >= min
+    };
+    if value.is_finite() && above && value <= max {
+        return Ok(());
+    }
+    let accepted = if min_exclusive {
+        format!("a number of seconds greater than {min} and at most {max}")
+    } else {
+        format!("a number of seconds from {min} to {max}")
+    };
+    Err(BenchError::BadFlag(format!(
+        "`--{flag}` = {value}: give {accepted}"
+    )))
+}
+
+/// Checks every flag before anything runs.
+pub fn check_args(args: &BenchArgs) -> Result<(), BenchError> {
+    if !(1..=MAX_ROUNDS).contains(&args.rounds) {
+        return Err(BenchError::BadFlag(format!(
+            "`--rounds` = {}: give a whole number from 1 to {MAX_ROUNDS}",
+            args.rounds
+        )));
+    }
+    check_seconds(
+        "ring-seconds",
+        args.ring_seconds,
+        true,
+        0.0,
+        MAX_RING_SECONDS,
+    )?;
+    check_seconds(
+        "lockstep-duration",
+        args.lockstep_duration,
+        false,
+        MIN_LOOP_SECONDS,
+        MAX_LOOP_SECONDS,
+    )?;
+    check_seconds(
+        "realtime-duration",
+        args.realtime_duration,
+        false,
+        MIN_LOOP_SECONDS,
+        MAX_LOOP_SECONDS,
+    )?;
+    Ok(())
+}
+
+/// The `paper` preset at [`RATE_HZ`] for `duration_s`, validated.
+fn paper_scenario(flag: &str, duration_s: f64) -> Result<Scenario, BenchError> {
+    let mut c = config::preset("paper")
+        .ok_or_else(|| BenchError::Config("the `paper` preset is missing".to_owned()))?;
+    c.run.rate_hz = RATE_HZ;
+    c.run.duration_s = Some(duration_s);
+    validate::validate(c, false).map_err(|e| {
+        BenchError::Config(format!(
+            "`--{flag}` = {duration_s}: the paper preset at {RATE_HZ} Hz for that long is refused: {e}"
+        ))
+    })
+}
+
+/// `runs/bench-<time>.json`, numbered on where that file exists.
+fn default_out() -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace(':', "-");
+    let base = Path::new("runs").join(format!("bench-{stamp}"));
+    let mut path = base.with_extension("json");
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = PathBuf::from(format!("{}-{n}.json", base.display()));
+    }
+    path
+}
+
+/// What one bench measures and where it writes, settled before anything runs.
+struct Plan<'a> {
+    args: &'a BenchArgs,
+    lockstep: Scenario,
+    /// `None` with `--skip-realtime`.
+    realtime: Option<Scenario>,
+    out: PathBuf,
+    /// This machine's cores, counted before anything pins this process to one.
+    cores: usize,
+    /// The ring's options; each loop run takes them with its own mode.
+    options: RunOptions,
+}
+
+impl<'a> Plan<'a> {
+    /// Checks the flags and the scenarios and makes the report's folder.
+    fn new(args: &'a BenchArgs) -> Result<Self, BenchError> {
+        check_args(args)?;
+        let lockstep = paper_scenario("lockstep-duration", args.lockstep_duration)?;
+        let realtime = if args.skip_realtime {
+            None
+        } else {
+            Some(paper_scenario("realtime-duration", args.realtime_duration)?)
+        };
+        let out = args.out.clone().unwrap_or_else(default_out);
+        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(io_error(parent))?;
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let mut options = RunOptions::defaults(Mode::Lockstep);
+        // The runs' directories are scratch, removed after: figures would be drawn for no one.
+        options.plots = false;
+        if args.no_rt {
+            options.rt_priority = None;
+        }
+        Ok(Self {
+            args,
+            lockstep,
+            realtime,
+            out,
+            cores,
+            options,
+        })
+    }
+
+    /// The options of a loop run in `mode`.
+    fn options_for(&self, mode: Mode) -> RunOptions {
+        RunOptions {
+            mode,
+            ..self.options.clone()
+        }
+    }
+}
+
+/// `supervisor bench`.
+pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
+    if !args.pool.is_empty() {
+        return pool::run(&args.pool, args.out.as_deref());
+    }
+    let plan = Plan::new(args)?;
+    let measured = rounds::measure(&plan);
+    let ratios = stats::Ratios::of(&measured.rounds);
+    table::print(&plan, &measured, &ratios);
+    let report = report::BenchReport::new(&plan, &measured, &ratios);
+    write_json_report(&plan.out, &report, "the results")?;
+    Ok(if measured.all_completed() {
+        exit::COMPLETED
+    } else {
+        exit::INTERNAL_ERROR
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> BenchArgs {
+        BenchArgs {
+            ring_seconds: 5.0,
+            lockstep_duration: 10.0,
+            realtime_duration: 10.0,
+            rounds: 3,
+            skip_realtime: false,
+            no_rt: false,
+            out: None,
+            pool: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn rounds_outside_1_to_100_are_refused_by_name() {
+        for rounds in [0, MAX_ROUNDS + 1] {
+            let a = BenchArgs { rounds, ..args() };
+            let message = check_args(&a)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(
+                message.contains(&format!("`--rounds` = {rounds}")),
+                "{message}"
+            );
+        }
+    }
+
+    #[test]
+    fn defaults_are_accepted() {
+        assert!(check_args(&args()).is_ok());
+        assert!(paper_scenario("lockstep-duration", 10.0).is_ok_and(|s| s.cycles == 10_000));
+    }
+
+    #[test]
+    fn bad_durations_name_the_flag_the_value_and_what_is_accepted() {
+        type Set = fn(&mut BenchArgs, f64);
+        let cases: [(Set, &str, f64); 6] = [
+            (|a, v| a.ring_seconds = v, "--ring-seconds", 0.0),
+            (|a, v| a.ring_seconds = v, "--ring-seconds", -1.0),
+            (|a, v| a.ring_seconds = v, "--ring-seconds", f64::NAN),
+            (|a, v| a.lockstep_duration = v, "--lockstep-duration", 0.0),
+            (|a, v| a.lockstep_duration = v, "--lockstep-duration", -2.5),
+            (|a, v| a.realtime_duration = v, "--realtime-duration", 0.0),
+        ];
+        for (set, flag, value) in cases {
+            let mut a = args();
+            set(&mut a, value);
+            let e = check_args(&a).err();
+            let message = e.as_ref().map(ToString::to_string).unwrap_or_default();
+            assert_eq!(
+                e.map(|e| e.exit_code()),
+                Some(exit::BAD_CONFIGURATION),
+                "{flag} {value}"
+            );
+            assert!(message.contains(flag), "{message}");
+            assert!(message.contains(&format!("= {value}")), "{message}");
+            assert!(message.contains("seconds"), "{message}");
+        }
+    }
+}

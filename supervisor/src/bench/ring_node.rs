@@ -1,0 +1,496 @@
+//! A node of the bare ring (`supervisor ring-node`): A publishes measurements and
+//! times the round trips, B answers each measurement with an estimate, C each
+//! estimate with a command. B and C are [`bus::StageLoop`]s, as the estimator and the
+//! controller are, with an answer that does no mathematics.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use bus::{apply_scheduling, AllocationWindow, InputReport, Stage, StageLoop};
+use bus::{now_ns, Bus, BusError, Input, Output, RunId, Topic};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
+    RunCommand, FLAG_FINAL, NO_SEQUENCE,
+};
+use serde::{Deserialize, Serialize};
+
+use super::{io_error, BenchError, RING_WARMUP_ROUND_TRIPS};
+use crate::exit;
+use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
+
+/// A node of the bare ring.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RingRole {
+    /// Publishes measurements, waits for commands, times the round trip.
+    A,
+    /// Measurement in, estimate out.
+    B,
+    /// Estimate in, command out.
+    C,
+}
+
+impl RingRole {
+    pub const ALL: [RingRole; 3] = [RingRole::A, RingRole::B, RingRole::C];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RingRole::A => "a",
+            RingRole::B => "b",
+            RingRole::C => "c",
+        }
+    }
+
+    pub(super) fn node_name(self) -> &'static str {
+        match self {
+            RingRole::A => "ring-a",
+            RingRole::B => "ring-b",
+            RingRole::C => "ring-c",
+        }
+    }
+}
+
+/// `supervisor ring-node`'s flags (the bench passes exactly these).
+#[derive(Debug, Clone, clap::Args)]
+pub struct RingNodeArgs {
+    #[arg(long, value_enum)]
+    pub role: RingRole,
+    /// The run's id (its iceoryx2 namespace, prefix and root).
+    #[arg(long)]
+    pub run_id: String,
+    /// Measured length of the ring after the warm-up, s (used by A).
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Round trips before measuring (used by A).
+    #[arg(long, default_value_t = RING_WARMUP_ROUND_TRIPS)]
+    pub warmup: u64,
+    /// Where to write this node's JSON report.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Pin this process to one core.
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Ask for SCHED_FIFO at this priority (and mlockall); falls back with a warning.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+}
+
+/// What a ring node writes at exit.
+#[derive(Debug, Serialize)]
+struct RingNodeReport {
+    role: RingRole,
+    /// "completed", "stopped", "upstream-gone" (B and C: "failsafe" on a failsafe
+    /// command, which the bench does not send).
+    end: &'static str,
+    /// Frames this node published.
+    published: u64,
+    #[serde(flatten)]
+    round_trips: RoundTrips,
+    input: InputReport,
+    /// Heap allocations inside the loop (null when the allocator does not count).
+    loop_allocations: Option<u64>,
+    scheduling: bus::Scheduling,
+}
+
+/// A's measurement in its report (zeros and empty for B and C), which the bench
+/// reads back.
+#[derive(Debug, Serialize, Deserialize)]
+pub(super) struct RoundTrips {
+    /// Round trips before measuring.
+    pub(super) warmup_round_trips: u64,
+    /// Measured round trips.
+    pub(super) round_trips: u64,
+    /// From the first measured publish to the last receive, s.
+    pub(super) measured_s: f64,
+    /// `round_trips / measured_s`.
+    pub(super) round_trips_per_s: f64,
+    /// Measurement published -> command received, measured round trips.
+    pub(super) rtt: Percentiles,
+    /// The measured cycles, and which took over 1 ms.
+    pub(super) cycle_stalls: Option<StallReport>,
+}
+
+impl RoundTrips {
+    /// B's and C's: they time nothing.
+    fn none() -> Self {
+        Self {
+            warmup_round_trips: 0,
+            round_trips: 0,
+            measured_s: 0.0,
+            round_trips_per_s: 0.0,
+            rtt: LatencyHistogram::new().percentiles_us(),
+            cycle_stalls: None,
+        }
+    }
+}
+
+/// How a node's run went: its report but for its role and scheduling.
+struct NodeRun {
+    end: &'static str,
+    published: u64,
+    round_trips: RoundTrips,
+    input: InputReport,
+    loop_allocations: Option<u64>,
+}
+
+/// How long a node waits for the go before it gives up.
+const NODE_GO_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long B and C wait for a frame once running before they give up.
+const NODE_IDLE_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long A waits for the command answering its measurement.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
+
+fn no_go() -> BenchError {
+    BenchError::Failed(format!("no run command within {NODE_GO_TIMEOUT:?}"))
+}
+
+/// `supervisor ring-node`: one node of the bare ring.
+pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
+    // A ring node is of no use without the bench that started it.
+    // SAFETY: prctl(PR_SET_PDEATHSIG, signal) takes plain integers.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) };
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        return Err(BenchError::BadFlag(format!(
+            "`--seconds` = {}: give a number of seconds greater than 0",
+            args.seconds
+        )));
+    }
+    let role = args.role;
+    let scheduling = apply_scheduling(role.node_name(), args.core, args.rt_priority);
+    let run = RunId::new(&args.run_id)?;
+    let bus = Bus::join(&run, role.node_name())?;
+    // Polled, as in the loop: a run command wakes a node through its input.
+    let control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
+    let node = match role {
+        RingRole::A => originator(&bus, control, args)?,
+        RingRole::B => forwarder(
+            &bus,
+            control,
+            Topic::Measurement,
+            Topic::Estimate,
+            estimate_for,
+        )?,
+        RingRole::C => forwarder(&bus, control, Topic::Estimate, Topic::Command, command_for)?,
+    };
+    let report = RingNodeReport {
+        role,
+        end: node.end,
+        published: node.published,
+        round_trips: node.round_trips,
+        input: node.input,
+        loop_allocations: node.loop_allocations,
+        scheduling,
+    };
+    if let Some(path) = &args.report {
+        bus::write_report(path, &report).map_err(io_error(path))?;
+    }
+    Ok(exit::COMPLETED)
+}
+
+// ---------------------------------------------------------------------------------
+// B and C.
+// ---------------------------------------------------------------------------------
+
+/// B or C as a stage: answers every input frame with `answer(frame)`, done on the
+/// final one.
+struct Forwarder<A> {
+    answer: A,
+    published: u64,
+    /// When the ports were open: the go is awaited from here.
+    opened: Instant,
+    /// The first turn without a frame since frames last came, and the frames published
+    /// by then.
+    silent_since: Option<(Instant, u64)>,
+}
+
+impl<I: Frame, O: Frame, A: Fn(&I) -> O> Stage<I, O> for Forwarder<A> {
+    type Error = BenchError;
+    const PRODUCER_GONE: &'static str = "upstream-gone";
+
+    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<&'static str>, BenchError> {
+        output.publish(&mut (self.answer)(input))?;
+        self.published += 1;
+        Ok((input.header().flags & FLAG_FINAL != 0).then_some("completed"))
+    }
+
+    fn idle(&mut self, running: bool) -> Result<(), BenchError> {
+        if !running {
+            if self.opened.elapsed() > NODE_GO_TIMEOUT {
+                return Err(no_go());
+            }
+            return Ok(());
+        }
+        match self.silent_since {
+            Some((since, published)) if published == self.published => {
+                if since.elapsed() > NODE_IDLE_TIMEOUT {
+                    return Err(BenchError::Failed(format!(
+                        "no frame for {NODE_IDLE_TIMEOUT:?} after {published} frames"
+                    )));
+                }
+            }
+            // The first silent turn, or frames came since the last one: the silence
+            // starts now.
+            _ => self.silent_since = Some((Instant::now(), self.published)),
+        }
+        Ok(())
+    }
+}
+
+/// B or C as a whole: opens `from` and `to` and forwards with `answer` from the go to
+/// the end.
+fn forwarder<I: Frame, O: Frame>(
+    bus: &Bus,
+    control: Input<ControlFrame>,
+    from: Topic,
+    to: Topic,
+    answer: impl Fn(&I) -> O,
+) -> Result<NodeRun, BenchError> {
+    let input = bus.input::<I>(from, 64)?;
+    // Bare: no tap, as the ring has no supervisor to copy frames to.
+    let output = bus.output::<O>(to)?;
+    let mut ports = StageLoop::new(input, output, control);
+    let mut stage = Forwarder {
+        answer,
+        published: 0,
+        opened: Instant::now(),
+        silent_since: None,
+    };
+    let end = ports.run(&mut stage)?;
+    Ok(NodeRun {
+        end,
+        published: stage.published,
+        round_trips: RoundTrips::none(),
+        input: InputReport::from(&ports.input.counters),
+        loop_allocations: ports.loop_allocations(),
+    })
+}
+
+fn estimate_for(m: &MeasurementFrame) -> EstimateFrame {
+    EstimateFrame {
+        header: FrameHeader::new(
+            FrameKind::Estimate,
+            m.header.sequence,
+            m.header.sample_time_ns,
+            m.header.flags,
+        ),
+        chains: [[0.0; 4]; 3],
+        measurement_sequence: m.header.sequence,
+        interval_s: 0.0,
+    }
+}
+
+fn command_for(e: &EstimateFrame) -> CommandFrame {
+    let header = FrameHeader::new(
+        FrameKind::Command,
+        e.header.sequence,
+        e.header.sample_time_ns,
+        e.header.flags,
+    );
+    CommandFrame::thrust_only(header, 0.0, e.header.sequence)
+}
+
+// ---------------------------------------------------------------------------------
+// A.
+// ---------------------------------------------------------------------------------
+
+/// A's numbers.
+struct RingTiming {
+    end: &'static str,
+    published: u64,
+    round_trips: u64,
+    measured_s: f64,
+    rtt: LatencyHistogram,
+    /// The measured cycles (publish to publish), as the supervisor counts the lockstep
+    /// plant's from its measurements' stamps.
+    cycles: StallCount,
+}
+
+impl RingTiming {
+    /// A stopped before the go.
+    fn not_started() -> Self {
+        Self {
+            end: "stopped",
+            published: 0,
+            round_trips: 0,
+            measured_s: 0.0,
+            rtt: LatencyHistogram::new(),
+            cycles: StallCount::default(),
+        }
+    }
+
+    /// As A's report gives it; `warmup`: the round trips A was to run unmeasured.
+    fn round_trips(&self, warmup: u64) -> RoundTrips {
+        RoundTrips {
+            warmup_round_trips: warmup.min(self.published),
+            round_trips: self.round_trips,
+            measured_s: self.measured_s,
+            round_trips_per_s: if self.measured_s > 0.0 {
+                self.round_trips as f64 / self.measured_s
+            } else {
+                0.0
+            },
+            rtt: self.rtt.percentiles_us(),
+            cycle_stalls: Some(self.cycles.report()),
+        }
+    }
+}
+
+/// A as a whole: opens its ports, waits for the go, then times the round trips.
+fn originator(
+    bus: &Bus,
+    mut control: Input<ControlFrame>,
+    args: &RingNodeArgs,
+) -> Result<NodeRun, BenchError> {
+    let measurements = bus.output::<MeasurementFrame>(Topic::Measurement)?;
+    let mut commands = bus.input::<CommandFrame>(Topic::Command, 64)?;
+    let mut timing = RingTiming::not_started();
+    let mut loop_allocations = None;
+    if wait_for_run(&mut commands, &mut control)? {
+        let window = AllocationWindow::open();
+        timing = originate(
+            &measurements,
+            &mut commands,
+            &mut control,
+            args.seconds,
+            args.warmup,
+        )?;
+        loop_allocations = window.close();
+    }
+    Ok(NodeRun {
+        end: timing.end,
+        published: timing.published,
+        round_trips: timing.round_trips(args.warmup),
+        input: InputReport::from(&commands.counters),
+        loop_allocations,
+    })
+}
+
+/// Waits for the go (which wakes `input`): `Ok(true)` on Run, `Ok(false)` on Stop or
+/// Failsafe.
+fn wait_for_run<F: Frame>(
+    input: &mut Input<F>,
+    control: &mut Input<ControlFrame>,
+) -> Result<bool, BenchError> {
+    let since = Instant::now();
+    loop {
+        match control.latest_command()? {
+            Some(RunCommand::Run) => return Ok(true),
+            Some(RunCommand::Stop | RunCommand::Failsafe) => return Ok(false),
+            _ => {}
+        }
+        if since.elapsed() > NODE_GO_TIMEOUT {
+            return Err(no_go());
+        }
+        input.wait(Duration::from_millis(20))?;
+    }
+}
+
+fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
+    Ok(matches!(
+        control.latest_command()?,
+        Some(RunCommand::Stop | RunCommand::Failsafe)
+    ))
+}
+
+/// A: the round trips, timed.
+fn originate(
+    measurements: &Output<MeasurementFrame>,
+    commands: &mut Input<CommandFrame>,
+    control: &mut Input<ControlFrame>,
+    seconds: f64,
+    warmup: u64,
+) -> Result<RingTiming, BenchError> {
+    let window_ns = (seconds * 1e9) as u64;
+    let mut rtt = LatencyHistogram::new();
+    let mut sequence = 0u64;
+    let mut applied = NO_SEQUENCE;
+    // Publish time of the first measured round trip; receive time of the last.
+    let mut first_ns: Option<u64> = None;
+    let mut last_received_ns = 0u64;
+    let mut cycles = StallCount::default();
+    // How it ended, and the measurements published (the last one unanswered on a stop).
+    let (end, published) = loop {
+        let last = first_ns.is_some_and(|f| last_received_ns >= f.saturating_add(window_ns));
+        let flags = if last { FLAG_FINAL } else { 0 };
+        let mut m = MeasurementFrame::new(sequence, sequence, [0.0; 3], applied, flags);
+        measurements.publish(&mut m)?;
+        let sent = m.header.publish_time_ns;
+        if sequence >= warmup {
+            cycles.mark(sent);
+        }
+        let Some(command) = wait_for_answer(commands, control, sequence, sent)? else {
+            break ("stopped", sequence + 1);
+        };
+        let received = now_ns();
+        applied = command.header.sequence;
+        if sequence >= warmup {
+            rtt.record_ns(received.saturating_sub(sent));
+            first_ns.get_or_insert(sent);
+            last_received_ns = received;
+        }
+        sequence += 1;
+        if last {
+            break ("completed", sequence);
+        }
+    };
+    Ok(RingTiming {
+        end,
+        published,
+        // `sequence`: the measurements answered.
+        round_trips: sequence.saturating_sub(warmup),
+        measured_s: first_ns.map_or(0.0, |f| last_received_ns.saturating_sub(f) as f64 / 1e9),
+        rtt,
+        cycles,
+    })
+}
+
+/// Waits for the command answering measurement `sequence`.
+fn wait_for_answer(
+    commands: &mut Input<CommandFrame>,
+    control: &mut Input<ControlFrame>,
+    sequence: u64,
+    published_ns: u64,
+) -> Result<Option<CommandFrame>, BenchError> {
+    loop {
+        let wake = commands.wait(Duration::from_millis(100))?;
+        while let Some(c) = commands.receive()? {
+            if c.estimate_sequence == sequence {
+                return Ok(Some(c));
+            }
+        }
+        // Not answered yet (off the fast path from here on).
+        if now_ns().saturating_sub(published_ns) > ANSWER_TIMEOUT.as_nanos() as u64 {
+            return Err(BenchError::Failed(format!(
+                "no command answering measurement {sequence} within {ANSWER_TIMEOUT:?}"
+            )));
+        }
+        if wake.data {
+            continue;
+        }
+        if stop_requested(control)? {
+            return Ok(None);
+        }
+        if commands.producer_gone() {
+            return Err(BenchError::Failed(format!(
+                "C is gone before answering measurement {sequence}"
+            )));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ring_frames_answer_the_frame_they_derive_from() {
+        let m = MeasurementFrame::new(7, 7, [0.0; 3], NO_SEQUENCE, FLAG_FINAL);
+        let e = estimate_for(&m);
+        let c = command_for(&e);
+        assert_eq!((e.header.sequence, e.measurement_sequence), (7, 7));
+        assert_eq!((c.header.sequence, c.estimate_sequence), (7, 7));
+        assert_ne!(c.header.flags & FLAG_FINAL, 0);
+        let mut counters = frames::FrameCounters::default();
+        assert!(counters.check(&c).is_ok());
+    }
+}

@@ -1,0 +1,171 @@
+//! The bench's measurements: its rounds of bare ring and lockstep loop back to back,
+//! then the realtime run, each phase with the load average it started under and the
+//! share of its wall time the host stole from the loop's core.
+
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime};
+
+use bus::Mode;
+
+use super::loop_run::{run_loop, LoopNumbers};
+use super::ring::{run_ring, RingNumbers};
+use super::stats::Ratios;
+use super::{BenchError, Plan};
+use crate::multiprocess::spawn;
+use crate::steal::StealClock;
+
+/// One phase's outcome, its load average before and the steal during it.
+pub(super) struct Phase<T> {
+    pub(super) outcome: Result<T, BenchError>,
+    pub(super) load: Option<[f64; 3]>,
+    pub(super) steal_fraction: Option<f64>,
+}
+
+impl<T> Phase<T> {
+    /// The phase's numbers, if it succeeded.
+    pub(super) fn numbers(&self) -> Option<&T> {
+        self.outcome.as_ref().ok()
+    }
+}
+
+/// One round: the bare ring and the lockstep loop, back to back.
+pub(super) struct Round {
+    /// Whether the ring ran before the lockstep loop ([`ring_first`]).
+    pub(super) ring_first: bool,
+    pub(super) ring: Phase<RingNumbers>,
+    pub(super) lockstep: Phase<LoopNumbers>,
+}
+
+/// Everything a bench measured.
+pub(super) struct Measured {
+    /// When the first round began.
+    pub(super) started: SystemTime,
+    pub(super) rounds: Vec<Round>,
+    /// `None` when skipped.
+    pub(super) realtime: Option<Phase<LoopNumbers>>,
+}
+
+impl Measured {
+    /// The median round's ring and lockstep numbers, each where that phase succeeded.
+    pub(super) fn median(&self, ratios: &Ratios) -> (Option<&RingNumbers>, Option<&LoopNumbers>) {
+        let round = ratios.median_round.and_then(|i| self.rounds.get(i));
+        (
+            round.and_then(|r| r.ring.numbers()),
+            round.and_then(|r| r.lockstep.numbers()),
+        )
+    }
+
+    /// The realtime run's numbers, if it ran and succeeded.
+    pub(super) fn realtime_numbers(&self) -> Option<&LoopNumbers> {
+        self.realtime.as_ref().and_then(Phase::numbers)
+    }
+
+    /// Whether every ring ran and every loop completed (the bench's exit code).
+    pub(super) fn all_completed(&self) -> bool {
+        let completed = |l: &Phase<LoopNumbers>| l.numbers().is_some_and(|l| l.end == "completed");
+        self.rounds
+            .iter()
+            .all(|r| r.ring.outcome.is_ok() && completed(&r.lockstep))
+            && self.realtime.as_ref().is_none_or(completed)
+    }
+}
+
+/// A scratch directory removed when dropped.
+struct Scratch(PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Runs `plan`'s rounds and then its realtime run, in a scratch directory removed
+/// after.
+pub(super) fn measure(plan: &Plan) -> Measured {
+    let scratch =
+        Scratch(std::env::temp_dir().join(format!("quadloop-{}", spawn::new_run_id("bench"))));
+    let mut steal = StealClock::new(plan.options.placement.loop_cores());
+    let started = SystemTime::now();
+    let rounds = (1..=plan.args.rounds)
+        .map(|round| one_round(plan, round, &scratch.0, &mut steal))
+        .collect();
+    let realtime = plan.realtime.as_ref().map(|s| {
+        eprintln!(
+            "bench: realtime loop, {} s ...",
+            plan.args.realtime_duration
+        );
+        phase(&mut steal, || {
+            run_loop(s, &plan.options_for(Mode::Realtime), &scratch.0)
+        })
+    });
+    Measured {
+        started,
+        rounds,
+        realtime,
+    }
+}
+
+/// Whether round `round` (from 1) runs the ring before the lockstep loop: odd rounds
+/// do, even rounds run it after, so that a host that slows down or speeds up through
+/// the bench favours neither.
+fn ring_first(round: u32) -> bool {
+    round % 2 == 1
+}
+
+/// Round `round` (from 1): the ring and the lockstep loop in [`ring_first`]'s order.
+fn one_round(plan: &Plan, round: u32, scratch: &Path, steal: &mut Option<StealClock>) -> Round {
+    let rounds = plan.args.rounds;
+    let ring_phase = |steal: &mut Option<StealClock>| {
+        eprintln!(
+            "bench: round {round} of {rounds}: bare ring, {} s ...",
+            plan.args.ring_seconds
+        );
+        phase(steal, || {
+            run_ring(&plan.options, plan.args.ring_seconds, &scratch.join("ring"))
+        })
+    };
+    let ring_first = ring_first(round);
+    let early_ring = ring_first.then(|| ring_phase(steal));
+    eprintln!(
+        "bench: round {round} of {rounds}: lockstep loop, {} s simulated ...",
+        plan.args.lockstep_duration
+    );
+    let lockstep = phase(steal, || {
+        run_loop(&plan.lockstep, &plan.options_for(Mode::Lockstep), scratch)
+    });
+    let ring = match early_ring {
+        Some(ring) => ring,
+        None => ring_phase(steal),
+    };
+    Round {
+        ring_first,
+        ring,
+        lockstep,
+    }
+}
+
+/// /proc/loadavg's first three numbers.
+fn load_average() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = text.split_whitespace().map(|s| s.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
+}
+
+/// Runs `f` and measures the share of its wall time stolen from the loop's core.
+fn phase<T>(steal: &mut Option<StealClock>, f: impl FnOnce() -> Result<T, BenchError>) -> Phase<T> {
+    let load = load_average();
+    if let Some(s) = steal.as_mut() {
+        s.sample();
+    }
+    let started = Instant::now();
+    let outcome = f();
+    let wall_s = started.elapsed().as_secs_f64();
+    let steal_fraction = steal
+        .as_mut()
+        .map(|s| s.sample() as f64 / 1e9 / wall_s.max(1e-9));
+    Phase {
+        outcome,
+        load,
+        steal_fraction,
+    }
+}
