@@ -141,6 +141,31 @@ impl Fault {
     }
 }
 
+/// The fault's spec in the form [`Fault::parse`] reads back to the same fault: what the
+/// supervisor hands each process (`--fault SPEC`) and shows in its report.
+impl std::fmt::Display for Fault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fault::Delay { role, delay, every } => {
+                // Whole nanoseconds as ms: the shortest text that parses back to them.
+                let ms = delay.as_nanos() as f64 / 1e6;
+                write!(f, "delay:{role}:{ms}:every={every}")
+            }
+            Fault::Drop { role, every } => write!(f, "drop:{role}:every={every}"),
+            Fault::Corrupt { role, kind, at } => {
+                let kind = match kind {
+                    Corruption::Nan => "nan",
+                    Corruption::Version => "version",
+                    Corruption::Sequence => "sequence",
+                };
+                write!(f, "corrupt:{role}:{kind}:at={at}")
+            }
+            Fault::Kill { role, at_s } => write!(f, "kill:{role}:t={at_s}"),
+            Fault::Freeze { role, at_s } => write!(f, "freeze:{role}:t={at_s}"),
+        }
+    }
+}
+
 /// A delay spec's `<ms>`; the problem's text if it is not a number of ms > 0.
 fn delay(ms: &str) -> Result<Duration, String> {
     ms.parse::<f64>()
@@ -282,6 +307,48 @@ pub fn corrupted<F: Frame>(frame: &F, kind: Corruption, poison: impl FnOnce(&mut
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_fault_shown_as_its_spec_parses_back_to_itself() {
+        for spec in [
+            "delay:estimator:3:every=100",
+            "delay:plant:0.25:every=7",
+            "drop:controller:every=50",
+            "corrupt:plant:nan:at=0",
+            "corrupt:estimator:version:at=12",
+            "corrupt:controller:sequence:at=3",
+            "kill:plant:t=2.5",
+            "freeze:estimator:t=0",
+        ] {
+            let fault = Fault::parse(spec).expect("a valid spec");
+            assert_eq!(fault.to_string(), spec);
+        }
+        // Any delay in whole nanoseconds, any time: shown, then read, the same fault.
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        for _ in 0..10_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let role = Role::ALL[(x % 3) as usize];
+            let delay = Duration::from_nanos(1 + x % 5_000_000_000);
+            let at_s = (x >> 11) as f64 / (1u64 << 53) as f64 * 1e4;
+            for fault in [
+                Fault::Delay {
+                    role,
+                    delay,
+                    every: 1 + x % 1000,
+                },
+                Fault::Kill { role, at_s },
+                Fault::Freeze { role, at_s },
+            ] {
+                assert_eq!(
+                    Fault::parse(&fault.to_string()),
+                    Ok(fault.clone()),
+                    "{fault}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn specs_parse_and_bad_ones_name_the_problem() {

@@ -39,7 +39,7 @@ pub use event::Event;
 pub use input::{Input, Observer, Wake};
 pub use output::{Output, TAP_MAX_AGE_NS};
 pub use process::{
-    process_main, write_process_report, write_report, InputReport, Mode, ProcessArgs,
+    process_main, write_process_report, write_report, InputReport, Mode, ProcessArgs, ProcessReport,
 };
 pub use resources::{
     cleanup_dead_nodes, remove_run_resources, run_resources, stale_runs, DeadNode, OWNER_FILE,

@@ -5,12 +5,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use frames::{FrameCounters, Tappable, TruthFrame};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::Scheduling;
 
 use crate::{Bus, BusError, Output, Role, Topic};
 
 /// How a process paces its loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
     /// The plant ticks on an absolute clock; the others run when their input arrives.
@@ -59,7 +61,9 @@ pub struct ProcessArgs {
     /// The run's id: its iceoryx2 namespace, prefix and root (`quadloop/<run-id>/...`).
     #[arg(long)]
     pub run_id: String,
-    /// The scenario TOML (the supervisor writes the validated one into the run dir).
+    /// The run's scenario TOML, as the supervisor writes it into the run dir
+    /// (`<out>/scenario.toml`): the validated scenario and its `[resolved]` section,
+    /// which gives the period, cycles and initial conditions.
     #[arg(long)]
     pub scenario: PathBuf,
     #[arg(long, value_enum, default_value = "realtime")]
@@ -80,7 +84,7 @@ pub struct ProcessArgs {
 }
 
 /// One input's counts, as reports show them.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct InputReport {
     pub received: u64,
     pub accepted: u64,
@@ -104,6 +108,28 @@ impl From<&FrameCounters> for InputReport {
             gaps: c.gaps,
         }
     }
+}
+
+/// What a loop process reports at its exit (`--report FILE`, JSON): what every role
+/// reports, and its role's own part `S` (`plant::process::PlantReport`, ...), whose
+/// fields stand beside these in the file. The supervisor reads it back with the same
+/// type.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ProcessReport<S> {
+    pub role: Role,
+    pub mode: Mode,
+    /// How its loop ended: "completed", "stopped", "failsafe", "<producer>-gone", ...
+    pub end: String,
+    /// Samples handed to iceoryx2: its frames and their tap batches.
+    pub samples_sent: u64,
+    /// Heap allocations from the go to the end (null when the allocator does not count).
+    pub loop_allocations: Option<u64>,
+    /// Each fault it applied (its debug text) and how many times it acted.
+    pub faults_applied: Vec<(String, u64)>,
+    pub control_input: InputReport,
+    pub scheduling: Scheduling,
+    #[serde(flatten)]
+    pub stage: S,
 }
 
 /// Writes a process's report as JSON (the supervisor merges them into summary.json).

@@ -1,10 +1,10 @@
 //! Where and how a quadloop process runs: pinned to a core, under SCHED_FIFO with its
 //! memory locked (saying plainly when that is refused), waking on an absolute clock.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The scheduling a process asked for and what it actually got.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Scheduling {
     pub core_requested: Option<usize>,
     /// Cores the process may run on after pinning (from sched_getaffinity).

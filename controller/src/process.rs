@@ -9,15 +9,15 @@ use std::process::ExitCode;
 use crate::{ControllerConfig, FlatnessController};
 use bus::fault::FaultPlan;
 use bus::{
-    apply_scheduling, Bus, BusError, InputReport, Mode, Output, ProcessArgs, Role, RunId,
-    Scheduling, Stage, StageLoop, Topic,
+    apply_scheduling, Bus, BusError, InputReport, Output, ProcessArgs, ProcessReport, Role, RunId,
+    Stage, StageLoop, Topic,
 };
 use clap::Parser;
 use frames::{CommandFrame, EstimateFrame, FrameHeader, FrameKind, COMMAND_INFEASIBLE, COMMAND_OK};
 use quadloop_core::clock::ns_to_s;
-use quadloop_core::config_file::ScenarioFile;
-use quadloop_core::{FlatState, Trajectory, TrajectorySpec, VehicleParams};
-use serde::Serialize;
+use quadloop_core::config_file;
+use quadloop_core::{FlatState, ResolvedRun, Trajectory, TrajectorySpec, VehicleParams};
+use serde::{Deserialize, Serialize};
 
 #[derive(Parser)]
 #[command(
@@ -27,27 +27,27 @@ use serde::Serialize;
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
-    /// Thrust the dynamic compensator starts from, N (default: the nominal hover thrust).
-    #[arg(long)]
-    initial_thrust_n: Option<f64>,
 }
 
-#[derive(Serialize)]
-struct Report {
-    role: &'static str,
-    mode: Mode,
-    commands_published: u64,
-    /// Samples handed to iceoryx2: commands and their tap batches.
-    samples_sent: u64,
+/// What the controller reads of the run's scenario file, in one read: its nominal
+/// model of the vehicle, its own section, the reference, and the values the
+/// supervisor resolved (the thrust its compensator starts from).
+#[derive(Deserialize)]
+struct ControllerScenario {
+    vehicle: VehicleParams,
+    controller: ControllerConfig,
+    trajectory: TrajectorySpec,
+    #[serde(deserialize_with = "ResolvedRun::deserialize_checked")]
+    resolved: ResolvedRun,
+}
+
+/// The controller's own part of its report ([`bus::ProcessReport`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerReport {
+    pub commands_published: u64,
     /// Why the controller stopped computing, if it did.
-    infeasible: Option<String>,
-    faults_applied: Vec<(String, u64)>,
-    estimate_input: InputReport,
-    control_input: InputReport,
-    end: &'static str,
-    /// Heap allocations from the go to the end (null when the allocator does not count).
-    loop_allocations: Option<u64>,
-    scheduling: Scheduling,
+    pub infeasible: Option<String>,
+    pub estimate_input: InputReport,
 }
 
 /// The controller's part of the stage loop: one command per estimate.
@@ -154,18 +154,14 @@ fn run() -> anyhow::Result<ExitCode> {
     let process = &args.process;
     let role = Role::Controller;
     let scheduling = apply_scheduling(role.as_str(), process.core, process.rt_priority);
-    let file = ScenarioFile::read(&process.scenario)?;
-    let vehicle: VehicleParams = file.section("vehicle")?;
-    let config: ControllerConfig = file.section("controller")?;
-    let trajectory = file
-        .section::<TrajectorySpec>("trajectory")?
+    let scenario: ControllerScenario = config_file::read(&process.scenario)?;
+    let trajectory = scenario
+        .trajectory
         .build("trajectory")
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let initial = args
-        .initial_thrust_n
-        .unwrap_or_else(|| vehicle.hover_thrust_n());
-    let controller =
-        FlatnessController::new(&config, &vehicle, initial).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let initial = scenario.resolved.initial_thrust_n;
+    let controller = FlatnessController::new(&scenario.controller, &scenario.vehicle, initial)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let mut control = Control {
         controller,
@@ -180,18 +176,20 @@ fn run() -> anyhow::Result<ExitCode> {
     let bus = Bus::join(&run, role.as_str())?;
     let mut ports = StageLoop::open(&bus, process.mode, Topic::Estimate, Topic::Command)?;
     let end = ports.run(&mut control)?;
-    let report = Report {
-        role: role.as_str(),
+    let report = ProcessReport {
+        role,
         mode: process.mode,
-        commands_published: control.published,
+        end: end.to_owned(),
         samples_sent: ports.output.samples_sent(),
-        infeasible: control.infeasible,
-        faults_applied: control.faults.report(),
-        estimate_input: InputReport::from(&ports.input.counters),
-        control_input: InputReport::from(&ports.control.counters),
-        end,
         loop_allocations: ports.loop_allocations(),
+        faults_applied: control.faults.report(),
+        control_input: InputReport::from(&ports.control.counters),
         scheduling,
+        stage: ControllerReport {
+            commands_published: control.published,
+            infeasible: control.infeasible,
+            estimate_input: InputReport::from(&ports.input.counters),
+        },
     };
     if let Some(path) = &process.report {
         bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;

@@ -1,107 +1,104 @@
-//! Reading one section of a scenario file.
+//! Reading a scenario file into one process's view of it.
 //!
-//! The supervisor validates the whole scenario; each process then reads only the
-//! sections it needs, each into the type that owns it (`[plant]` into `PlantConfig`,
-//! ...), so a section's schema is defined once, next to the code that uses it.
+//! The supervisor validates the whole scenario and writes it, with the values it
+//! derived in its `[resolved]` section ([`crate::resolved::ResolvedRun`]), to the run's
+//! `scenario.toml`. Each process reads that file once, into one struct of the sections
+//! it uses (the plant's `PlantScenario { vehicle, plant, resolved }`, ...), each section
+//! into the type that owns it, so a section's schema is defined once, next to the code
+//! that uses it. Sections the struct does not name are ignored; `[resolved]` is read
+//! with [`ResolvedRun::deserialize_checked`](crate::resolved::ResolvedRun::deserialize_checked),
+//! so that a bad value there is reported like any other of the file.
+
+use std::path::Path;
 
 use serde::de::DeserializeOwned;
 
-/// Why a section could not be read.
+/// Why a scenario file could not be read into a process's view of it.
 #[derive(Debug, thiserror::Error)]
-pub enum SectionError {
+pub enum ScenarioFileError {
     #[error("cannot read scenario {origin}: {message}")]
     Unreadable { origin: String, message: String },
-    #[error("{origin}: not valid TOML: {message}")]
-    Syntax { origin: String, message: String },
-    #[error("{origin}: has no [{section}] section")]
-    Missing { origin: String, section: String },
-    #[error("{origin}: section [{section}]: {message}")]
-    Invalid {
-        origin: String,
-        section: String,
-        message: String,
-    },
+    /// Not TOML, or a section or field missing or of the wrong form: the message is
+    /// the TOML parser's, which names the field and shows its line.
+    #[error("scenario {origin}: {message}")]
+    Invalid { origin: String, message: String },
 }
 
-/// A parsed scenario file.
-pub struct ScenarioFile {
-    origin: String,
-    table: toml::Table,
+/// Parses `text` into `T`; `origin` names the text in errors.
+pub fn parse<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T, ScenarioFileError> {
+    toml::from_str(text).map_err(|e| ScenarioFileError::Invalid {
+        origin: origin.to_owned(),
+        message: e.to_string().trim_end().to_owned(),
+    })
 }
 
-impl ScenarioFile {
-    pub fn parse(text: &str, origin: &str) -> Result<Self, SectionError> {
-        let table = text
-            .parse::<toml::Table>()
-            .map_err(|e| SectionError::Syntax {
-                origin: origin.to_owned(),
-                message: e.to_string(),
-            })?;
-        Ok(Self {
-            origin: origin.to_owned(),
-            table,
-        })
-    }
-
-    /// Reads and parses the scenario file at `path` (what each process starts with).
-    pub fn read(path: &std::path::Path) -> Result<Self, SectionError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SectionError::Unreadable {
-            origin: origin.clone(),
-            message: e.to_string(),
-        })?;
-        Self::parse(&text, &origin)
-    }
-
-    /// Deserializes `[name]` (a dotted path such as `loop` or `plant.noise`).
-    pub fn section<T: DeserializeOwned>(&self, name: &str) -> Result<T, SectionError> {
-        let mut value: Option<&toml::Value> = None;
-        for (i, part) in name.split('.').enumerate() {
-            value = if i == 0 {
-                self.table.get(part)
-            } else {
-                value.and_then(|v| v.get(part))
-            };
-        }
-        let value = value.ok_or_else(|| SectionError::Missing {
-            origin: self.origin.clone(),
-            section: name.to_owned(),
-        })?;
-        value
-            .clone()
-            .try_into()
-            .map_err(|e: toml::de::Error| SectionError::Invalid {
-                origin: self.origin.clone(),
-                section: name.to_owned(),
-                message: e.to_string(),
-            })
-    }
+/// Reads the scenario file at `path` into `T` (what each process starts with).
+pub fn read<T: DeserializeOwned>(path: &Path) -> Result<T, ScenarioFileError> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| ScenarioFileError::Unreadable {
+        origin: origin.clone(),
+        message: e.to_string(),
+    })?;
+    parse(&text, &origin)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::resolved::ResolvedRun;
     use crate::VehicleParams;
 
-    #[test]
-    fn sections_are_read_into_their_own_types() {
-        let text = "[vehicle]\nmass_kg = 0.4\narm_m = 0.3\nix_kgm2 = 0.003\niy_kgm2 = 0.003\niz_kgm2 = 0.006\ngravity_mps2 = 9.81\n[loop]\nrate_hz = 500.0\n";
-        let file = ScenarioFile::parse(text, "test").expect("toml");
-        let v: VehicleParams = file.section("vehicle").expect("vehicle");
-        assert_eq!(v, VehicleParams::AR_DRONE);
-        let rate: f64 = file.section("loop.rate_hz").expect("rate");
-        assert_eq!(rate, 500.0);
-        let err = file
-            .section::<VehicleParams>("plant")
+    /// A process's view: two sections of a file that has more.
+    #[derive(Debug, serde::Deserialize)]
+    struct View {
+        vehicle: VehicleParams,
+        #[serde(deserialize_with = "ResolvedRun::deserialize_checked")]
+        resolved: ResolvedRun,
+    }
+
+    const VEHICLE: &str = "[vehicle]\nmass_kg = 0.4\narm_m = 0.3\nix_kgm2 = 0.003\niy_kgm2 = 0.003\niz_kgm2 = 0.006\ngravity_mps2 = 9.81\n";
+    const RESOLVED: &str = "[resolved]\nrate_hz = 500.0\nperiod_ns = 2000000\nduration_s = 1.0\ncycles = 500\ninitial_thrust_n = 4.0\ninitial_position_m = [0.0, 0.0, 1.0]\n";
+
+    fn message(text: &str) -> String {
+        parse::<View>(text, "test.toml")
             .err()
-            .map(|e| e.to_string());
-        assert_eq!(err.as_deref(), Some("test: has no [plant] section"));
-        let bad = ScenarioFile::parse(&text.replace("mass_kg", "mass"), "t").expect("toml");
-        let err = bad
-            .section::<VehicleParams>("vehicle")
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    }
+
+    #[test]
+    fn a_view_reads_its_sections_into_their_own_types() {
+        let text = format!("name = \"x\"\n{VEHICLE}[loop]\nrate_hz = 500.0\n{RESOLVED}");
+        let view: View = parse(&text, "test.toml").expect("reads");
+        assert_eq!(view.vehicle, VehicleParams::AR_DRONE);
+        assert_eq!(view.resolved.period_ns, 2_000_000);
+        assert_eq!(view.resolved.cycles, 500);
+    }
+
+    #[test]
+    fn a_missing_section_or_bad_field_is_named_with_the_file() {
+        let err = message(VEHICLE);
+        assert!(err.starts_with("scenario test.toml: "), "{err}");
+        assert!(err.contains("resolved"), "{err}");
+        let err = message(&format!("{}{RESOLVED}", VEHICLE.replace("mass_kg", "mass")));
+        assert!(err.contains("mass"), "{err}");
+        let err = message(&format!("{VEHICLE}{}", RESOLVED.replace("500\n", "-5\n")));
+        assert!(err.contains("cycles"), "{err}");
+        let err = message(&format!("{VEHICLE}{}", RESOLVED.replace("500\n", "0\n")));
+        assert!(err.contains("`resolved.cycles` = 0"), "{err}");
+        let err = message("[vehicle");
+        assert!(err.starts_with("scenario test.toml: "), "{err}");
+    }
+
+    #[test]
+    fn an_unreadable_file_is_named() {
+        let err = read::<View>(Path::new("/nonexistent/scenario.toml"))
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
-        assert!(err.contains("mass"), "{err}");
+        assert!(
+            err.starts_with("cannot read scenario /nonexistent/scenario.toml"),
+            "{err}"
+        );
     }
 }

@@ -3,8 +3,10 @@
 //! This crate holds the types and mathematics that more than one process needs:
 //! the vehicle's physical parameters, the flat chain state (three chains of four
 //! integrators), reference trajectories with analytic derivatives to 4th order,
-//! Routh-Hurwitz checks for the gain polynomials, and the field-level error type
-//! every validation reports with. It holds no process logic and no I/O.
+//! Routh-Hurwitz checks for the gain polynomials, the field-level error type
+//! every validation reports with, and the scenario file's shape as the processes read
+//! it (the supervisor's resolved values included). It holds no process logic; its only
+//! I/O is reading that file.
 
 pub mod chain;
 pub mod clock;
@@ -13,10 +15,12 @@ pub mod field;
 pub mod integrate;
 pub mod params;
 pub mod polynomial;
+pub mod resolved;
 pub mod trajectory;
 
 pub use chain::{ActuatorCommand, FlatReference, FlatState, RigidBodyState};
 pub use field::FieldError;
 pub use params::VehicleParams;
 pub use polynomial::{GainPolynomial, HurwitzFailure};
+pub use resolved::ResolvedRun;
 pub use trajectory::{Trajectory, TrajectorySpec};

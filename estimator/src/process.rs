@@ -9,14 +9,15 @@ use std::process::ExitCode;
 use crate::{HighGainObserver, ObserverConfig};
 use bus::fault::FaultPlan;
 use bus::{
-    apply_scheduling, Bus, BusError, InputReport, Mode, Output, ProcessArgs, Role, RunId,
-    Scheduling, Stage, StageLoop, Topic,
+    apply_scheduling, Bus, BusError, InputReport, Output, ProcessArgs, ProcessReport, Role, RunId,
+    Stage, StageLoop, Topic,
 };
 use clap::Parser;
 use frames::{EstimateFrame, FrameHeader, FrameKind, MeasurementFrame};
-use quadloop_core::clock::{ns_to_s, period_ns};
-use quadloop_core::config_file::ScenarioFile;
-use serde::Serialize;
+use quadloop_core::clock::ns_to_s;
+use quadloop_core::config_file;
+use quadloop_core::ResolvedRun;
+use serde::{Deserialize, Serialize};
 
 #[derive(Parser)]
 #[command(
@@ -28,22 +29,23 @@ struct Args {
     process: ProcessArgs,
 }
 
-#[derive(Serialize)]
-struct Report {
-    role: &'static str,
-    mode: Mode,
-    estimates_published: u64,
-    /// Samples handed to iceoryx2: estimates and their tap batches.
-    samples_sent: u64,
+/// What the estimator reads of the run's scenario file, in one read: its own section
+/// and the values the supervisor resolved (the nominal period the observer is
+/// discretized for).
+#[derive(Deserialize)]
+struct EstimatorScenario {
+    observer: ObserverConfig,
+    #[serde(deserialize_with = "ResolvedRun::deserialize_checked")]
+    resolved: ResolvedRun,
+}
+
+/// The estimator's own part of its report ([`bus::ProcessReport`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorReport {
+    pub estimates_published: u64,
     /// Measurements the observer refused (non-increasing sample time).
-    refused_samples: u64,
-    faults_applied: Vec<(String, u64)>,
-    measurement_input: InputReport,
-    control_input: InputReport,
-    end: &'static str,
-    /// Heap allocations from the go to the end (null when the allocator does not count).
-    loop_allocations: Option<u64>,
-    scheduling: Scheduling,
+    pub refused_samples: u64,
+    pub measurement_input: InputReport,
 }
 
 /// The estimator's part of the stage loop: one observer step per measurement.
@@ -108,10 +110,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let process = &args.process;
     let role = Role::Estimator;
     let scheduling = apply_scheduling(role.as_str(), process.core, process.rt_priority);
-    let file = ScenarioFile::read(&process.scenario)?;
-    let config: ObserverConfig = file.section("observer")?;
-    let rate_hz: f64 = file.section("loop.rate_hz")?;
-    let observer = HighGainObserver::new(&config, ns_to_s(period_ns(rate_hz)))
+    let scenario: EstimatorScenario = config_file::read(&process.scenario)?;
+    let observer = HighGainObserver::new(&scenario.observer, scenario.resolved.period_s())
         .map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let mut estimation = Estimation {
@@ -125,18 +125,20 @@ fn run() -> anyhow::Result<ExitCode> {
     let bus = Bus::join(&run, role.as_str())?;
     let mut ports = StageLoop::open(&bus, process.mode, Topic::Measurement, Topic::Estimate)?;
     let end = ports.run(&mut estimation)?;
-    let report = Report {
-        role: role.as_str(),
+    let report = ProcessReport {
+        role,
         mode: process.mode,
-        estimates_published: estimation.published,
+        end: end.to_owned(),
         samples_sent: ports.output.samples_sent(),
-        refused_samples: estimation.refused,
-        faults_applied: estimation.faults.report(),
-        measurement_input: InputReport::from(&ports.input.counters),
-        control_input: InputReport::from(&ports.control.counters),
-        end,
         loop_allocations: ports.loop_allocations(),
+        faults_applied: estimation.faults.report(),
+        control_input: InputReport::from(&ports.control.counters),
         scheduling,
+        stage: EstimatorReport {
+            estimates_published: estimation.published,
+            refused_samples: estimation.refused,
+            measurement_input: InputReport::from(&ports.input.counters),
+        },
     };
     if let Some(path) = &process.report {
         bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;

@@ -15,17 +15,17 @@ use std::time::Duration;
 use bus::fault::FaultPlan;
 use bus::{
     apply_scheduling, now_ns, AllocationWindow, Bus, Input, InputReport, Mode, Output, ProcessArgs,
-    Role, RunId, Scheduling, Topic,
+    ProcessReport, Role, RunId, Topic,
 };
 use clap::Parser;
 use frames::{
     CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame,
     COMMAND_INFEASIBLE, FLAG_COMMAND_LATE, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
 };
-use quadloop_core::clock::{cycles, ns_to_s, period_ns};
-use quadloop_core::config_file::ScenarioFile;
-use quadloop_core::{ActuatorCommand, RigidBodyState, TrajectorySpec, VehicleParams};
-use serde::Serialize;
+use quadloop_core::clock::ns_to_s;
+use quadloop_core::config_file;
+use quadloop_core::{ActuatorCommand, ResolvedRun, RigidBodyState, VehicleParams};
+use serde::{Deserialize, Serialize};
 
 use crate::failsafe::LevelHold;
 use crate::{Plant, PlantConfig};
@@ -44,8 +44,7 @@ struct Args {
 }
 
 /// How the plant's loop ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum End {
     Completed,
     Stopped,
@@ -54,33 +53,38 @@ enum End {
     ControllerGone,
 }
 
-#[derive(Serialize)]
-struct FailsafeReport {
-    held_s: f64,
-    /// `[theta, phi]` at the end of the hold, rad.
-    final_attitude: [f64; 2],
-    /// Velocity at the end of the hold, m/s.
-    final_velocity: [f64; 3],
+impl End {
+    /// Its name in the report.
+    fn as_str(self) -> &'static str {
+        match self {
+            End::Completed => "completed",
+            End::Stopped => "stopped",
+            End::Failsafe => "failsafe",
+            End::ControllerInfeasible => "controller-infeasible",
+            End::ControllerGone => "controller-gone",
+        }
+    }
 }
 
-#[derive(Serialize)]
-struct Report {
-    role: &'static str,
-    mode: Mode,
-    end: End,
-    cycles_planned: u64,
-    cycles_completed: u64,
-    /// Samples handed to iceoryx2: measurements, truths and their tap batches.
-    samples_sent: u64,
+/// How the vehicle levelled itself after a failsafe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FailsafeReport {
+    pub held_s: f64,
+    /// `[theta, phi]` at the end of the hold, rad.
+    pub final_attitude: [f64; 2],
+    /// Velocity at the end of the hold, m/s.
+    pub final_velocity: [f64; 3],
+}
+
+/// The plant's own part of its report ([`bus::ProcessReport`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantReport {
+    pub cycles_planned: u64,
+    pub cycles_completed: u64,
     /// Ticks at which the command answering the previous measurement had not arrived.
-    commands_late: u64,
-    /// Heap allocations inside the loop (null when the allocator does not count).
-    loop_allocations: Option<u64>,
-    failsafe: Option<FailsafeReport>,
-    faults_applied: Vec<(String, u64)>,
-    command_input: InputReport,
-    control_input: InputReport,
-    scheduling: Scheduling,
+    pub commands_late: u64,
+    pub failsafe: Option<FailsafeReport>,
+    pub command_input: InputReport,
 }
 
 fn actuator(c: &CommandFrame) -> ActuatorCommand {
@@ -351,6 +355,17 @@ impl Loop {
     }
 }
 
+/// What the plant reads of the run's scenario file, in one read: the vehicle's nominal
+/// parameters, its own section, and the values the supervisor resolved (period,
+/// cycles, starting position).
+#[derive(Deserialize)]
+struct PlantScenario {
+    vehicle: VehicleParams,
+    plant: PlantConfig,
+    #[serde(deserialize_with = "ResolvedRun::deserialize_checked")]
+    resolved: ResolvedRun,
+}
+
 /// The vehicle, its faults and the loop's length, as the scenario and the flags say.
 struct Setup {
     plant: Plant,
@@ -362,36 +377,21 @@ struct Setup {
 /// Reads and checks the scenario and the flags (in this order, which decides the
 /// error a run with several problems reports).
 fn setup(process: &ProcessArgs, failsafe_hold_s: f64) -> anyhow::Result<Setup> {
-    let file = ScenarioFile::read(&process.scenario)?;
-    let vehicle: VehicleParams = file.section("vehicle")?;
-    let config: PlantConfig = file.section("plant")?;
-    let trajectory = file
-        .section::<TrajectorySpec>("trajectory")?
-        .build("trajectory")
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let rate_hz: f64 = file.section("loop.rate_hz")?;
-    let duration_s: f64 = file
-        .section::<Option<f64>>("loop.duration_s")
-        .ok()
-        .flatten()
-        .unwrap_or_else(|| trajectory.duration_s());
-    anyhow::ensure!(
-        rate_hz.is_finite() && rate_hz > 0.0,
-        "loop.rate_hz = {rate_hz}: must be > 0"
-    );
+    let scenario: PlantScenario = config_file::read(&process.scenario)?;
+    let resolved = scenario.resolved;
     anyhow::ensure!(
         failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
         "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
     );
     let faults = FaultPlan::for_role(&process.fault, Role::Plant)?;
-    let start = trajectory.sample(0.0).derivative(0);
-    let plant = Plant::new(&config, &vehicle, RigidBodyState::at_rest(start))
+    let start = RigidBodyState::at_rest(resolved.initial_position_m);
+    let plant = Plant::new(&scenario.plant, &scenario.vehicle, start)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(Setup {
         plant,
         faults,
-        cycles: cycles(duration_s, rate_hz) as u64,
-        period_ns: period_ns(rate_hz),
+        cycles: resolved.cycles,
+        period_ns: resolved.period_ns,
     })
 }
 
@@ -433,20 +433,22 @@ fn run() -> anyhow::Result<ExitCode> {
     // vehicle levels itself rather than fly on with the last command.
     let failsafe = matches!(end, End::Failsafe | End::ControllerGone)
         .then(|| lp.hold_level(args.failsafe_hold_s));
-    let report = Report {
-        role: role.as_str(),
+    let report = ProcessReport {
+        role,
         mode: process.mode,
-        end,
-        cycles_planned: lp.cycles,
-        cycles_completed: lp.completed,
+        end: end.as_str().to_owned(),
         samples_sent: lp.ports.measurement.samples_sent() + lp.ports.truth.samples_sent(),
-        commands_late: lp.commands_late,
         loop_allocations,
-        failsafe,
         faults_applied: lp.faults.report(),
-        command_input: InputReport::from(&lp.ports.command.counters),
         control_input: InputReport::from(&lp.ports.control.counters),
         scheduling,
+        stage: PlantReport {
+            cycles_planned: lp.cycles,
+            cycles_completed: lp.completed,
+            commands_late: lp.commands_late,
+            failsafe,
+            command_input: InputReport::from(&lp.ports.command.counters),
+        },
     };
     if let Some(path) = &process.report {
         bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;

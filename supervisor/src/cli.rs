@@ -176,6 +176,9 @@ fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
     if let Some(seed) = args.seed {
         c.plant.noise.seed = seed;
     }
+    if c.resolved.take().is_some() {
+        eprintln!("warning: the configuration's [resolved] section (a run's record) is ignored: a run resolves it again from the other sections");
+    }
     validate::validate(c, args.allow_unstable).map_err(Failure::config)
 }
 
@@ -241,12 +244,16 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         options.bin_dir = dir.clone();
     }
     options.external = args.external.clone();
-    for spec in &args.fault {
-        bus::fault::Fault::parse(spec).map_err(Failure::config)?;
-    }
     // The configuration's faults (validated with it), then the command line's.
-    options.faults = scenario.config.faults.inject.clone();
-    options.faults.extend(args.fault.iter().cloned());
+    options.faults = scenario
+        .config
+        .faults
+        .inject
+        .iter()
+        .chain(&args.fault)
+        .map(|spec| bus::fault::Fault::parse(spec))
+        .collect::<Result<_, _>>()
+        .map_err(Failure::config)?;
     options.plots = !args.no_plots;
     crate::signals::install();
     let dir = match &args.out {
@@ -281,24 +288,10 @@ fn print_loop(r: &multiprocess::LoopReport) {
             j.p50_us, j.p99_us, j.max_us
         );
     }
-    for (role, report) in &r.processes {
-        if let Some(policy) = report
-            .pointer("/scheduling/policy")
-            .and_then(|v| v.as_str())
-        {
-            let cores = report
-                .pointer("/scheduling/cores_allowed")
-                .map(|v| v.to_string())
-                .unwrap_or_default();
-            println!("  {role}: {policy} on cores {cores}");
-        }
-        if let Some(fallbacks) = report
-            .pointer("/scheduling/fallbacks")
-            .and_then(|v| v.as_array())
-        {
-            for f in fallbacks {
-                println!("  {role}: fell back: {}", f.as_str().unwrap_or_default());
-            }
+    for (role, s) in r.processes.scheduling() {
+        println!("  {role}: {} on cores {:?}", s.policy, s.cores_allowed);
+        for f in &s.fallbacks {
+            println!("  {role}: fell back: {f}");
         }
     }
     if let Some(d) = &r.deadlines {

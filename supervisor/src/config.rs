@@ -30,6 +30,12 @@ pub struct ScenarioConfig {
     /// with `--fault`.
     #[serde(default, skip_serializing_if = "FaultConfig::is_empty")]
     pub faults: FaultConfig,
+    /// The `[resolved]` section a run appends to `<out>/scenario.toml`, so that a run's
+    /// scenario file reads back as a configuration. A run derives it again from the
+    /// sections above: the command line warns that it is ignored, and it is never
+    /// written back from here.
+    #[serde(default, skip_serializing)]
+    pub resolved: Option<quadloop_core::ResolvedRun>,
 }
 
 /// The `[faults]` section: fault specs exactly as `--fault` takes them, e.g.
@@ -166,6 +172,7 @@ fn paper() -> ScenarioConfig {
         },
         deadlines: crate::deadline::DeadlineConfig::default(),
         faults: FaultConfig::default(),
+        resolved: None,
     }
 }
 
@@ -227,6 +234,26 @@ mod tests {
             assert_eq!(back, config, "{name}");
             assert_eq!(to_toml(&back), text, "{name}: second serialization differs");
         }
+    }
+
+    #[test]
+    fn a_runs_scenario_file_reads_back_as_its_configuration() {
+        let config = preset("paper").expect("preset exists");
+        let scenario = crate::validate::validate(config.clone(), false).expect("valid");
+        let text = format!(
+            "{}\n{}",
+            to_toml(&config),
+            scenario.resolved().to_toml_section()
+        );
+        let back = from_toml(&text, "scenario.toml").expect("a run's file reads back");
+        assert_eq!(back.resolved, Some(scenario.resolved()));
+        assert_eq!(
+            ScenarioConfig {
+                resolved: None,
+                ..back
+            },
+            config
+        );
     }
 
     #[test]

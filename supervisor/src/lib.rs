@@ -1,5 +1,6 @@
-//! The quadloop supervisor's library: configuration and presets, validation, the
-//! in-process simulation, and the run's outputs (summary, CSV, plots).
+//! The quadloop supervisor's library: configuration and presets, validation, the run's
+//! record, the in-process simulation, the multi-process run, and the run's outputs
+//! (summary, CSV, figures); docs/architecture.md maps the modules.
 //!
 //! The command line ([`cli`]) is a thin layer over these modules.
 
@@ -20,4 +21,3 @@ pub mod sim;
 pub mod steal;
 pub mod summary;
 pub mod validate;
-pub mod watch;

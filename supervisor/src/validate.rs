@@ -9,7 +9,7 @@
 use controller::{ControllerConfig, InitialThrust};
 use estimator::{analysis, HighGainObserver};
 use quadloop_core::field::FieldErrors;
-use quadloop_core::{FieldError, Trajectory};
+use quadloop_core::{FieldError, ResolvedRun, Trajectory};
 
 use crate::config::ScenarioConfig;
 
@@ -34,6 +34,21 @@ pub struct Scenario {
     pub initial_thrust_n: f64,
     /// Stability checks that failed and were overridden by `--allow-unstable`.
     pub forced: Vec<String>,
+}
+
+impl Scenario {
+    /// What the processes take from the supervisor rather than derive: the `[resolved]`
+    /// section of the scenario file a run writes.
+    pub fn resolved(&self) -> ResolvedRun {
+        ResolvedRun {
+            rate_hz: self.rate_hz,
+            period_ns: self.period_ns,
+            duration_s: self.duration_s,
+            cycles: self.cycles,
+            initial_thrust_n: self.initial_thrust_n,
+            initial_position_m: self.trajectory.sample(0.0).derivative(0),
+        }
+    }
 }
 
 /// Why a configuration was refused: every problem found, in one report.
@@ -216,6 +231,27 @@ mod tests {
         assert!(text.contains("c1 c2 c3 > c3^2 + c1^2 c4"), "{text}");
         assert!(text.contains("preset `paper`"), "{text}");
         assert!(text.contains("--allow-unstable"), "{text}");
+    }
+
+    #[test]
+    fn the_resolved_section_is_what_validation_derived() {
+        let scenario = validate(preset("paper").expect("preset"), false).expect("valid");
+        let resolved = scenario.resolved();
+        assert_eq!(resolved.period_ns, 1_000_000);
+        assert_eq!(resolved.period_s(), scenario.period_s);
+        assert_eq!(resolved.cycles, scenario.cycles);
+        assert_eq!(resolved.duration_s, scenario.trajectory.duration_s());
+        let plant_hover = scenario
+            .config
+            .plant
+            .true_params(&scenario.config.vehicle)
+            .hover_thrust_n();
+        assert_eq!(resolved.initial_thrust_n, plant_hover);
+        assert_eq!(
+            resolved.initial_position_m,
+            scenario.trajectory.sample(0.0).derivative(0)
+        );
+        assert!(resolved.validate().is_ok());
     }
 
     #[test]

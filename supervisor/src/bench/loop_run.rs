@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use bus::Mode;
+use bus::{Mode, Scheduling};
 use serde::Serialize;
 
 use super::BenchError;
@@ -46,7 +46,7 @@ pub struct LoopNumbers {
     /// Frames the supervisor missed or rejected.
     pub frames_lost_by_supervisor: u64,
     /// Each process's scheduling as it reported it.
-    pub scheduling: BTreeMap<String, serde_json::Value>,
+    pub scheduling: BTreeMap<String, Scheduling>,
     /// iceoryx2 files of the run left after cleanup (0 on a clean run).
     pub resources_left: usize,
 }
@@ -74,13 +74,14 @@ pub fn run_loop(
     let result = result.map_err(|e| BenchError::Failed(e.to_string()))?;
     let report = result.report;
     let result = result.outcome;
-    let plant = report.processes.get("plant");
+
     let timing = &report.timing;
     let cycles_completed = result.rows.len();
     let scheduling = report
         .processes
-        .iter()
-        .filter_map(|(role, r)| Some((role.clone(), r.get("scheduling")?.clone())))
+        .scheduling()
+        .into_iter()
+        .map(|(role, s)| (role.as_str().to_owned(), s.clone()))
         .collect();
     let cycle_stalls = timing.cycles;
     let cycles_per_s = match cycle_stalls {
@@ -98,9 +99,11 @@ pub fn run_loop(
         end: end_text(&result.end),
         loop_latency_us: timing.end_to_end,
         tick_jitter_us: timing.tick_jitter,
-        commands_late: plant
-            .and_then(|p| p.get("commands_late"))
-            .and_then(|v| v.as_u64()),
+        commands_late: report
+            .processes
+            .plant
+            .as_ref()
+            .map(|p| p.stage.commands_late),
         cycle_stalls,
         connect_time_s: report.connect_time_s,
         frames_lost_by_supervisor: report

@@ -16,10 +16,12 @@ pub mod report;
 mod silence;
 pub(crate) mod spawn;
 mod supervise;
+pub mod watch;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use bus::fault::Fault;
 use bus::{apply_scheduling, Bus, Mode, Role, RunId, ServiceSet};
 use frames::RunCommand;
 
@@ -27,11 +29,11 @@ pub use crate::children::ChildExit;
 use crate::children::Children;
 use crate::record::{RecordContext, RunEnd, RunOutcome};
 use crate::validate::Scenario;
-use crate::watch::Watch;
 use handshake::NotConnected;
 pub use report::{DeathReport, InjectedFault, LoopReport, SilenceWatchReport};
 use silence::RunSilence;
 use supervise::{Supervision, WatchedTopics};
+use watch::Watch;
 
 /// How to run the processes.
 #[derive(Debug, Clone)]
@@ -49,9 +51,8 @@ pub struct RunOptions {
     pub external: Vec<Role>,
     /// How long the processes have to connect.
     pub ready_timeout: Duration,
-    /// Faults to inject (`bus::fault` specs); the processes apply theirs, the
-    /// supervisor kill and freeze.
-    pub faults: Vec<String>,
+    /// Faults to inject; the processes apply theirs, the supervisor kill and freeze.
+    pub faults: Vec<Fault>,
     /// Draw the latency figures.
     pub plots: bool,
 }
@@ -191,12 +192,19 @@ pub fn run(
     })
 }
 
-/// Writes the scenario exactly as validated, for the processes to read.
+/// Writes the scenario exactly as validated, followed by its `[resolved]` section (the
+/// values the supervisor derived, which the processes take as they are), for the
+/// processes to read.
 fn write_scenario(scenario: &Scenario, out_dir: &Path) -> Result<PathBuf, RunError> {
     let mut config = scenario.config.clone();
     config.run.duration_s = Some(scenario.duration_s);
+    let text = format!(
+        "{}\n{}",
+        crate::config::to_toml(&config),
+        scenario.resolved().to_toml_section()
+    );
     let path = out_dir.join("scenario.toml");
-    std::fs::write(&path, crate::config::to_toml(&config)).map_err(|source| RunError::Io {
+    std::fs::write(&path, text).map_err(|source| RunError::Io {
         path: path.display().to_string(),
         source,
     })?;
@@ -240,14 +248,14 @@ fn run_with_bus(
     let bus = Bus::join(run, "supervisor")?;
     let mut ports = RunBus::open(&bus, scenario, options)?;
     let spawned = Instant::now();
-    let mut children = spawn_roles(scenario, options, run, scenario_path, out_dir)?;
+    let mut children = spawn_roles(options, run, scenario_path, out_dir)?;
     // Only now, so that the children do not inherit the supervisor's core and priority.
     let supervisor_scheduling = apply_scheduling(
         "supervisor",
         options.placement.supervisor,
         options.rt_priority.map(|p| (p - 10).max(1)),
     );
-    announce_external(scenario, options, run, scenario_path);
+    announce_external(options, run, scenario_path);
     let connect_time_s = connect(&ports, &mut children, options, spawned, out_dir)?;
     ports.control.send(RunCommand::Run)?;
     let mut flight = fly(scenario, options, run, &mut ports, &mut children)?;
@@ -260,7 +268,7 @@ fn run_with_bus(
         stale_resources_removed: stale_removed,
         connect_time_s,
         observed: ports.topics.report(),
-        processes: report::process_reports(out_dir),
+        processes: report::ProcessReports::read(out_dir),
         exits: std::mem::take(&mut children.exits),
         supervisor_scheduling,
         resources_left: 0,
@@ -269,7 +277,7 @@ fn run_with_bus(
             .supervision
             .deadline_report(&scenario.config.deadlines),
         cycles_without_record: flight.supervision.watch.cycles_without_record,
-        faults: options.faults.clone(),
+        faults: options.faults.iter().map(Fault::to_string).collect(),
         faults_injected_by_supervisor: std::mem::take(&mut flight.supervision.injected),
         deaths: std::mem::take(&mut flight.supervision.deaths),
         silence_watch,
@@ -370,7 +378,6 @@ fn land(
 /// Starts every role the supervisor launches; if one cannot start, stops those that
 /// did.
 fn spawn_roles(
-    scenario: &Scenario,
     options: &RunOptions,
     run: &RunId,
     scenario_path: &Path,
@@ -378,14 +385,7 @@ fn spawn_roles(
 ) -> Result<Children, RunError> {
     let mut children = Children::default();
     for role in Role::ALL.into_iter().filter(|r| options.launches(*r)) {
-        match spawn::spawn_role(
-            role,
-            options,
-            run,
-            scenario_path,
-            out_dir,
-            scenario.initial_thrust_n,
-        ) {
+        match spawn::spawn_role(role, options, run, scenario_path, out_dir) {
             Ok(child) => children.push(role.as_str(), child),
             Err(e) => {
                 children.finish(Duration::from_millis(500));
@@ -396,19 +396,15 @@ fn spawn_roles(
     Ok(children)
 }
 
-/// Tells how to start each external role.
-fn announce_external(scenario: &Scenario, options: &RunOptions, run: &RunId, scenario_path: &Path) {
+/// Tells how to start each external role: the same flags for every role (the scenario
+/// file carries everything else, its `[resolved]` section included).
+fn announce_external(options: &RunOptions, run: &RunId, scenario_path: &Path) {
     for role in &options.external {
         eprintln!(
-            "waiting for external {role}: start it with --run-id {} --scenario {} --mode {}{}",
+            "waiting for external {role}: start it with --run-id {} --scenario {} --mode {}",
             run.as_str(),
             scenario_path.display(),
             options.mode.as_str(),
-            if *role == Role::Controller {
-                format!(" --initial-thrust-n {}", scenario.initial_thrust_n)
-            } else {
-                String::new()
-            }
         );
     }
 }

@@ -6,14 +6,18 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use bus::{Mode, Scheduling};
+use bus::{Mode, ProcessReport, Scheduling};
+use controller::process::ControllerReport;
+use estimator::process::EstimatorReport;
+use plant::process::PlantReport;
+use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 use bus::Role;
 
+use super::watch::{DeadlineReport, TimingReport, Watch};
 use super::RunError;
 use crate::children::ChildExit;
-use crate::watch::{DeadlineReport, TimingReport, Watch};
 
 /// What the run's loop looked like, for summary.json's "loop" section.
 #[derive(Debug, Clone, Serialize)]
@@ -26,7 +30,8 @@ pub struct LoopReport {
     pub connect_time_s: f64,
     /// Frames the supervisor observed, per topic (its own passive subscriptions).
     pub observed: BTreeMap<String, bus::InputReport>,
-    pub processes: BTreeMap<String, serde_json::Value>,
+    /// Each loop process's own report, as it wrote it (`ROLE.json`).
+    pub processes: ProcessReports,
     pub exits: Vec<ChildExit>,
     pub supervisor_scheduling: Scheduling,
     /// iceoryx2 files of this run left after cleanup (0 on a clean run).
@@ -38,7 +43,7 @@ pub struct LoopReport {
     pub deadlines: Option<DeadlineReport>,
     /// Cycles with a dropped frame, which have no row in trajectory.csv.
     pub cycles_without_record: u64,
-    /// Every fault asked for.
+    /// Every fault asked for, as its spec.
     pub faults: Vec<String>,
     /// The faults the supervisor applied itself (kill, freeze), with when.
     pub faults_injected_by_supervisor: Vec<InjectedFault>,
@@ -88,16 +93,58 @@ pub struct DeathReport {
     pub iceoryx_dead_nodes: Vec<String>,
 }
 
-/// The reports the loop processes wrote into `out_dir` (`ROLE.json`), by role; a
-/// process that wrote none (an external one, or one that died) is left out.
-pub(super) fn process_reports(out_dir: &Path) -> BTreeMap<String, serde_json::Value> {
-    Role::ALL
+/// The loop processes' reports, each in its role's type; a process that wrote none
+/// (one that died, or an external one) has none.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ProcessReports {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plant: Option<ProcessReport<PlantReport>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<ProcessReport<EstimatorReport>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub controller: Option<ProcessReport<ControllerReport>>,
+}
+
+impl ProcessReports {
+    /// Reads the reports the processes wrote into `out_dir` (`ROLE.json`). One that is
+    /// there but is not a report of its role is left out with a warning that says why.
+    pub(super) fn read(out_dir: &Path) -> Self {
+        Self {
+            plant: read_process_report(out_dir, Role::Plant),
+            estimator: read_process_report(out_dir, Role::Estimator),
+            controller: read_process_report(out_dir, Role::Controller),
+        }
+    }
+
+    /// Each process's scheduling as it reported it.
+    pub fn scheduling(&self) -> Vec<(Role, &Scheduling)> {
+        [
+            self.plant.as_ref().map(|r| (r.role, &r.scheduling)),
+            self.estimator.as_ref().map(|r| (r.role, &r.scheduling)),
+            self.controller.as_ref().map(|r| (r.role, &r.scheduling)),
+        ]
         .into_iter()
-        .filter_map(|role| {
-            let path = out_dir.join(format!("{role}.json"));
-            super::spawn::read_report(&path).map(|value| (role.as_str().to_owned(), value))
-        })
+        .flatten()
         .collect()
+    }
+}
+
+fn read_process_report<S: DeserializeOwned>(
+    out_dir: &Path,
+    role: Role,
+) -> Option<ProcessReport<S>> {
+    let path = out_dir.join(format!("{role}.json"));
+    let text = std::fs::read_to_string(&path).ok()?;
+    match serde_json::from_str(&text) {
+        Ok(report) => Some(report),
+        Err(e) => {
+            eprintln!(
+                "warning: {} is not a {role} report ({e}); the run's report leaves it out",
+                path.display()
+            );
+            None
+        }
+    }
 }
 
 /// Writes the supervisor's latency histograms as .hgrm files (values in us) and the

@@ -70,7 +70,6 @@ pub(super) fn spawn_role(
     run: &RunId,
     scenario_path: &Path,
     out_dir: &Path,
-    initial_thrust_n: f64,
 ) -> Result<Child, RunError> {
     let path = options.bin_dir.join(role.as_str());
     let mut cmd = Command::new(&path);
@@ -88,12 +87,8 @@ pub(super) fn spawn_role(
     if let Some(p) = options.rt_priority {
         cmd.arg("--rt-priority").arg(p.to_string());
     }
-    if role == Role::Controller {
-        cmd.arg("--initial-thrust-n")
-            .arg(initial_thrust_n.to_string());
-    }
     for fault in &options.faults {
-        cmd.arg("--fault").arg(fault);
+        cmd.arg("--fault").arg(fault.to_string());
     }
     // Its own process group: a Ctrl-C at the terminal reaches the supervisor only,
     // which then stops the children in order.

@@ -12,9 +12,9 @@ use quadloop_core::clock::ns_to_s;
 
 use super::report::{DeathReport, InjectedFault};
 use super::silence::RunSilence;
+use super::watch::Watch;
 use crate::children::{ChildExit, Children};
 use crate::record::RunEnd;
-use crate::watch::Watch;
 
 /// A run with no frame for this long is broken, whatever the failsafe says.
 const NO_FRAMES_NS: u64 = 5_000_000_000;
@@ -87,7 +87,7 @@ impl<'a> Supervision<'a> {
     pub(super) fn new(
         watch: Watch<'a>,
         run: &'a RunId,
-        faults: &[String],
+        faults: &[Fault],
         loop_cores: Option<Vec<usize>>,
         period_ns: u64,
         go_ns: u64,
@@ -110,8 +110,8 @@ impl<'a> Supervision<'a> {
             last_progress_ns: go_ns,
             pending_faults: faults
                 .iter()
-                .filter_map(|f| Fault::parse(f).ok())
                 .filter(|f| !f.applied_by_process())
+                .cloned()
                 .collect(),
             injected: Vec::new(),
             deaths: Vec::new(),
@@ -122,7 +122,7 @@ impl<'a> Supervision<'a> {
     pub(super) fn deadline_report(
         &self,
         config: &crate::deadline::DeadlineConfig,
-    ) -> Option<crate::watch::DeadlineReport> {
+    ) -> Option<super::watch::DeadlineReport> {
         self.watch.deadline_report(config, self.steal.is_some())
     }
 
