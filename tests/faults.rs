@@ -288,6 +288,80 @@ fn a_frozen_estimator_is_caught_by_the_deadline() {
     assert_no_resources_left(&s);
 }
 
+/// A realtime run of `paper` at `rate` Hz whose failsafe is due after `stale_ms` without
+/// a fresh, on-time command, with `fault` injected.
+fn run_with_stale_limit(
+    out: &Path,
+    rate: &str,
+    stale_ms: &str,
+    fault: &str,
+) -> (Option<i32>, serde_json::Value) {
+    let o = supervisor(&["config", "show", "paper"]);
+    let toml = text(&o.stdout).replace(
+        "failsafe_stale_ms = 50.0",
+        &format!("failsafe_stale_ms = {stale_ms}"),
+    );
+    assert!(toml.contains(&format!("failsafe_stale_ms = {stale_ms}")));
+    let scenario = out.with_extension("toml");
+    std::fs::write(&scenario, toml).expect("write scenario");
+    let o = supervisor(&[
+        "run",
+        "--config",
+        scenario.to_str().expect("utf8"),
+        "--rate",
+        rate,
+        "--no-plots",
+        "--duration",
+        "3",
+        "--fault",
+        fault,
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    (o.status.code(), summary(out))
+}
+
+#[test]
+fn the_failsafe_waits_the_same_time_at_two_rates_not_the_same_cycles() {
+    let _serial = serial();
+    let scratch = Scratch::new("stale");
+    // The estimator late by 1.5 periods on every cycle: every cycle misses, the same
+    // 30 ms without a fresh command at 1 kHz and at 5 kHz.
+    let mut misses_in_a_row = Vec::new();
+    for (rate, delay_ms) in [("1000", "1.5"), ("5000", "0.3")] {
+        let out = scratch.path(&format!("run-{rate}"));
+        let fault = format!("delay:estimator:{delay_ms}:every=1");
+        let (code, s) = run_with_stale_limit(&out, rate, "30", &fault);
+        assert_eq!(code, Some(4), "{rate} Hz: {s}");
+        assert_eq!(s["status"], "failsafe");
+        let reason = s["reason"].as_str().expect("reason");
+        // "no fresh command for X ms (N deadline misses in a row)"
+        let words: Vec<&str> = reason.split([' ', '(']).collect();
+        let stale_ms: f64 = words[4].parse().expect(reason);
+        let misses: f64 = words[7].parse().expect(reason);
+        assert!(reason.starts_with("no fresh command for"), "{reason}");
+        assert!(stale_ms >= 30.0, "{rate} Hz: {reason}");
+        let longest_us = num(&s, "/loop/deadlines/counts/longest_stale_us");
+        assert!(longest_us >= 30_000.0, "{rate} Hz: {longest_us}");
+        // Every counted miss is the estimator's, as injected: blamed on its stage, or
+        // lost, when the estimator's backlog kept a cycle's estimate from coming
+        // before its cycle was judged.
+        let c = &s["loop"]["deadlines"]["counts"];
+        let estimator_or_lost = num(c, "/stage_late/0") + num(c, "/lost");
+        assert!(estimator_or_lost >= misses, "{rate} Hz: {reason}: {c}");
+        assert_eq!([&c["stage_late"][1], &c["stage_late"][2]], [0, 0], "{rate} Hz: {c}");
+        misses_in_a_row.push(misses);
+        assert_no_resources_left(&s);
+    }
+    // The same time holds five times the cycles at five times the rate (a count of
+    // cycles would give one).
+    let ratio = misses_in_a_row[1] / misses_in_a_row[0];
+    assert!(
+        (2.5..10.0).contains(&ratio),
+        "misses before the failsafe at 5 kHz / at 1 kHz = {ratio} ({misses_in_a_row:?})"
+    );
+}
+
 #[test]
 fn sigint_to_the_supervisor_stops_everything_and_writes_the_report() {
     let _serial = serial();

@@ -66,7 +66,7 @@ fn assert_no_per_cycle_allocations(s: &serde_json::Value, cycles: f64) {
 }
 
 /// The supervisor accounted the loop's timing from the frames' stamps: every cycle
-/// from `judge_from_cycle` (10) to the one before the last has its latencies (the
+/// after the warm-up (10 ms: 10 cycles at 1 kHz) to the one before the last has its latencies (the
 /// last has no next truth frame to say when its command arrived), and every frame a
 /// stage computed carries its compute time (the plant's first measurement follows no
 /// step in lockstep).

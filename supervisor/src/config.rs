@@ -192,10 +192,21 @@ pub enum ConfigFileError {
 
 /// Parses a scenario from TOML text; `origin` names it in errors.
 pub fn from_toml(text: &str, origin: &str) -> Result<ScenarioConfig, ConfigFileError> {
-    toml::from_str(text).map_err(|e| ConfigFileError::Parse {
+    let parse_error = |message: String| ConfigFileError::Parse {
         path: origin.to_owned(),
-        message: e.to_string(),
-    })
+        message,
+    };
+    let table: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
+    if let Some(deadlines) = table.get("deadlines").and_then(toml::Value::as_table) {
+        for (old, new) in crate::deadline::REPLACED_KEYS {
+            if let Some(value) = deadlines.get(old) {
+                return Err(parse_error(format!(
+                    "`deadlines.{old}` = {value} counts cycles and is no longer read; the failsafe counts time: use {new}"
+                )));
+            }
+        }
+    }
+    table.try_into().map_err(|e| parse_error(e.to_string()))
 }
 
 /// Reads a scenario file.
@@ -254,6 +265,24 @@ mod tests {
             },
             config
         );
+    }
+
+    #[test]
+    fn the_keys_that_counted_cycles_are_refused_naming_their_replacement() {
+        let text = to_toml(&preset("paper").expect("preset"));
+        for (old, value, new) in [
+            ("failsafe_consecutive_misses", "10", "failsafe_stale_ms"),
+            ("judge_from_cycle", "10", "warmup_ms"),
+        ] {
+            let text = text.replace("[deadlines]\n", &format!("[deadlines]\n{old} = {value}\n"));
+            let err = from_toml(&text, "old.toml")
+                .expect_err("refused")
+                .to_string();
+            assert!(
+                err.contains("old.toml") && err.contains(old) && err.contains(new),
+                "{err}"
+            );
+        }
     }
 
     #[test]

@@ -16,8 +16,11 @@
 //! - **lost**: the command did not reach the plant in time and no stage is known to
 //!   be over its budget (a frame dropped on the way).
 //!
-//! The failsafe is due after `failsafe_consecutive_misses` misses in a row that are not
-//! host stalls, or when a stage has been silent for longer than `failsafe_silence`.
+//! The failsafe is due once the vehicle has gone `failsafe_stale_ms` without a fresh,
+//! on-time command (a run of misses that are not host stalls, measured in time, less
+//! the host's stalls inside it), or when a stage has been silent for longer than
+//! `failsafe_silence_ms`. Both are times, not counts of cycles, so a fast loop
+//! tolerates the same host trouble as a slow one.
 
 use bus::Role;
 use serde::{Deserialize, Serialize};
@@ -58,31 +61,33 @@ pub struct DeadlineConfig {
     pub stage_budget_periods: [f64; 3],
     /// A wake-up later than this is a host stall, ms.
     pub stall_threshold_ms: f64,
-    /// Misses in a row (host stalls excepted) that trigger the failsafe.
-    pub failsafe_consecutive_misses: u32,
+    /// How long the vehicle may go without a fresh, on-time command before the
+    /// failsafe, ms: from the sample of the first cycle of a run of misses (host stalls
+    /// and tick-late cycles neither count towards it nor break it) to the deadline of
+    /// its latest, less the host's stalls and the loop cores' steal inside.
+    pub failsafe_stale_ms: f64,
     /// A stage silent for longer than this triggers the failsafe, ms.
     pub failsafe_silence_ms: f64,
-    /// Cycles before this one are not judged: the first few pay first-touch costs (page
-    /// faults, cold caches; measured here up to 0.5 ms over the deadline in cycles 0-1).
-    pub judge_from_cycle: u64,
+    /// Cycles sampled in the run's first `warmup_ms` are not judged: they pay
+    /// first-touch costs (page faults, cold caches), ms.
+    pub warmup_ms: f64,
 }
 
 impl Default for DeadlineConfig {
     /// One period end to end, a third of it per stage; a wake-up 2 ms late marks a
-    /// stall (normal tick jitter here: p99.9 about 0.5 ms, max about 0.6 ms; the host's
-    /// stalls are 5-45 ms); the failsafe
-    /// after 10 misses in a row or 50 ms of silence. At 1 kHz that is 10-50 ms without a
-    /// fresh command, against 500 ms (Crazyflie levels) and 1 s (PX4 drops attitude) in
-    /// the autopilots: a loop running at 1 kHz notices in tens of periods, and 50 ms
-    /// still rides out the 5-45 ms host stalls measured on this machine.
+    /// stall (the host's stalls here are 5-45 ms; docs/stability.md); the failsafe after
+    /// 50 ms without a fresh command or 50 ms of silence, at any rate: ten times inside
+    /// the autopilots' own limits (Crazyflie levels after 500 ms, PX4 drops a stale
+    /// attitude setpoint after 1 s), and longer than the host stalls that escape
+    /// detection. The first 10 ms are not judged.
     fn default() -> Self {
         Self {
             deadline_periods: 1.0,
             stage_budget_periods: [1.0 / 3.0; 3],
             stall_threshold_ms: 2.0,
-            failsafe_consecutive_misses: 10,
+            failsafe_stale_ms: 50.0,
             failsafe_silence_ms: 50.0,
-            judge_from_cycle: 10,
+            warmup_ms: 10.0,
         }
     }
 }
@@ -94,16 +99,37 @@ impl DeadlineConfig {
             errors.positive(&format!("deadlines.stage_budget_periods[{i}]"), *b);
         }
         errors.positive("deadlines.stall_threshold_ms", self.stall_threshold_ms);
-        if self.failsafe_consecutive_misses == 0 {
+        errors.positive("deadlines.failsafe_stale_ms", self.failsafe_stale_ms);
+        errors.positive("deadlines.failsafe_silence_ms", self.failsafe_silence_ms);
+        if !(self.warmup_ms >= 0.0 && self.warmup_ms.is_finite()) {
             errors.push(quadloop_core::FieldError::new(
-                "deadlines.failsafe_consecutive_misses",
-                0,
-                "must be at least 1",
+                "deadlines.warmup_ms",
+                self.warmup_ms,
+                "must be a finite number of ms >= 0",
             ));
         }
-        errors.positive("deadlines.failsafe_silence_ms", self.failsafe_silence_ms);
+    }
+
+    /// The first cycle judged at `period_ns`: the first sampled at or after
+    /// `warmup_ms`.
+    pub fn first_judged_cycle(&self, period_ns: u64) -> u64 {
+        let warmup_ns = (self.warmup_ms * 1e6).round() as u64;
+        warmup_ns.div_ceil(period_ns.max(1))
     }
 }
+
+/// The keys of `[deadlines]` that counted cycles, and the time that replaced each:
+/// a configuration that still gives one is refused, naming its replacement.
+pub const REPLACED_KEYS: [(&str, &str); 2] = [
+    (
+        "failsafe_consecutive_misses",
+        "`deadlines.failsafe_stale_ms`: how long the vehicle may go without a fresh, on-time command, ms (10 misses at 1 kHz were 10 ms)",
+    ),
+    (
+        "judge_from_cycle",
+        "`deadlines.warmup_ms`: how long after the start cycles are not judged, ms (10 cycles at 1 kHz were 10 ms)",
+    ),
+];
 
 /// The timestamps of one cycle (CLOCK_MONOTONIC ns).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -170,14 +196,25 @@ pub enum Verdict {
 /// Why the failsafe is due.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum FailsafeReason {
-    ConsecutiveMisses { misses: u32 },
-    Silence { stage: Role, silent_ms: u64 },
+    /// The vehicle went `stale_ms` without a fresh, on-time command, over `misses`
+    /// missed cycles in a row.
+    Stale {
+        stale_ms: u64,
+        misses: u32,
+    },
+    Silence {
+        stage: Role,
+        silent_ms: u64,
+    },
 }
 
 impl std::fmt::Display for FailsafeReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Self::ConsecutiveMisses { misses } => write!(f, "{misses} deadline misses in a row"),
+            Self::Stale { stale_ms, misses } => write!(
+                f,
+                "no fresh command for {stale_ms} ms ({misses} deadline misses in a row)"
+            ),
             Self::Silence { stage, silent_ms } => write!(f, "{stage} silent for {silent_ms} ms"),
         }
     }
@@ -203,6 +240,9 @@ pub struct MissCounts {
     /// and the time stolen in all, whether or not a cycle missed meanwhile.
     pub steal_events: u64,
     pub stolen_ns: u64,
+    /// The longest the vehicle went without a fresh, on-time command (the failsafe's
+    /// measure, `failsafe_stale_ms`), us.
+    pub longest_stale_us: u64,
 }
 
 impl MissCounts {
@@ -223,7 +263,6 @@ pub struct DeadlineMonitor {
     stall_threshold_ns: u64,
     /// How long a stage may go without a frame before the failsafe.
     silence_limit_ns: u64,
-    config: DeadlineConfig,
     counts: MissCounts,
     /// Recent host stalls as `[start, end]` ns (a ring).
     stalls: [(u64, u64); 64],
@@ -232,8 +271,24 @@ pub struct DeadlineMonitor {
     steal: [(u64, u64); 64],
     steal_next: usize,
     period_ns: u64,
-    consecutive: u32,
+    /// How long the vehicle may go without a fresh command.
+    stale_limit_ns: u64,
+    /// The current run of counted misses, if one is going on.
+    stale: Option<StaleRun>,
     in_episode: bool,
+}
+
+/// A run of missed cycles in a row (host stalls and tick-late cycles neither count
+/// towards it nor break it): how long the vehicle has gone without a fresh command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct StaleRun {
+    /// When its first cycle was sampled (that measurement's publication), ns.
+    since_ns: u64,
+    misses: u32,
+    /// The tick lateness of the tick-late cycles inside it: the host's timer, excused.
+    excused_ns: u64,
+    /// From `since_ns` to the latest missed cycle's deadline, less what is excused, ns.
+    stale_ns: u64,
 }
 
 impl DeadlineMonitor {
@@ -244,14 +299,14 @@ impl DeadlineMonitor {
             budgets_ns: config.stage_budget_periods.map(periods),
             stall_threshold_ns: (config.stall_threshold_ms * 1e6) as u64,
             silence_limit_ns: (config.failsafe_silence_ms * 1e6) as u64,
-            config: *config,
             counts: MissCounts::default(),
             stalls: [(0, 0); 64],
             stall_next: 0,
             steal: [(0, 0); 64],
             steal_next: 0,
             period_ns,
-            consecutive: 0,
+            stale_limit_ns: (config.failsafe_stale_ms * 1e6) as u64,
+            stale: None,
             in_episode: false,
         }
     }
@@ -376,7 +431,7 @@ impl DeadlineMonitor {
         match verdict {
             Verdict::OnTime => {
                 self.counts.on_time += 1;
-                self.consecutive = 0;
+                self.stale = None;
                 self.in_episode = false;
             }
             Verdict::HostStall { .. } => {
@@ -388,22 +443,53 @@ impl DeadlineMonitor {
             }
             // The host's timer, not a process: like a stall, it neither counts towards
             // nor breaks a run of misses.
-            Verdict::TickLate { .. } => self.counts.tick_late += 1,
+            Verdict::TickLate { lateness_ns } => {
+                self.counts.tick_late += 1;
+                if let Some(run) = self.stale.as_mut() {
+                    run.excused_ns += lateness_ns;
+                }
+            }
             Verdict::StageLate { stage, .. } => {
                 self.counts.stage_late[stage as usize] += 1;
-                self.consecutive += 1;
+                self.count_stale(t);
                 self.in_episode = false;
             }
             Verdict::Lost => {
                 self.counts.lost += 1;
-                self.consecutive += 1;
+                self.count_stale(t);
                 self.in_episode = false;
             }
         }
         verdict
     }
 
-    /// Whether the failsafe is due, given the consecutive misses so far and how long
+    /// Adds a missed cycle to the run of misses: the vehicle has had no fresh command
+    /// from the run's first sample to this cycle's deadline (or its late command),
+    /// less the host's stalls and the loop cores' steal inside that time.
+    fn count_stale(&mut self, t: &CycleTiming) {
+        let mut run = self.stale.unwrap_or(StaleRun {
+            since_ns: t.measurement_published,
+            misses: 0,
+            excused_ns: 0,
+            stale_ns: 0,
+        });
+        let end = t
+            .window_end(self.deadline_ns)
+            .max(t.measurement_published + self.deadline_ns);
+        let host = self
+            .stalled_time_within(run.since_ns, end)
+            .max(self.stolen_within(run.since_ns, end));
+        run.misses += 1;
+        run.stale_ns = run.stale_ns.max(
+            end.saturating_sub(run.since_ns)
+                .saturating_sub(host + run.excused_ns),
+        );
+        self.counts.longest_stale_us = self.counts.longest_stale_us.max(run.stale_ns / 1_000);
+        self.stale = Some(run);
+    }
+
+    /// Whether the failsafe is due, given how long the vehicle has gone without a fresh
+    /// command and how long
     /// ago (`now - last_seen[role]`) each loop process last produced a frame. A process
     /// counts as silent only if the transport has also reported it (`reported[role]`:
     /// iceoryx2's deadline on its event service was missed and it has not notified
@@ -437,11 +523,12 @@ impl DeadlineMonitor {
             }
         }
         // Silence names the process, so it is checked first.
-        (self.consecutive >= self.config.failsafe_consecutive_misses).then_some(
-            FailsafeReason::ConsecutiveMisses {
-                misses: self.consecutive,
-            },
-        )
+        self.stale
+            .filter(|run| run.stale_ns >= self.stale_limit_ns)
+            .map(|run| FailsafeReason::Stale {
+                stale_ms: run.stale_ns / 1_000_000,
+                misses: run.misses,
+            })
     }
 
     pub fn counts(&self) -> &MissCounts {
@@ -474,6 +561,84 @@ mod tests {
             command_received: Some(c + stages_us[2] * 1000),
             tick_lateness: 0,
         }
+    }
+
+    /// Cycle k of a loop at `period_ns` whose command never reached the plant.
+    fn lost_cycle(k: u64, period_ns: u64) -> CycleTiming {
+        let m = 1_000 * MS + k * period_ns;
+        CycleTiming {
+            cycle: k,
+            measurement_published: m,
+            estimate_published: Some(m + period_ns / 10),
+            command_published: Some(m + period_ns / 5),
+            command_received: None,
+            tick_lateness: 0,
+        }
+    }
+
+    #[test]
+    fn the_failsafe_counts_time_not_cycles() {
+        // The same 3 ms without a fresh command at 1 kHz and at 10 kHz: 3 and 30 misses.
+        for (period_ns, misses) in [(MS, 3u32), (MS / 10, 30)] {
+            let config = DeadlineConfig {
+                failsafe_stale_ms: 3.0,
+                ..DeadlineConfig::default()
+            };
+            let mut m = DeadlineMonitor::new(&config, period_ns);
+            for k in 0..u64::from(misses) {
+                assert_eq!(
+                    m.failsafe_due(0, [0; 3], ALL_REPORTED),
+                    None,
+                    "{period_ns} ns, {k}"
+                );
+                assert_eq!(m.observe(&lost_cycle(k, period_ns), true), Verdict::Lost);
+            }
+            assert_eq!(
+                m.failsafe_due(0, [0; 3], ALL_REPORTED),
+                Some(FailsafeReason::Stale {
+                    stale_ms: 3,
+                    misses
+                }),
+                "{period_ns} ns"
+            );
+            // A fresh, on-time command ends the run of misses.
+            let k = u64::from(misses);
+            let mut on_time = lost_cycle(k, period_ns);
+            on_time.command_received = Some(on_time.measurement_published + period_ns / 2);
+            assert_eq!(m.observe(&on_time, false), Verdict::OnTime);
+            assert_eq!(m.failsafe_due(0, [0; 3], ALL_REPORTED), None);
+        }
+    }
+
+    #[test]
+    fn a_host_stall_inside_a_run_of_misses_neither_counts_nor_breaks_it() {
+        let config = DeadlineConfig {
+            failsafe_stale_ms: 3.0,
+            ..DeadlineConfig::default()
+        };
+        let mut m = DeadlineMonitor::new(&config, MS);
+        m.observe(&lost_cycle(0, MS), true);
+        m.observe(&lost_cycle(1, MS), true);
+        // The host stalls through cycle 2: a host stall, not a miss of the loop's.
+        let stalled = lost_cycle(2, MS);
+        m.observe_wakeup(
+            stalled.measurement_published,
+            stalled.measurement_published + 3 * MS,
+        );
+        assert!(matches!(
+            m.observe(&stalled, true),
+            Verdict::HostStall { .. }
+        ));
+        assert_eq!(m.failsafe_due(0, [0; 3], ALL_REPORTED), None);
+        // Cycle 5 misses after the stall: 6 ms since the run began, 3 of them the host's.
+        m.observe(&lost_cycle(5, MS), true);
+        assert_eq!(
+            m.failsafe_due(0, [0; 3], ALL_REPORTED),
+            Some(FailsafeReason::Stale {
+                stale_ms: 3,
+                misses: 3
+            })
+        );
     }
 
     #[test]
@@ -522,21 +687,25 @@ mod tests {
     }
 
     #[test]
-    fn consecutive_misses_and_silence_trigger_the_failsafe() {
+    fn time_without_a_fresh_command_and_silence_trigger_the_failsafe() {
         let config = DeadlineConfig {
-            failsafe_consecutive_misses: 3,
+            failsafe_stale_ms: 3.0,
             ..DeadlineConfig::default()
         };
         let mut m = DeadlineMonitor::new(&config, MS);
         for k in 0..2 {
-            m.observe(&timing(k, [10, 2000, 5]), false);
+            m.observe(&timing(k, [10, 1200, 5]), false);
         }
         assert_eq!(m.failsafe_due(0, [0; 3], ALL_REPORTED), None);
         m.observe(&timing(2, [10, 5, 5]), true);
         assert_eq!(
             m.failsafe_due(0, [0; 3], ALL_REPORTED),
-            Some(FailsafeReason::ConsecutiveMisses { misses: 3 })
+            Some(FailsafeReason::Stale {
+                stale_ms: 3,
+                misses: 3
+            })
         );
+        assert_eq!(m.counts().longest_stale_us, 3_000);
 
         let quiet = DeadlineMonitor::new(&DeadlineConfig::default(), MS);
         let now = 10_000 * MS;
@@ -671,7 +840,7 @@ mod tests {
         assert_eq!((c.tick_late, c.lost, c.misses()), (1, 1, 2));
         // Tick-late cycles do not build towards the failsafe; the lost one does.
         let config = DeadlineConfig {
-            failsafe_consecutive_misses: 2,
+            failsafe_stale_ms: 2.0,
             ..DeadlineConfig::default()
         };
         let mut m = DeadlineMonitor::new(&config, MS);

@@ -6,7 +6,7 @@
 //!   duration): `--allow-unstable` runs anyway, and the run's summary records each
 //!   check it overrode.
 
-use controller::{ControllerConfig, InitialThrust};
+use controller::{ControllerConfig, InitialThrust, PeakingGuard};
 use estimator::{analysis, HighGainObserver};
 use quadloop_core::field::FieldErrors;
 use quadloop_core::{FieldError, ResolvedRun, Trajectory};
@@ -106,6 +106,13 @@ pub fn validate(
             stability: Vec::new(),
         });
     };
+    guard_below_reference(&config.controller.saturation, &trajectory, &mut fields);
+    if !fields.is_empty() {
+        return Err(ValidationFailure {
+            field: fields.0,
+            stability: Vec::new(),
+        });
+    }
 
     let rate_hz = config.run.rate_hz;
     let period_ns = quadloop_core::clock::period_ns(rate_hz);
@@ -184,6 +191,51 @@ fn stability_problems(
     problems
 }
 
+/// The peaking guard clamps the estimate's velocity, acceleration and jerk and the snap
+/// command; a bound that the reference itself reaches would clamp the reference too, and
+/// the vehicle would track it far worse than it should. Each such bound is refused,
+/// naming it, the reference's own maximum, and what the presets would set.
+fn guard_below_reference(guard: &PeakingGuard, trajectory: &Trajectory, fields: &mut FieldErrors) {
+    if !guard.enabled {
+        return;
+    }
+    let max_abs = trajectory.max_abs_derivatives(trajectory.duration_s(), 1e-3);
+    let bounds = [
+        (
+            "controller.saturation.velocity_mps",
+            guard.velocity_mps,
+            "m/s",
+        ),
+        (
+            "controller.saturation.acceleration_mps2",
+            guard.acceleration_mps2,
+            "m/s^2",
+        ),
+        ("controller.saturation.jerk_mps3", guard.jerk_mps3, "m/s^3"),
+        ("controller.saturation.snap_mps4", guard.snap_mps4, "m/s^4"),
+    ];
+    let derived = PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR);
+    let derived = [
+        derived.velocity_mps,
+        derived.acceleration_mps2,
+        derived.jerk_mps3,
+        derived.snap_mps4,
+    ];
+    for (k, (field, bound, unit)) in bounds.into_iter().enumerate() {
+        let reference = max_abs[k + 1];
+        if !(reference < bound) {
+            fields.push(FieldError::new(
+                field,
+                bound,
+                format!(
+                    "the reference itself reaches {reference:.4} {unit}, so the guard would clamp it;                      the bound must be above that (the presets use five times the reference's                      maximum, at least a small quadrotor's envelope: {:.4} {unit} here)",
+                    derived[k]
+                ),
+            ));
+        }
+    }
+}
+
 /// The first time the reference leaves the controller's feasible set, sampled every
 /// millisecond over the trajectory's duration.
 fn infeasibility(
@@ -214,6 +266,38 @@ mod tests {
     use super::*;
     use crate::config::preset;
     use estimator::Discretization;
+    use quadloop_core::TrajectorySpec;
+
+    #[test]
+    fn a_trajectory_edited_beyond_the_peaking_guard_is_refused_naming_the_bound() {
+        let mut config = preset("paper").expect("preset");
+        // The paper's 6 m, 5 m move in 2 s instead of 10: accelerations above the
+        // guard's 0.5 g, which the preset set for the gentle 10 s move.
+        config.trajectory = TrajectorySpec::RestToRest {
+            from: [0.0; 3],
+            to: [6.0, 5.0, 0.0],
+            duration_s: 2.0,
+        };
+        let err = validate(config.clone(), true).expect_err("refused");
+        let text = err.to_string();
+        assert!(
+            text.contains("controller.saturation.acceleration_mps2") && text.contains("4.905"),
+            "{text}"
+        );
+        // Never overridable: a guard that clamps the reference is no experiment.
+        assert!(!err.field.is_empty(), "{text}");
+        // Raised as it says, it passes the guard check.
+        let max_abs = config
+            .trajectory
+            .build("trajectory")
+            .expect("builds")
+            .max_abs_derivatives(2.0, 1e-3);
+        config.controller.saturation =
+            PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR);
+        if let Err(e) = validate(config, true) {
+            assert!(e.field.is_empty(), "{e}");
+        }
+    }
 
     #[test]
     fn shipped_presets_pass_except_the_printed_one() {
@@ -301,6 +385,14 @@ mod tests {
             to: [6.0, 0.0, 0.0],
             duration_s: 1.0,
         };
+        // A guard raised to the fast move, so that the feasibility check is reached.
+        let max_abs = config
+            .trajectory
+            .build("trajectory")
+            .expect("builds")
+            .max_abs_derivatives(1.0, 1e-3);
+        config.controller.saturation =
+            PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR);
         let text = validate(config, false).expect_err("infeasible").to_string();
         assert!(
             text.contains("trajectory") && text.contains("tilt"),

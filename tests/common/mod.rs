@@ -87,11 +87,8 @@ pub fn assert_no_resources_left(s: &serde_json::Value) {
 pub fn scenario_without_miss_failsafe(dir: &Path) -> PathBuf {
     let o = supervisor(&["config", "show", "paper"]);
     assert_eq!(o.status.code(), Some(0));
-    let toml = text(&o.stdout).replace(
-        "failsafe_consecutive_misses = 10",
-        "failsafe_consecutive_misses = 1000000",
-    );
-    assert!(toml.contains("failsafe_consecutive_misses = 1000000"));
+    let toml = text(&o.stdout).replace("failsafe_stale_ms = 50.0", "failsafe_stale_ms = 1e9");
+    assert!(toml.contains("failsafe_stale_ms = 1e9"));
     let path = dir.join("scenario-without-miss-failsafe.toml");
     std::fs::write(&path, toml).expect("write scenario");
     path

@@ -142,6 +142,7 @@ pub struct Watch<'a> {
     pub last_seen: [u64; 3],
     /// Last cycle each of them published.
     pub last_cycle: [Option<u64>; 3],
+    /// The first cycle judged: the first sampled after the warm-up.
     judge_from_cycle: u64,
     next_record: usize,
     /// `(sample time s, end-to-end latency us)` of every accounted cycle.
@@ -226,7 +227,7 @@ impl<'a> Watch<'a> {
             all_frames_in: false,
             last_seen: [started_ns; 3],
             last_cycle: [None; 3],
-            judge_from_cycle: deadlines.judge_from_cycle,
+            judge_from_cycle: deadlines.first_judged_cycle(period_ns),
             next_record: 0,
             end_to_end_series: Vec::with_capacity(cycles),
             intervals: Vec::new(),
@@ -623,7 +624,9 @@ mod tests {
     }
 
     fn paper() -> crate::validate::Scenario {
-        let config = crate::config::preset("paper").expect("the paper preset");
+        let mut config = crate::config::preset("paper").expect("the paper preset");
+        // The first 10 of these tests' 10 us cycles are not judged.
+        config.deadlines.warmup_ms = 0.1;
         crate::validate::validate(config, false).expect("valid preset")
     }
 
@@ -657,9 +660,9 @@ mod tests {
         watch.account_cycles();
 
         let h = &watch.histograms;
-        // From judge_from_cycle to the one before the last (whose arrival no truth
+        // From the first judged cycle to the one before the last (whose arrival no truth
         // frame reports).
-        let accounted = n - deadlines.judge_from_cycle - 1;
+        let accounted = n - deadlines.first_judged_cycle(PERIOD_NS) - 1;
         assert_eq!(h.end_to_end.inner().len(), accounted);
         let stage_spans = [
             SPANS_NS[0],
@@ -706,7 +709,7 @@ mod tests {
                 watch.put_command(c);
             }
         }
-        let judge_from = scenario.config.deadlines.judge_from_cycle;
+        let judge_from = scenario.config.deadlines.first_judged_cycle(PERIOD_NS);
         watch.account_cycles();
         // Cycle 150 might still come (its estimate a tap batch behind): it waits, and
         // every cycle after it.
