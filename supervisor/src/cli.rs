@@ -1,6 +1,6 @@
 //! `supervisor`: the quadloop command line (the `supervisor` executable is [`main`]).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use crate::bench;
@@ -8,7 +8,6 @@ use crate::config::{self, ScenarioConfig};
 use crate::exit;
 use crate::multiprocess::{self, RunOptions};
 use crate::output;
-use crate::record::RunEnd;
 use crate::sim;
 use crate::summary::Summary;
 use crate::validate::{self, Scenario};
@@ -142,23 +141,20 @@ struct Failure {
 }
 
 impl Failure {
-    fn config(e: impl std::fmt::Display) -> Self {
+    fn new(code: u8, e: impl std::fmt::Display) -> Self {
         Self {
-            code: exit::BAD_CONFIGURATION,
+            code,
             message: e.to_string(),
         }
+    }
+    fn config(e: impl std::fmt::Display) -> Self {
+        Self::new(exit::BAD_CONFIGURATION, e)
     }
     fn internal(e: impl std::fmt::Display) -> Self {
-        Self {
-            code: exit::INTERNAL_ERROR,
-            message: e.to_string(),
-        }
+        Self::new(exit::INTERNAL_ERROR, e)
     }
     fn bench(e: bench::BenchError) -> Self {
-        Self {
-            code: e.exit_code(),
-            message: e.to_string(),
-        }
+        Self::new(e.exit_code(), e)
     }
 }
 
@@ -182,6 +178,16 @@ fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
     validate::validate(c, args.allow_unstable).map_err(Failure::config)
 }
 
+/// `--out`, or a new folder under runs/ named for the time and the scenario.
+fn run_dir(out: Option<&PathBuf>, scenario: &Scenario) -> Result<PathBuf, Failure> {
+    match out {
+        Some(dir) => Ok(dir.clone()),
+        None => {
+            output::new_run_dir(Path::new("runs"), &scenario.config.name).map_err(Failure::internal)
+        }
+    }
+}
+
 fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     let scenario = load_scenario(&args.scenario)?;
     for forced in &scenario.forced {
@@ -195,18 +201,10 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     }
     let result = sim::simulate(&scenario).map_err(Failure::config)?;
     let summary = Summary::of(&scenario, &result, None);
-    let dir = match &args.out {
-        Some(dir) => dir.clone(),
-        None => output::new_run_dir(std::path::Path::new("runs"), &scenario.config.name)
-            .map_err(Failure::internal)?,
-    };
+    let dir = run_dir(args.out.as_ref(), &scenario)?;
     output::write_run(&dir, &summary, &result.rows, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
-    Ok(exit_code(&result.end))
-}
-
-fn exit_code(end: &RunEnd) -> u8 {
-    exit::of(end)
+    Ok(exit::of(&result.end))
 }
 
 /// The fastest rate the real-time loop is run at: a period of at least 100 us, several
@@ -256,18 +254,14 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         .map_err(Failure::config)?;
     options.plots = !args.no_plots;
     crate::signals::install();
-    let dir = match &args.out {
-        Some(dir) => dir.clone(),
-        None => output::new_run_dir(std::path::Path::new("runs"), &scenario.config.name)
-            .map_err(Failure::internal)?,
-    };
+    let dir = run_dir(args.out.as_ref(), &scenario)?;
     let run = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
     let summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
     output::write_run(&dir, &summary, &run.outcome.rows, !args.no_plots)
         .map_err(Failure::internal)?;
     print_summary(&summary, &dir);
     print_loop(&run.report);
-    Ok(exit_code(&run.outcome.end))
+    Ok(exit::of(&run.outcome.end))
 }
 
 fn print_loop(r: &multiprocess::LoopReport) {
@@ -322,7 +316,7 @@ fn print_loop(r: &multiprocess::LoopReport) {
     );
 }
 
-fn print_summary(s: &Summary, dir: &std::path::Path) {
+fn print_summary(s: &Summary, dir: &Path) {
     println!(
         "{} {} at {} Hz: {} of {} cycles in {:.3} s ({:.0} cycles/s)",
         s.preset,

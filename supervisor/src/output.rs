@@ -15,28 +15,52 @@ theta_hat,phi_hat,theta_dot_hat,phi_dot_hat";
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("cannot write {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] WriteError),
     #[error(transparent)]
     Plot(#[from] crate::plots::PlotError),
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
-    move |source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
+/// A file or folder that could not be written: the one write error of the runs, the
+/// bench and the outputs.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {path}: {source}")]
+pub struct WriteError {
+    pub path: PathBuf,
+    pub source: std::io::Error,
+}
+
+impl WriteError {
+    /// For `map_err`: the error of writing `path`.
+    pub fn at(path: &Path) -> impl FnOnce(std::io::Error) -> WriteError + '_ {
+        move |source| WriteError {
+            path: path.to_path_buf(),
+            source,
+        }
     }
+}
+
+/// A path stamped with the current time, `make(stamp, "")`, or where that exists the
+/// first of `make(stamp, "-2")`, `make(stamp, "-3")`, ... that does not.
+pub fn unused_stamped_path(make: impl Fn(&str, &str) -> PathBuf) -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace(':', "-");
+    let mut path = make(&stamp, "");
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = make(&stamp, &format!("-{n}"));
+    }
+    path
 }
 
 /// Writes the record as CSV. Numbers use Rust's shortest round-trip form, so the file
 /// is identical for identical runs and parses back to the same bits.
 pub fn write_csv(path: &Path, rows: &[TrajectoryRow]) -> Result<(), OutputError> {
-    let file = File::create(path).map_err(io(path))?;
+    let file = File::create(path).map_err(WriteError::at(path))?;
     let mut w = BufWriter::new(file);
-    writeln!(w, "{CSV_HEADER}").map_err(io(path))?;
+    writeln!(w, "{CSV_HEADER}").map_err(WriteError::at(path))?;
     for r in rows {
         let mut fields: Vec<f64> = Vec::with_capacity(37);
         fields.push(r.t);
@@ -53,40 +77,29 @@ pub fn write_csv(path: &Path, rows: &[TrajectoryRow]) -> Result<(), OutputError>
         fields.extend(r.attitude_rate_ref);
         fields.extend(r.attitude_hat);
         fields.extend(r.attitude_rate_hat);
-        let mut first = true;
-        for v in fields {
-            if !first {
-                w.write_all(b",").map_err(io(path))?;
+        for (i, v) in fields.into_iter().enumerate() {
+            if i > 0 {
+                w.write_all(b",").map_err(WriteError::at(path))?;
             }
-            first = false;
-            write!(w, "{v}").map_err(io(path))?;
+            write!(w, "{v}").map_err(WriteError::at(path))?;
         }
-        w.write_all(b"\n").map_err(io(path))?;
+        w.write_all(b"\n").map_err(WriteError::at(path))?;
     }
-    w.flush().map_err(io(path))
+    w.flush().map_err(WriteError::at(path))?;
+    Ok(())
 }
 
 pub fn write_summary(path: &Path, summary: &Summary) -> Result<(), OutputError> {
-    let text = serde_json::to_string_pretty(summary).map_err(|e| OutputError::Io {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(e),
-    })?;
-    fs::write(path, text + "\n").map_err(io(path))
+    let text = serde_json::to_string_pretty(summary)
+        .map_err(|e| WriteError::at(path)(std::io::Error::other(e)))?;
+    fs::write(path, text + "\n").map_err(WriteError::at(path))?;
+    Ok(())
 }
 
 /// A fresh directory under `runs/` named for the time and the scenario.
 pub fn new_run_dir(root: &Path, label: &str) -> Result<PathBuf, OutputError> {
-    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-        .to_string()
-        .replace(':', "-");
-    let base = root.join(format!("{stamp}-{label}"));
-    let mut dir = base.clone();
-    let mut n = 1;
-    while dir.exists() {
-        n += 1;
-        dir = PathBuf::from(format!("{}-{n}", base.display()));
-    }
-    fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let dir = unused_stamped_path(|stamp, n| root.join(format!("{stamp}-{label}{n}")));
+    fs::create_dir_all(&dir).map_err(WriteError::at(&dir))?;
     Ok(dir)
 }
 
@@ -98,7 +111,7 @@ pub fn write_run(
     rows: &[TrajectoryRow],
     plots: bool,
 ) -> Result<Vec<PathBuf>, OutputError> {
-    fs::create_dir_all(dir).map_err(io(dir))?;
+    fs::create_dir_all(dir).map_err(WriteError::at(dir))?;
     let csv = dir.join("trajectory.csv");
     write_csv(&csv, rows)?;
     let json = dir.join("summary.json");

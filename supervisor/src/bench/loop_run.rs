@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use super::BenchError;
 use crate::histogram::{Percentiles, StallReport};
-use crate::multiprocess::{self, RunOptions};
+use crate::multiprocess::{self, MultiProcessRun, RunOptions};
 use crate::record::RunEnd;
 use crate::validate::Scenario;
 
@@ -69,14 +69,12 @@ pub fn run_loop(
     scratch: &Path,
 ) -> Result<LoopNumbers, BenchError> {
     let out_dir = scratch.join(options.mode.as_str());
-    let result = multiprocess::run(scenario, options, &out_dir);
+    let run = multiprocess::run(scenario, options, &out_dir);
     let _ = std::fs::remove_dir_all(&out_dir);
-    let result = result.map_err(|e| BenchError::Failed(e.to_string()))?;
-    let report = result.report;
-    let result = result.outcome;
+    let MultiProcessRun { outcome, report } = run.map_err(|e| BenchError::Failed(e.to_string()))?;
 
     let timing = &report.timing;
-    let cycles_completed = result.rows.len();
+    let cycles_completed = outcome.rows.len();
     let scheduling = report
         .processes
         .scheduling()
@@ -86,7 +84,7 @@ pub fn run_loop(
     let cycle_stalls = timing.cycles;
     let cycles_per_s = match cycle_stalls {
         Some(s) if s.window_s > 0.0 => s.cycles as f64 / s.window_s,
-        _ => cycles_completed as f64 / result.wall_time_s.max(1e-12),
+        _ => cycles_completed as f64 / outcome.wall_time_s.max(1e-12),
     };
     Ok(LoopNumbers {
         mode: options.mode,
@@ -94,9 +92,9 @@ pub fn run_loop(
         duration_s: scenario.duration_s,
         cycles_planned: scenario.cycles,
         cycles_completed,
-        wall_time_s: result.wall_time_s,
+        wall_time_s: outcome.wall_time_s,
         cycles_per_s,
-        end: end_text(&result.end),
+        end: end_text(&outcome.end),
         loop_latency_us: timing.end_to_end,
         tick_jitter_us: timing.tick_jitter,
         commands_late: report

@@ -30,7 +30,8 @@ use serde::Serialize;
 
 use crate::config;
 use crate::exit;
-use crate::multiprocess::RunOptions;
+use crate::multiprocess::{self, RunOptions};
+use crate::output::{self, WriteError};
 use crate::validate::{self, Scenario, MAX_CYCLES};
 
 mod loop_run;
@@ -42,10 +43,7 @@ mod rounds;
 mod stats;
 mod table;
 
-pub use loop_run::{run_loop, LoopNumbers};
-pub use ring::{run_ring, RingNumbers};
-pub use ring_node::{ring_node, RingNodeArgs, RingRole};
-pub use stats::{median_interval, MedianInterval};
+pub use ring_node::{ring_node, RingNodeArgs};
 
 /// The loop's rate in both loop stages, Hz.
 pub const RATE_HZ: f64 = 1000.0;
@@ -138,11 +136,8 @@ pub enum BenchError {
     Bus(#[from] BusError),
     #[error("{0}")]
     Failed(String),
-    #[error("cannot write {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] WriteError),
 }
 
 impl BenchError {
@@ -155,17 +150,12 @@ impl BenchError {
     }
 }
 
-fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> BenchError {
-    let path = path.display().to_string();
-    move |source| BenchError::Io { path, source }
-}
-
 /// Writes `value` to `path` as pretty JSON and says so; `what` names it in the error
 /// of a value that cannot be serialized.
 fn write_json_report(path: &Path, value: &impl Serialize, what: &str) -> Result<(), BenchError> {
     let text = serde_json::to_string_pretty(value)
         .map_err(|e| BenchError::Failed(format!("cannot serialize {what}: {e}")))?;
-    std::fs::write(path, text + "\n").map_err(io_error(path))?;
+    std::fs::write(path, text + "\n").map_err(WriteError::at(path))?;
     println!("  wrote {}", path.display());
     Ok(())
 }
@@ -177,11 +167,8 @@ fn check_seconds(
     min: f64,
     max: f64,
 ) -> Result<(), BenchError> {
-    let above = if min_exclusive {
-        value > min
-    } else {
-        value >= min
-    };
+    // Above the minimum, or at it where the minimum is accepted.
+    let above = value > min || (!min_exclusive && value == min);
     if value.is_finite() && above && value <= max {
         return Ok(());
     }
@@ -203,27 +190,19 @@ pub fn check_args(args: &BenchArgs) -> Result<(), BenchError> {
             args.rounds
         )));
     }
-    check_seconds(
-        "ring-seconds",
-        args.ring_seconds,
-        true,
-        0.0,
-        MAX_RING_SECONDS,
-    )?;
-    check_seconds(
-        "lockstep-duration",
-        args.lockstep_duration,
-        false,
-        MIN_LOOP_SECONDS,
-        MAX_LOOP_SECONDS,
-    )?;
-    check_seconds(
-        "realtime-duration",
-        args.realtime_duration,
-        false,
-        MIN_LOOP_SECONDS,
-        MAX_LOOP_SECONDS,
-    )?;
+    // Each flag, its value, and whether its minimum is excluded, its minimum, its maximum.
+    let loop_range = (false, MIN_LOOP_SECONDS, MAX_LOOP_SECONDS);
+    for (flag, value, (min_exclusive, min, max)) in [
+        (
+            "ring-seconds",
+            args.ring_seconds,
+            (true, 0.0, MAX_RING_SECONDS),
+        ),
+        ("lockstep-duration", args.lockstep_duration, loop_range),
+        ("realtime-duration", args.realtime_duration, loop_range),
+    ] {
+        check_seconds(flag, value, min_exclusive, min, max)?;
+    }
     Ok(())
 }
 
@@ -242,17 +221,7 @@ fn paper_scenario(flag: &str, duration_s: f64) -> Result<Scenario, BenchError> {
 
 /// `runs/bench-<time>.json`, numbered on where that file exists.
 fn default_out() -> PathBuf {
-    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-        .to_string()
-        .replace(':', "-");
-    let base = Path::new("runs").join(format!("bench-{stamp}"));
-    let mut path = base.with_extension("json");
-    let mut n = 1;
-    while path.exists() {
-        n += 1;
-        path = PathBuf::from(format!("{}-{n}.json", base.display()));
-    }
-    path
+    output::unused_stamped_path(|stamp, n| Path::new("runs").join(format!("bench-{stamp}{n}.json")))
 }
 
 /// What one bench measures and where it writes, settled before anything runs.
@@ -280,9 +249,9 @@ impl<'a> Plan<'a> {
         };
         let out = args.out.clone().unwrap_or_else(default_out);
         if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io_error(parent))?;
+            std::fs::create_dir_all(parent).map_err(WriteError::at(parent))?;
         }
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cores = multiprocess::core_count();
         let mut options = RunOptions::defaults(Mode::Lockstep);
         // The runs' directories are scratch, removed after: figures would be drawn for no one.
         options.plots = false;

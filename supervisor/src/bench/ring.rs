@@ -12,11 +12,12 @@ use frames::RunCommand;
 use serde::Serialize;
 
 use super::ring_node::{RingRole, RoundTrips};
-use super::{io_error, BenchError, RING_WARMUP_ROUND_TRIPS};
+use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::children::{ChildExit, Children};
 use crate::histogram::{Percentiles, StallReport};
 use crate::multiprocess::handshake::{self, ports, ExpectedPorts, NotConnected, Port};
 use crate::multiprocess::{spawn, RunOptions};
+use crate::output::WriteError;
 
 /// The bare ring's numbers, as the JSON shows them.
 #[derive(Debug, Serialize)]
@@ -73,13 +74,10 @@ pub fn run_ring(
 ) -> Result<RingNumbers, BenchError> {
     let exe = std::env::current_exe()
         .map_err(|e| BenchError::Failed(format!("cannot find this executable: {e}")))?;
-    std::fs::create_dir_all(scratch).map_err(io_error(scratch))?;
+    std::fs::create_dir_all(scratch).map_err(WriteError::at(scratch))?;
     let run = RunId::new(&spawn::new_run_id("bench"))?;
     let result = spawn::claim(&run)
-        .map_err(|e| BenchError::Io {
-            path: e.path,
-            source: e.source,
-        })
+        .map_err(BenchError::from)
         .and_then(|()| ring_with_bus(options, seconds, &NodeFiles(scratch), &exe, &run));
     // Every node is reaped by now: nothing of the ring stays behind.
     let cleanup = bus::remove_run_resources(&run);
@@ -197,7 +195,7 @@ fn start_nodes(
         let mut cmd = node_command(exe, role, core, run, seconds, files, options);
         let log_file = files.log(role);
         let child = spawn::spawn_logged(&mut cmd, &log_file).map_err(|e| match e {
-            spawn::SpawnError::Log(source) => io_error(&log_file)(source),
+            spawn::SpawnError::Log(source) => WriteError::at(&log_file)(source).into(),
             spawn::SpawnError::Start(e) => BenchError::Failed(format!(
                 "cannot start ring node {} ({}): {e}",
                 role.as_str(),
@@ -232,12 +230,7 @@ fn node_command(
         .arg(RING_WARMUP_ROUND_TRIPS.to_string())
         .arg("--report")
         .arg(files.report(role));
-    if let Some(core) = core {
-        cmd.arg("--core").arg(core.to_string());
-    }
-    if let Some(p) = options.rt_priority {
-        cmd.arg("--rt-priority").arg(p.to_string());
-    }
+    spawn::placement_args(&mut cmd, core, options.rt_priority);
     cmd
 }
 

@@ -14,9 +14,10 @@ use frames::{
 };
 use serde::{Deserialize, Serialize};
 
-use super::{io_error, BenchError, RING_WARMUP_ROUND_TRIPS};
+use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::exit;
 use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
+use crate::output::WriteError;
 
 /// A node of the bare ring.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -79,16 +80,8 @@ pub struct RingNodeArgs {
 #[derive(Debug, Serialize)]
 struct RingNodeReport {
     role: RingRole,
-    /// "completed", "stopped", "upstream-gone" (B and C: "failsafe" on a failsafe
-    /// command, which the bench does not send).
-    end: &'static str,
-    /// Frames this node published.
-    published: u64,
     #[serde(flatten)]
-    round_trips: RoundTrips,
-    input: InputReport,
-    /// Heap allocations inside the loop (null when the allocator does not count).
-    loop_allocations: Option<u64>,
+    run: NodeRun,
     scheduling: bus::Scheduling,
 }
 
@@ -125,11 +118,17 @@ impl RoundTrips {
 }
 
 /// How a node's run went: its report but for its role and scheduling.
+#[derive(Debug, Serialize)]
 struct NodeRun {
+    /// "completed", "stopped", "upstream-gone" (B and C: "failsafe" on a failsafe
+    /// command, which the bench does not send).
     end: &'static str,
+    /// Frames this node published.
     published: u64,
+    #[serde(flatten)]
     round_trips: RoundTrips,
     input: InputReport,
+    /// Heap allocations inside the loop (null when the allocator does not count).
     loop_allocations: Option<u64>,
 }
 
@@ -161,7 +160,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
     let bus = Bus::join(&run, role.node_name())?;
     // Polled, as in the loop: a run command wakes a node through its input.
     let control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
-    let node = match role {
+    let run = match role {
         RingRole::A => originator(&bus, control, args)?,
         RingRole::B => forwarder(
             &bus,
@@ -174,15 +173,11 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
     };
     let report = RingNodeReport {
         role,
-        end: node.end,
-        published: node.published,
-        round_trips: node.round_trips,
-        input: node.input,
-        loop_allocations: node.loop_allocations,
+        run,
         scheduling,
     };
     if let Some(path) = &args.report {
-        bus::write_report(path, &report).map_err(io_error(path))?;
+        bus::write_report(path, &report).map_err(WriteError::at(path))?;
     }
     Ok(exit::COMPLETED)
 }
@@ -293,48 +288,6 @@ fn command_for(e: &EstimateFrame) -> CommandFrame {
 // A.
 // ---------------------------------------------------------------------------------
 
-/// A's numbers.
-struct RingTiming {
-    end: &'static str,
-    published: u64,
-    round_trips: u64,
-    measured_s: f64,
-    rtt: LatencyHistogram,
-    /// The measured cycles (publish to publish), as the supervisor counts the lockstep
-    /// plant's from its measurements' stamps.
-    cycles: StallCount,
-}
-
-impl RingTiming {
-    /// A stopped before the go.
-    fn not_started() -> Self {
-        Self {
-            end: "stopped",
-            published: 0,
-            round_trips: 0,
-            measured_s: 0.0,
-            rtt: LatencyHistogram::new(),
-            cycles: StallCount::default(),
-        }
-    }
-
-    /// As A's report gives it; `warmup`: the round trips A was to run unmeasured.
-    fn round_trips(&self, warmup: u64) -> RoundTrips {
-        RoundTrips {
-            warmup_round_trips: warmup.min(self.published),
-            round_trips: self.round_trips,
-            measured_s: self.measured_s,
-            round_trips_per_s: if self.measured_s > 0.0 {
-                self.round_trips as f64 / self.measured_s
-            } else {
-                0.0
-            },
-            rtt: self.rtt.percentiles_us(),
-            cycle_stalls: Some(self.cycles.report()),
-        }
-    }
-}
-
 /// A as a whole: opens its ports, waits for the go, then times the round trips.
 fn originator(
     bus: &Bus,
@@ -343,23 +296,29 @@ fn originator(
 ) -> Result<NodeRun, BenchError> {
     let measurements = bus.output::<MeasurementFrame>(Topic::Measurement)?;
     let mut commands = bus.input::<CommandFrame>(Topic::Command, 64)?;
-    let mut timing = RingTiming::not_started();
-    let mut loop_allocations = None;
-    if wait_for_run(&mut commands, &mut control)? {
-        let window = AllocationWindow::open();
-        timing = originate(
-            &measurements,
-            &mut commands,
-            &mut control,
-            args.seconds,
-            args.warmup,
-        )?;
-        loop_allocations = window.close();
-    }
+    let (end, published, round_trips, loop_allocations) =
+        if wait_for_run(&mut commands, &mut control)? {
+            let window = AllocationWindow::open();
+            let (end, published, trips) = originate(
+                &measurements,
+                &mut commands,
+                &mut control,
+                args.seconds,
+                args.warmup,
+            )?;
+            (end, published, trips, window.close())
+        } else {
+            // Stopped before the go: nothing measured.
+            let nothing = RoundTrips {
+                cycle_stalls: Some(StallCount::default().report()),
+                ..RoundTrips::none()
+            };
+            ("stopped", 0, nothing, None)
+        };
     Ok(NodeRun {
-        end: timing.end,
-        published: timing.published,
-        round_trips: timing.round_trips(args.warmup),
+        end,
+        published,
+        round_trips,
         input: InputReport::from(&commands.counters),
         loop_allocations,
     })
@@ -392,14 +351,15 @@ fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
     ))
 }
 
-/// A: the round trips, timed.
+/// A: the round trips, timed; how they ended, the measurements published (the last
+/// one unanswered on a stop) and what they measured.
 fn originate(
     measurements: &Output<MeasurementFrame>,
     commands: &mut Input<CommandFrame>,
     control: &mut Input<ControlFrame>,
     seconds: f64,
     warmup: u64,
-) -> Result<RingTiming, BenchError> {
+) -> Result<(&'static str, u64, RoundTrips), BenchError> {
     let window_ns = (seconds * 1e9) as u64;
     let mut rtt = LatencyHistogram::new();
     let mut sequence = 0u64;
@@ -408,7 +368,6 @@ fn originate(
     let mut first_ns: Option<u64> = None;
     let mut last_received_ns = 0u64;
     let mut cycles = StallCount::default();
-    // How it ended, and the measurements published (the last one unanswered on a stop).
     let (end, published) = loop {
         let last = first_ns.is_some_and(|f| last_received_ns >= f.saturating_add(window_ns));
         let flags = if last { FLAG_FINAL } else { 0 };
@@ -433,15 +392,24 @@ fn originate(
             break ("completed", sequence);
         }
     };
-    Ok(RingTiming {
-        end,
-        published,
-        // `sequence`: the measurements answered.
-        round_trips: sequence.saturating_sub(warmup),
-        measured_s: first_ns.map_or(0.0, |f| last_received_ns.saturating_sub(f) as f64 / 1e9),
-        rtt,
-        cycles,
-    })
+    // `sequence`: the measurements answered.
+    let round_trips = sequence.saturating_sub(warmup);
+    let measured_s = first_ns.map_or(0.0, |f| last_received_ns.saturating_sub(f) as f64 / 1e9);
+    let trips = RoundTrips {
+        warmup_round_trips: warmup.min(published),
+        round_trips,
+        measured_s,
+        round_trips_per_s: if measured_s > 0.0 {
+            round_trips as f64 / measured_s
+        } else {
+            0.0
+        },
+        rtt: rtt.percentiles_us(),
+        // The measured cycles (publish to publish), as the supervisor counts the
+        // lockstep plant's from its measurements' stamps.
+        cycle_stalls: Some(cycles.report()),
+    };
+    Ok((end, published, trips))
 }
 
 /// Waits for the command answering measurement `sequence`.

@@ -86,6 +86,7 @@ fn unstolen(rate: f64, steal_fraction: Option<f64>) -> Option<f64> {
 }
 
 /// One round's lockstep-over-ring ratios.
+#[derive(Default)]
 pub(super) struct RoundRatios {
     /// Cycles per second of wall time over round trips per second.
     pub(super) raw: Option<f64>,
@@ -99,11 +100,7 @@ pub(super) struct RoundRatios {
 impl RoundRatios {
     fn of(ring: &Phase<RingNumbers>, lockstep: &Phase<LoopNumbers>) -> Self {
         let (Some(r), Some(l)) = (ring.numbers(), lockstep.numbers()) else {
-            return Self {
-                raw: None,
-                unstolen: None,
-                unstalled: None,
-            };
+            return Self::default();
         };
         let over = |l: f64, r: f64| (r > 0.0).then(|| l / r);
         Self {

@@ -135,7 +135,7 @@ pub(crate) fn run_readiness(
     external: &[Role],
     watched: &[Topic],
 ) -> Result<(), String> {
-    let missing: Vec<String> = RUN_PORTS
+    let missing = RUN_PORTS
         .iter()
         .filter(|e| e.only.is_none_or(|m| m == mode))
         .filter_map(|e| {
@@ -147,19 +147,14 @@ pub(crate) fn run_readiness(
                 Port::Publisher | Port::TapPublisher | Port::Notifier => 0,
             };
             e.missing(services, own)
-        })
-        .collect();
-    if missing.is_empty() {
-        Ok(())
-    } else {
-        let ext = if external.is_empty() {
-            String::new()
-        } else {
-            let names: Vec<&str> = external.iter().map(|r| r.as_str()).collect();
-            format!(" (started externally: {})", names.join(", "))
-        };
-        Err(format!("{}{ext}", missing.join("; ")))
-    }
+        });
+    all_connected(missing).map_err(|missing| {
+        if external.is_empty() {
+            return missing;
+        }
+        let names: Vec<&str> = external.iter().map(|r| r.as_str()).collect();
+        format!("{missing} (started externally: {})", names.join(", "))
+    })
 }
 
 /// Every port of `table` connected (none of them the caller's), or who is missing.
@@ -167,10 +162,12 @@ pub(crate) fn table_readiness(
     table: &[ExpectedPorts],
     services: &ServiceSet,
 ) -> Result<(), String> {
-    let missing: Vec<String> = table
-        .iter()
-        .filter_map(|e| e.missing(services, 0))
-        .collect();
+    all_connected(table.iter().filter_map(|e| e.missing(services, 0)))
+}
+
+/// `Ok` with nothing `missing`, else what is, in one line.
+fn all_connected(missing: impl Iterator<Item = String>) -> Result<(), String> {
+    let missing: Vec<String> = missing.collect();
     if missing.is_empty() {
         Ok(())
     } else {

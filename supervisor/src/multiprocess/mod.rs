@@ -27,6 +27,7 @@ use frames::RunCommand;
 
 pub use crate::children::ChildExit;
 use crate::children::Children;
+use crate::output::WriteError;
 use crate::record::{RecordContext, RunEnd, RunOutcome};
 use crate::validate::Scenario;
 use handshake::NotConnected;
@@ -63,20 +64,13 @@ impl RunOptions {
     /// cores than on one: docs/performance.md), SCHED_FIFO 80 where permitted,
     /// binaries next to the running executable.
     pub fn defaults(mode: Mode) -> Self {
-        let placement = if core_count() >= 2 {
-            Placement {
-                roles: [Some(1); 3],
-                supervisor: Some(0),
-            }
-        } else {
-            Placement {
-                roles: [Some(0); 3],
-                supervisor: Some(0),
-            }
-        };
+        let loop_core = if core_count() >= 2 { 1 } else { 0 };
         Self {
             mode,
-            placement,
+            placement: Placement {
+                roles: [Some(loop_core); 3],
+                supervisor: Some(0),
+            },
             rt_priority: Some(80),
             bin_dir: default_bin_dir(),
             external: Vec::new(),
@@ -84,10 +78,6 @@ impl RunOptions {
             faults: Vec::new(),
             plots: true,
         }
-    }
-
-    fn launches(&self, role: Role) -> bool {
-        !self.external.contains(&role)
     }
 }
 
@@ -110,7 +100,8 @@ impl Placement {
     }
 }
 
-fn core_count() -> usize {
+/// This machine's cores.
+pub(crate) fn core_count() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
@@ -134,20 +125,8 @@ pub enum RunError {
     },
     #[error("{0}")]
     NotReady(String),
-    #[error("cannot write {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-}
-
-impl From<spawn::WriteError> for RunError {
-    fn from(e: spawn::WriteError) -> Self {
-        RunError::Io {
-            path: e.path,
-            source: e.source,
-        }
-    }
+    #[error(transparent)]
+    Io(#[from] WriteError),
 }
 
 /// A finished multi-process run: its outcome, as `sim`'s, and the loop's report.
@@ -162,10 +141,7 @@ pub fn run(
     options: &RunOptions,
     out_dir: &Path,
 ) -> Result<MultiProcessRun, RunError> {
-    std::fs::create_dir_all(out_dir).map_err(|source| RunError::Io {
-        path: out_dir.display().to_string(),
-        source,
-    })?;
+    std::fs::create_dir_all(out_dir).map_err(WriteError::at(out_dir))?;
     let mut stale_removed = 0;
     for stale in bus::stale_runs() {
         stale_removed += bus::remove_run_resources(&stale)?;
@@ -204,10 +180,7 @@ fn write_scenario(scenario: &Scenario, out_dir: &Path) -> Result<PathBuf, RunErr
         scenario.resolved().to_toml_section()
     );
     let path = out_dir.join("scenario.toml");
-    std::fs::write(&path, text).map_err(|source| RunError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
+    std::fs::write(&path, text).map_err(WriteError::at(&path))?;
     Ok(path)
 }
 
@@ -384,7 +357,10 @@ fn spawn_roles(
     out_dir: &Path,
 ) -> Result<Children, RunError> {
     let mut children = Children::default();
-    for role in Role::ALL.into_iter().filter(|r| options.launches(*r)) {
+    for role in Role::ALL
+        .into_iter()
+        .filter(|r| !options.external.contains(r))
+    {
         match spawn::spawn_role(role, options, run, scenario_path, out_dir) {
             Ok(child) => children.push(role.as_str(), child),
             Err(e) => {

@@ -18,6 +18,7 @@ use bus::Role;
 use super::watch::{DeadlineReport, TimingReport, Watch};
 use super::RunError;
 use crate::children::ChildExit;
+use crate::output::WriteError;
 
 /// What the run's loop looked like, for summary.json's "loop" section.
 #[derive(Debug, Clone, Serialize)]
@@ -154,10 +155,6 @@ pub(super) fn write_histograms(
     watch: &Watch<'_>,
     run_started: std::time::SystemTime,
 ) -> Result<(), RunError> {
-    let io = |path: &Path| {
-        let path = path.display().to_string();
-        move |source| RunError::Io { path, source }
-    };
     if !watch.intervals.is_empty() {
         let path = out_dir.join("latency_end_to_end.hlog");
         let intervals: Vec<crate::histogram::LogInterval<'_>> = watch
@@ -170,7 +167,7 @@ pub(super) fn write_histograms(
             })
             .collect();
         crate::histogram::write_hlog(&path, run_started, "end-to-end", &intervals)
-            .map_err(io(&path))?;
+            .map_err(WriteError::at(&path))?;
     }
     let h = &watch.histograms;
     let files = [
@@ -189,7 +186,7 @@ pub(super) fn write_histograms(
         }
         let path = out_dir.join(name);
         std::fs::write(&path, crate::histogram::hgrm_text(hist.inner(), 1000.0))
-            .map_err(io(&path))?;
+            .map_err(WriteError::at(&path))?;
     }
     Ok(())
 }

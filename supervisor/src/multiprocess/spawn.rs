@@ -9,6 +9,7 @@ use bus::{Role, RunId};
 use serde::de::DeserializeOwned;
 
 use super::{RunError, RunOptions};
+use crate::output::WriteError;
 
 /// A new run id: `tag`, this process's pid and the time, so that two supervisors never
 /// share one.
@@ -19,26 +20,13 @@ pub(crate) fn new_run_id(tag: &str) -> String {
     format!("{tag}{}-{millis}", std::process::id())
 }
 
-/// A file or folder that could not be written.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot write {path}: {source}")]
-pub(crate) struct WriteError {
-    pub path: String,
-    #[source]
-    pub source: std::io::Error,
-}
-
 /// Creates the run's state folder with its owner file (this process's pid), so that no
 /// other supervisor takes the run for a stale one and removes it.
 pub(crate) fn claim(run: &RunId) -> Result<(), WriteError> {
-    let at = |path: &Path| {
-        let path = path.display().to_string();
-        move |source| WriteError { path, source }
-    };
     let root = run.root_dir();
-    std::fs::create_dir_all(&root).map_err(at(&root))?;
+    std::fs::create_dir_all(&root).map_err(WriteError::at(&root))?;
     let owner = root.join(bus::OWNER_FILE);
-    std::fs::write(&owner, std::process::id().to_string()).map_err(at(&owner))
+    std::fs::write(&owner, std::process::id().to_string()).map_err(WriteError::at(&owner))
 }
 
 /// Starts `cmd` with no input, no output and its standard error in `log`.
@@ -54,6 +42,16 @@ pub(crate) enum SpawnError {
     Log(std::io::Error),
     /// The executable could not be started.
     Start(std::io::Error),
+}
+
+/// Adds a child's placement flags: `--core` and `--rt-priority`, each where set.
+pub(crate) fn placement_args(cmd: &mut Command, core: Option<usize>, rt_priority: Option<i32>) {
+    if let Some(core) = core {
+        cmd.arg("--core").arg(core.to_string());
+    }
+    if let Some(p) = rt_priority {
+        cmd.arg("--rt-priority").arg(p.to_string());
+    }
 }
 
 /// Reads the JSON report a child wrote, if it wrote one that parses as `T`.
@@ -81,12 +79,7 @@ pub(super) fn spawn_role(
         .arg(options.mode.as_str())
         .arg("--report")
         .arg(out_dir.join(format!("{role}.json")));
-    if let Some(core) = options.placement.core(role) {
-        cmd.arg("--core").arg(core.to_string());
-    }
-    if let Some(p) = options.rt_priority {
-        cmd.arg("--rt-priority").arg(p.to_string());
-    }
+    placement_args(&mut cmd, options.placement.core(role), options.rt_priority);
     for fault in &options.faults {
         cmd.arg("--fault").arg(fault.to_string());
     }
@@ -95,10 +88,7 @@ pub(super) fn spawn_role(
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
     let log_path = out_dir.join(format!("{role}.log"));
     spawn_logged(&mut cmd, &log_path).map_err(|e| match e {
-        SpawnError::Log(source) => RunError::Io {
-            path: log_path.display().to_string(),
-            source,
-        },
+        SpawnError::Log(source) => WriteError::at(&log_path)(source).into(),
         SpawnError::Start(source) => RunError::Spawn {
             role: role.as_str().to_owned(),
             path: path.display().to_string(),
