@@ -349,7 +349,11 @@ fn the_failsafe_waits_the_same_time_at_two_rates_not_the_same_cycles() {
         let c = &s["loop"]["deadlines"]["counts"];
         let estimator_or_lost = num(c, "/stage_late/0") + num(c, "/lost");
         assert!(estimator_or_lost >= misses, "{rate} Hz: {reason}: {c}");
-        assert_eq!([&c["stage_late"][1], &c["stage_late"][2]], [0, 0], "{rate} Hz: {c}");
+        assert_eq!(
+            [&c["stage_late"][1], &c["stage_late"][2]],
+            [0, 0],
+            "{rate} Hz: {c}"
+        );
         misses_in_a_row.push(misses);
         assert_no_resources_left(&s);
     }
