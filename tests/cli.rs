@@ -180,3 +180,58 @@ fn bad_configuration_files_name_the_field() {
         stderr(&o)
     );
 }
+
+fn sweep_rows(out: &std::path::Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json");
+    let rows: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    rows.as_array().expect("rows").clone()
+}
+
+#[test]
+fn a_theory_sweep_puts_eulers_boundary_between_250_and_500_hz() {
+    let scratch = Scratch::new("sweep-theory");
+    let out = scratch.path("sweep");
+    let o = supervisor(&[
+        "sweep",
+        "--rates",
+        "250,500",
+        "--discretizations",
+        "discrete,euler",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let rows = sweep_rows(&out);
+    let verdicts: Vec<(f64, &str, &str, &str)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["rate_hz"].as_f64().expect("rate"),
+                r["discretization"].as_str().expect("discretization"),
+                r["theory"].as_str().expect("theory"),
+                r["outcome"].as_str().expect("outcome"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        verdicts,
+        [
+            (250.0, "discrete", "stable", "not-run"),
+            (250.0, "euler", "unstable", "not-run"),
+            (500.0, "discrete", "stable", "not-run"),
+            (500.0, "euler", "stable", "not-run"),
+        ]
+    );
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).expect("sweep.csv");
+    assert_eq!(csv.lines().count(), 1 + rows.len());
+    // A bad axis is refused by name, with exit code 2.
+    let o = supervisor(&[
+        "sweep",
+        "--rates",
+        "0",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--rates"), "{}", stderr(&o));
+}

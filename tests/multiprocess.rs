@@ -342,3 +342,40 @@ fn bench_measures_each_round_cycle_by_cycle_and_alternates_the_order() {
         b["comparison"]
     );
 }
+
+#[test]
+fn a_real_sweep_flies_each_cell_and_agrees_with_the_theory() {
+    let _serial = serial();
+    let scratch = Scratch::new("sweep-real");
+    let out = scratch.path("sweep");
+    let o = supervisor(&[
+        "sweep",
+        "--mode",
+        "real",
+        "--rates",
+        "250,1000",
+        "--discretizations",
+        "discrete,euler",
+        "--duration",
+        "2",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let json = std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json");
+    let rows: serde_json::Value = serde_json::from_str(&json).expect("JSON");
+    let rows = rows.as_array().expect("rows");
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        // Euler at 250 Hz (eps = 0.005) is unstable by the sampled loop's spectral
+        // radius and diverges in flight; the other cells are stable and complete.
+        let stable = r["theory"] == "stable";
+        let unstable_cell = r["rate_hz"] == 250.0 && r["discretization"] == "euler";
+        assert_eq!(stable, !unstable_cell, "{r}");
+        let expected = if stable { "completed" } else { "diverged" };
+        assert_eq!(r["outcome"], expected, "{r}");
+        if stable {
+            assert!(r["max_estimation_error"][0].as_f64().is_some(), "{r}");
+        }
+    }
+}

@@ -6,10 +6,11 @@ use std::process::ExitCode;
 use crate::bench;
 use crate::config::{self, ScenarioConfig};
 use crate::exit;
-use crate::multiprocess::{self, RunOptions};
+use crate::multiprocess::{self, RunOptions, MAX_REALTIME_RATE_HZ};
 use crate::output;
 use crate::sim;
 use crate::summary::Summary;
+use crate::sweep;
 use crate::validate::{self, Scenario};
 use bus::Mode;
 use clap::{Args, Parser, Subcommand};
@@ -44,6 +45,11 @@ enum Command {
     /// the numbers as JSON.
     #[command(after_help = exit::HELP)]
     Bench(bench::BenchArgs),
+    /// A grid over loop rate, eps, discretization and interval policy: each cell's
+    /// sampled closed-loop spectral radius (theory), and in real mode a short realtime
+    /// multi-process run; writes sweep.csv and sweep.json.
+    #[command(after_help = exit::HELP)]
+    Sweep(sweep::SweepArgs),
     /// One node of `supervisor bench`'s bare ring (the bench starts it).
     #[command(hide = true)]
     RingNode(bench::RingNodeArgs),
@@ -188,6 +194,30 @@ fn run_dir(out: Option<&PathBuf>, scenario: &Scenario) -> Result<PathBuf, Failur
     }
 }
 
+fn run_sweep(args: &sweep::SweepArgs) -> Result<u8, Failure> {
+    let base = match &args.config {
+        Some(path) => config::load(path).map_err(Failure::config)?,
+        None => config::load_preset(&args.preset).map_err(Failure::config)?,
+    };
+    let out = match &args.out {
+        Some(dir) => dir.clone(),
+        None => output::new_run_dir(Path::new("runs"), &format!("sweep-{}", base.name))
+            .map_err(Failure::internal)?,
+    };
+    crate::signals::install();
+    let results = sweep::run(&base, args, &out).map_err(|e| match e {
+        sweep::SweepError::BadFlag(_) => Failure::config(e),
+        sweep::SweepError::Write(_) => Failure::internal(e),
+    })?;
+    println!(
+        "{} cells; wrote {} and {}",
+        results.len(),
+        out.join("sweep.csv").display(),
+        out.join("sweep.json").display()
+    );
+    Ok(exit::COMPLETED)
+}
+
 fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     let scenario = load_scenario(&args.scenario)?;
     for forced in &scenario.forced {
@@ -206,10 +236,6 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     print_summary(&summary, &dir);
     Ok(exit::of(&result.end))
 }
-
-/// The fastest rate the real-time loop is run at: a period of at least 100 us, several
-/// times the 15-30 us a measurement -> estimate -> command round trip takes here.
-const MAX_REALTIME_RATE_HZ: f64 = 10_000.0;
 
 fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     let scenario = load_scenario(&args.scenario)?;
@@ -328,7 +354,7 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.performance.cycles_per_second
     );
     match (&s.reason, s.t_s) {
-        (Some(reason), Some(t)) => println!("  diverged at t = {t:.4} s: {reason}"),
+        (Some(reason), Some(t)) => println!("  {} at t = {t:.4} s: {reason}", s.status),
         (Some(reason), None) => println!("  {reason}"),
         _ => {}
     }
@@ -347,11 +373,18 @@ fn print_summary(s: &Summary, dir: &Path) {
     );
     let e = &s.estimation.max_abs_after_s;
     let chain = |v: [f64; 4]| format!("[{:.2e}, {:.2e}, {:.2e}, {:.2e}]", v[0], v[1], v[2], v[3]);
-    println!(
-        "  estimation max |error| after {} s (pos m, vel m/s, acc m/s^2, jerk m/s^3):",
-        s.estimation.settle_s
-    );
-    println!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
+    if s.estimation.cycles_after_settle == 0 {
+        println!(
+            "  estimation error not measured: the run ended before evaluation.settle_s = {} s",
+            s.estimation.settle_s
+        );
+    } else {
+        println!(
+            "  estimation max |error| after {} s (pos m, vel m/s, acc m/s^2, jerk m/s^3):",
+            s.estimation.settle_s
+        );
+        println!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
+    }
     println!("  wrote {}", dir.display());
 }
 
@@ -361,6 +394,7 @@ fn run(cli: Cli) -> Result<u8, Failure> {
         Command::Run(args) => run_processes(&args),
         Command::Bench(args) => bench::run(&args).map_err(Failure::bench),
         Command::RingNode(args) => bench::ring_node(&args).map_err(Failure::bench),
+        Command::Sweep(args) => run_sweep(&args),
         Command::Config(ConfigCommand::Show { preset }) => {
             let c = config::load_preset(&preset).map_err(Failure::config)?;
             print!("{}", config::to_toml(&c));

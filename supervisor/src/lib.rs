@@ -20,4 +20,5 @@ pub mod signals;
 pub mod sim;
 pub mod steal;
 pub mod summary;
+pub mod sweep;
 pub mod validate;

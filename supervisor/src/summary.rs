@@ -59,6 +59,9 @@ pub struct Tracking {
 #[derive(Debug, Clone, Serialize)]
 pub struct Estimation {
     pub settle_s: f64,
+    /// Cycles from `settle_s` on, over which `max_abs_after_s` is taken (0: the run
+    /// ended before, and nothing was measured).
+    pub cycles_after_settle: u64,
     /// Per axis, the largest absolute error of the four chain components
     /// `[position m, velocity m/s, acceleration m/s^2, jerk m/s^3]` from `settle_s` on.
     pub max_abs_after_s: AxisChains,
@@ -134,6 +137,7 @@ impl Summary {
             },
             estimation: Estimation {
                 settle_s: s.settle_s(),
+                cycles_after_settle: s.cycles_after_settle(),
                 max_abs_after_s: AxisChains { x, y, z },
             },
             inputs: Inputs {

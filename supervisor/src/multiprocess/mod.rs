@@ -36,6 +36,10 @@ use silence::RunSilence;
 use supervise::{Supervision, WatchedTopics};
 use watch::Watch;
 
+/// The fastest rate the real-time loop is run at: a period of at least 100 us, several
+/// times the 15-30 us a measurement -> estimate -> command round trip takes here.
+pub const MAX_REALTIME_RATE_HZ: f64 = 10_000.0;
+
 /// How to run the processes.
 #[derive(Debug, Clone)]
 pub struct RunOptions {

@@ -10,6 +10,7 @@ pub struct RunStatistics {
     sum_sq_tracking: [f64; 3],
     max_tracking: [f64; 3],
     max_estimation: [[f64; 4]; 3],
+    cycles_after_settle: u64,
     max_inputs: [f64; 4],
     saturated_cycles: u64,
 }
@@ -22,6 +23,7 @@ impl RunStatistics {
             sum_sq_tracking: [0.0; 3],
             max_tracking: [0.0; 3],
             max_estimation: [[0.0; 4]; 3],
+            cycles_after_settle: 0,
             max_inputs: [0.0; 4],
             saturated_cycles: 0,
         }
@@ -36,6 +38,7 @@ impl RunStatistics {
             self.max_tracking[i] = self.max_tracking[i].max(e.abs());
         }
         if row.t >= self.settle_s {
+            self.cycles_after_settle += 1;
             for i in 0..3 {
                 for k in 0..4 {
                     let e = (record.estimate.axes[i][k] - record.truth_chain.axes[i][k]).abs();
@@ -71,6 +74,11 @@ impl RunStatistics {
     /// Per axis, the largest absolute error of each chain component from `settle_s` on.
     pub fn max_estimation(&self) -> [[f64; 4]; 3] {
         self.max_estimation
+    }
+
+    /// Cycles from `settle_s` on, over which the estimation error is taken.
+    pub fn cycles_after_settle(&self) -> u64 {
+        self.cycles_after_settle
     }
 
     /// Largest `|tau1|, |tau2|, |tau3|, |tau4|` applied.
