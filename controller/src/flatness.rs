@@ -1,5 +1,5 @@
-//! The flatness map (NOTES.md section 2) and its inverse, with the reduced model's
-//! zero yaw.
+//! The flatness map (docs/paper.md, The flatness map) and its inverse, with the reduced
+//! model's zero yaw.
 //!
 //! From the flat chain's acceleration `a` and jerk `j`, with `a_g = (ax, ay, az + g)`:
 //! `theta = atan2(ax, az + g)`, `phi = atan2(-ay, sqrt(ax^2 + (az + g)^2))`

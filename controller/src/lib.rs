@@ -1,9 +1,10 @@
-//! The flatness-based tracking controller of the paper, corrected (NOTES.md sections 2-5).
+//! The flatness-based tracking controller of the paper, corrected (docs/paper.md: The
+//! flatness map, The snap equation, The control law).
 //!
 //! Each step takes the observer's chain estimate and the reference, and:
 //! 1. saturates the estimate fed to the inverse flatness map (peaking guard),
 //! 2. computes the outer law `v = d'''' + K4 (d''' - s4) + ... + K1 (d - s1)`,
-//!    saturated too (saturating `v` alone does not stop peaking: NOTES.md section 8),
+//!    saturated too (saturating `v` alone does not stop peaking: docs/paper.md, Peaking),
 //! 3. maps the estimate to attitude and thrust ([`flatness`]) and inverts the snap
 //!    equation, `U = B^-1 (v - A)` ([`snap`]),
 //! 4. integrates `U[0] = tau1_ddot` in the dynamic compensator, which holds `tau1` and

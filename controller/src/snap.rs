@@ -1,5 +1,5 @@
-//! The snap equation `sigma'''' = A + B U`, `U = [tau1_ddot, tau2, tau3]` (NOTES.md
-//! section 4), and its inversion `U = B^-1 (v - A)` (section 5).
+//! The snap equation `sigma'''' = A + B U`, `U = [tau1_ddot, tau2, tau3]`, and its
+//! inversion `U = B^-1 (v - A)` (docs/paper.md, The snap equation).
 
 use nalgebra::{Matrix3, Vector3};
 use quadloop_core::VehicleParams;

@@ -92,7 +92,7 @@ mod tests {
 
     #[test]
     fn printed_observer_gains_fail_the_third_condition() {
-        // NOTES.md section 6: G = (12, 27, 36, 81), 11664 < 12960.
+        // docs/paper.md, The observer gains: G = (12, 27, 36, 81), 11664 < 12960.
         let err = GainPolynomial([12.0, 27.0, 36.0, 81.0])
             .hurwitz()
             .expect_err("printed gains are not Hurwitz");

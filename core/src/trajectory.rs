@@ -13,7 +13,7 @@ use crate::field::{FieldError, FieldErrors};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum TrajectorySpec {
-    /// The paper's degree-8 Bezier rest-to-rest move (NOTES.md section 7).
+    /// The paper's degree-8 Bezier rest-to-rest move (docs/paper.md, The reference trajectory).
     RestToRest {
         from: [f64; 3],
         to: [f64; 3],
@@ -206,7 +206,7 @@ impl FlatReference {
 
 /// The degree-8 Bezier smooth step `beta(s)` on `[0, 1]` with control values
 /// `[0, 0, 0, 0, 1/2, 1, 1, 1, 1]`: zero velocity, acceleration and jerk at both ends
-/// (NOTES.md section 7). Held in power basis with the coefficients of its first four
+/// (docs/paper.md, The reference trajectory). Held in power basis with the coefficients of its first four
 /// derivatives and of its antiderivative precomputed, so a sample is five Horner loops.
 #[derive(Debug, Clone, PartialEq)]
 struct SmoothStep {

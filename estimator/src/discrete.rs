@@ -1,5 +1,5 @@
 //! Closed forms for the sampled 4-integrator chain and the discrete-time high-gain
-//! observer's gain (NOTES.md section 8).
+//! observer's gain (docs/paper.md, Sampling the observer).
 //!
 //! Every matrix here is an upper-triangular Toeplitz matrix (a polynomial in the
 //! chain's nilpotent shift), so it is held as its first row of four numbers and
@@ -143,7 +143,7 @@ mod tests {
 
     #[test]
     fn gain_matches_the_closed_form_for_repeated_poles() {
-        // NOTES.md: for G = (s + 3)^4 and a = exp(-3 h / eps).
+        // docs/paper.md, Sampling the observer: for G = (s + 3)^4 and a = exp(-3 h / eps).
         let poles = PoleSet::from_roots(&GainPolynomial::repeated_pole(3.0).roots());
         for (h, eps) in [
             (1e-3f64, 0.005f64),

@@ -2,7 +2,8 @@
 //!
 //! Per axis the observer estimates the chain `[position, velocity, acceleration, jerk]`
 //! from position alone, with gains `L = [G1/eps, G2/eps^2, G3/eps^3, G4/eps^4]`. How it is
-//! discretized decides whether it survives the sampled loop (NOTES.md section 8):
+//! discretized decides whether it survives the sampled loop (docs/paper.md, Sampling the
+//! observer):
 //!
 //! - [`Discretization::Discrete`] (default): the discrete-time HGO designed for the
 //!   sampled chain, its poles at `exp(h r_i / eps)`, in filtered (current-estimator) form
@@ -100,7 +101,7 @@ impl ObserverConfig {
     /// estimate (k = 4) is the first to ruin the loop. The rule keeps its noise near
     /// [`Self::JERK_NOISE_TARGET_MPS3`]: `eps = cbrt(std_m / target)`, never below
     /// [`Self::EPS_NOISE_FREE`]. It gives 0.1 for 1 mm and 0.046 for 0.1 mm, the values
-    /// found necessary in simulation (NOTES.md section 8).
+    /// found necessary in simulation (docs/paper.md, Measurement noise and eps).
     pub fn eps_for_noise(std_m: f64) -> f64 {
         (std_m / Self::JERK_NOISE_TARGET_MPS3)
             .cbrt()
@@ -322,8 +323,8 @@ pub fn hurwitz_error(config: &ObserverConfig) -> Option<FieldError> {
             format!(
                 "the observer polynomial s^4 + G1 s^3 + G2 s^2 + G3 s + G4 must be Hurwitz, but \
                  Routh-Hurwitz condition `{}` fails with c = G ({} <= {}); the paper's printed \
-                 gains are not stable (NOTES.md section 6): use the corrected G = (12, 54, 108, 81) \
-                 = (s + 3)^4, as in preset `paper`",
+                 gains are not stable (docs/paper.md, The observer gains): use the corrected \
+                 G = (12, 54, 108, 81) = (s + 3)^4, as in preset `paper`",
                 failure.condition, failure.lhs, failure.rhs
             ),
         )

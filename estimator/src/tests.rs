@@ -233,7 +233,7 @@ fn euler_stability_boundary_is_near_two_thirds_eps() {
         closed < alone && closed > 1.0 / 500.0,
         "closed-loop boundary {closed} s"
     );
-    // 500 Hz survives, 250 Hz does not (NOTES.md section 8).
+    // 500 Hz survives, 250 Hz does not (docs/paper.md, Sampling the observer).
     assert!(analysis::closed_loop_spectral_radius(&obs, PAPER_K, 1.0 / 500.0) < 1.0);
     assert!(analysis::closed_loop_spectral_radius(&obs, PAPER_K, 1.0 / 250.0) > 1.0);
 }

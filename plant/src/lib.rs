@@ -1,10 +1,10 @@
 //! The simulated vehicle.
 //!
 //! [`model`] is the full Newton-Euler model of the paper, eqs (1)-(6), with the
-//! gyroscopic signs corrected (NOTES.md, last item); [`Plant`] integrates it with RK4
-//! under a held [`ActuatorCommand`], closes an onboard yaw-hold loop for `tau4`, and
-//! measures position with seeded Gaussian noise. Truth and measurement are separate
-//! calls: evaluation reads [`Plant::truth`], the estimator only ever sees
+//! gyroscopic signs corrected (docs/paper.md, Gyroscopic signs); [`Plant`] integrates it
+//! with RK4 under a held [`ActuatorCommand`], closes an onboard yaw-hold loop for
+//! `tau4`, and measures position with seeded Gaussian noise. Truth and measurement are
+//! separate calls: evaluation reads [`Plant::truth`], the estimator only ever sees
 //! [`Plant::measure`].
 
 pub mod failsafe;

@@ -2,7 +2,7 @@
 //!
 //! State order: `[x, y, z, xd, yd, zd, theta, phi, psi, thetad, phid, psid]`
 //! (theta pitch, phi roll, psi yaw). Inputs `[tau1, tau2, tau3, tau4]`.
-//! The gyroscopic terms follow Euler's equations (NOTES.md, last item):
+//! The gyroscopic terms follow Euler's equations (docs/paper.md, Gyroscopic signs):
 //! `Iy thetadd = (Iz - Ix) phid psid + l tau2`, `Ix phidd = (Iy - Iz) thetad psid + l tau3`,
 //! `Iz psidd = (Ix - Iy) phid thetad + tau4`.
 

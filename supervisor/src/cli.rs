@@ -314,6 +314,12 @@ fn print_loop(r: &multiprocess::LoopReport) {
             println!("  {role}: fell back: {f}");
         }
     }
+    if let Some(g) = &r.growth_rate {
+        println!(
+            "  closed-loop growth rate under this run's {} intervals: {:.3} /s (observer on the nominal period instead: {:.3} /s; negative is stable)",
+            g.intervals, g.configured_per_s, g.nominal_interval_per_s
+        );
+    }
     if let Some(d) = &r.deadlines {
         let c = &d.counts;
         println!(

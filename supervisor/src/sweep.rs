@@ -146,6 +146,9 @@ pub struct CellResult {
     pub misses: Option<[u64; 4]>,
     pub tick_jitter_p99_us: Option<f64>,
     pub end_to_end_p99_us: Option<f64>,
+    /// The sampled closed loop's growth rate under the run's own sample intervals
+    /// (the largest Lyapunov exponent), per second: negative is stable.
+    pub growth_rate_per_s: Option<f64>,
 }
 
 /// Every cell of the grid, rates outermost.
@@ -247,6 +250,7 @@ pub fn evaluate(
         misses: None,
         tick_jitter_p99_us: None,
         end_to_end_p99_us: None,
+        growth_rate_per_s: None,
     };
     if args.mode == SweepMode::Real {
         run_cell(&mut result, config, dir);
@@ -294,6 +298,7 @@ fn run_cell(result: &mut CellResult, config: ScenarioConfig, dir: &Path) {
     let timing = &run.report.timing;
     result.tick_jitter_p99_us = timing.tick_jitter.as_ref().map(|p| p.p99_us);
     result.end_to_end_p99_us = Some(timing.end_to_end.p99_us);
+    result.growth_rate_per_s = run.report.growth_rate.as_ref().map(|g| g.configured_per_s);
 }
 
 /// `sweep.csv`: one row per cell; an empty field is a value the cell does not have.
@@ -302,7 +307,7 @@ pub fn csv(results: &[CellResult]) -> String {
         "index,rate_hz,eps,discretization,interval,spectral_radius,theory,outcome,end_t_s,\
          rms_tracking_m,max_err_position_m,max_err_velocity_mps,max_err_acceleration_mps2,\
          max_err_jerk_mps3,misses_stage_late,misses_host_stall,misses_tick_late,misses_lost,\
-         tick_jitter_p99_us,end_to_end_p99_us\n",
+         tick_jitter_p99_us,end_to_end_p99_us,growth_rate_per_s\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
     for r in results {
@@ -335,6 +340,7 @@ pub fn csv(results: &[CellResult]) -> String {
             m[3].clone(),
             opt(r.tick_jitter_p99_us),
             opt(r.end_to_end_p99_us),
+            opt(r.growth_rate_per_s),
         ];
         out.push_str(&fields.join(","));
         out.push('\n');

@@ -258,6 +258,10 @@ fn run_with_bus(
         faults_injected_by_supervisor: std::mem::take(&mut flight.supervision.injected),
         deaths: std::mem::take(&mut flight.supervision.deaths),
         silence_watch,
+        growth_rate: report::GrowthRate::of_run(
+            scenario,
+            &flight.supervision.watch.sample_times_ns(),
+        ),
     };
     let Watch {
         rows, statistics, ..
@@ -340,6 +344,7 @@ fn land(
     watch.account_remaining();
     watch.close_intervals();
     report::write_histograms(out_dir, watch, flight.started_at)?;
+    report::write_sample_times(out_dir, &watch.sample_times_ns())?;
     if options.plots {
         let title = format!(
             "{} - {} Hz, {}",

@@ -480,6 +480,15 @@ impl<'a> Watch<'a> {
         self.account_cycles();
     }
 
+    /// The sample time of every measurement received, in cycle order (a dropped
+    /// measurement leaves no entry), ns since the run's clock epoch.
+    pub fn sample_times_ns(&self) -> Vec<u64> {
+        self.slots
+            .iter()
+            .filter_map(|s| s.measurement.map(|m| m.header.sample_time_ns))
+            .collect()
+    }
+
     /// Whether deadlines are judged (real-time runs).
     pub fn timed(&self) -> bool {
         self.timed
