@@ -5,7 +5,10 @@
 
 use frames::{ControlFrame, Frame, Tappable};
 
-use crate::{Bus, BusError, Input, Mode, Output, RunControl, Topic, Turn};
+use crate::{
+    Bus, BusError, Input, InputReport, Mode, Output, ProcessReport, Role, RunControl, Scheduling,
+    Topic, Turn,
+};
 
 /// What a stage makes of its input frames (`I`) and publishes (`O`);
 /// [`StageLoop::run`] does the rest. Generic over the frames rather than naming them,
@@ -102,5 +105,29 @@ impl<I: Frame, O: Frame> StageLoop<I, O> {
     /// Heap allocations since the go (`None` before it, or when not counted).
     pub fn loop_allocations(&self) -> Option<u64> {
         self.run_control.loop_allocations()
+    }
+
+    /// The stage process's report after its loop ended with `end`: what every role
+    /// reports, from these ports, and the stage's own part.
+    pub fn report<S>(
+        &self,
+        role: Role,
+        mode: Mode,
+        end: &str,
+        faults_applied: Vec<(String, u64)>,
+        scheduling: Scheduling,
+        stage: S,
+    ) -> ProcessReport<S> {
+        ProcessReport {
+            role,
+            mode,
+            end: end.to_owned(),
+            samples_sent: self.output.samples_sent(),
+            loop_allocations: self.loop_allocations(),
+            faults_applied,
+            control_input: InputReport::from(&self.control.counters),
+            scheduling,
+            stage,
+        }
     }
 }

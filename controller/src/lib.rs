@@ -79,6 +79,13 @@ impl PeakingGuard {
         }
     }
 
+    /// The bounds the presets use for `trajectory`: five times its own maxima (sampled
+    /// every millisecond), never below [`PeakingGuard::ENVELOPE_FLOOR`].
+    pub fn for_trajectory(trajectory: &quadloop_core::Trajectory) -> Self {
+        let max_abs = trajectory.max_abs_derivatives(trajectory.duration_s(), 1e-3);
+        Self::from_trajectory(max_abs, 5.0, Self::ENVELOPE_FLOOR)
+    }
+
     /// The default envelope floor for a small quadrotor: 5 m/s, 0.5 g, 50 m/s^3,
     /// 500 m/s^4.
     pub const ENVELOPE_FLOOR: [f64; 4] = [5.0, 4.905, 50.0, 500.0];

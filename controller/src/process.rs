@@ -9,8 +9,8 @@ use std::process::ExitCode;
 use crate::{ControllerConfig, FlatnessController};
 use bus::fault::FaultPlan;
 use bus::{
-    apply_scheduling, Bus, BusError, InputReport, Output, ProcessArgs, ProcessReport, Role, RunId,
-    Stage, StageLoop, Topic,
+    apply_scheduling, Bus, BusError, InputReport, Output, ProcessArgs, Role, RunId, Stage,
+    StageLoop, Topic,
 };
 use clap::Parser;
 use frames::{CommandFrame, EstimateFrame, FrameHeader, FrameKind, COMMAND_INFEASIBLE, COMMAND_OK};
@@ -176,21 +176,13 @@ fn run() -> anyhow::Result<ExitCode> {
     let bus = Bus::join(&run, role.as_str())?;
     let mut ports = StageLoop::open(&bus, process.mode, Topic::Estimate, Topic::Command)?;
     let end = ports.run(&mut control)?;
-    let report = ProcessReport {
-        role,
-        mode: process.mode,
-        end: end.to_owned(),
-        samples_sent: ports.output.samples_sent(),
-        loop_allocations: ports.loop_allocations(),
-        faults_applied: control.faults.report(),
-        control_input: InputReport::from(&ports.control.counters),
-        scheduling,
-        stage: ControllerReport {
-            commands_published: control.published,
-            infeasible: control.infeasible,
-            estimate_input: InputReport::from(&ports.input.counters),
-        },
+    let stage = ControllerReport {
+        commands_published: control.published,
+        infeasible: control.infeasible,
+        estimate_input: InputReport::from(&ports.input.counters),
     };
+    let faults = control.faults.report();
+    let report = ports.report(role, process.mode, end, faults, scheduling, stage);
     if let Some(path) = &process.report {
         bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }

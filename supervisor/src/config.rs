@@ -138,10 +138,12 @@ fn paper() -> ScenarioConfig {
     let trajectory = TrajectorySpec::paper();
     // Peaking-guard bounds: five times the reference's own maxima, never below a small
     // quadrotor's envelope (the floor decides for the gentle paper move).
-    let max_abs = trajectory
+    let saturation = trajectory
         .build("trajectory")
-        .map(|t| t.max_abs_derivatives(t.duration_s(), 1e-3))
-        .unwrap_or([0.0; 5]);
+        .map(|t| PeakingGuard::for_trajectory(&t))
+        .unwrap_or_else(|_| {
+            PeakingGuard::from_trajectory([0.0; 5], 5.0, PeakingGuard::ENVELOPE_FLOOR)
+        });
     ScenarioConfig {
         name: "paper".to_owned(),
         vehicle: VehicleParams::AR_DRONE,
@@ -159,7 +161,7 @@ fn paper() -> ScenarioConfig {
             gains_k: [625.0, 500.0, 150.0, 20.0],
             initial_thrust: InitialThrust::PlantHover,
             limits: FlightLimits::default(),
-            saturation: PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR),
+            saturation,
         },
         trajectory,
         run: LoopConfig {

@@ -214,7 +214,7 @@ fn guard_below_reference(guard: &PeakingGuard, trajectory: &Trajectory, fields: 
         ("controller.saturation.jerk_mps3", guard.jerk_mps3, "m/s^3"),
         ("controller.saturation.snap_mps4", guard.snap_mps4, "m/s^4"),
     ];
-    let derived = PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR);
+    let derived = PeakingGuard::for_trajectory(trajectory);
     let derived = [
         derived.velocity_mps,
         derived.acceleration_mps2,
@@ -287,13 +287,8 @@ mod tests {
         // Never overridable: a guard that clamps the reference is no experiment.
         assert!(!err.field.is_empty(), "{text}");
         // Raised as it says, it passes the guard check.
-        let max_abs = config
-            .trajectory
-            .build("trajectory")
-            .expect("builds")
-            .max_abs_derivatives(2.0, 1e-3);
         config.controller.saturation =
-            PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR);
+            PeakingGuard::for_trajectory(&config.trajectory.build("trajectory").expect("builds"));
         if let Err(e) = validate(config, true) {
             assert!(e.field.is_empty(), "{e}");
         }
@@ -386,13 +381,8 @@ mod tests {
             duration_s: 1.0,
         };
         // A guard raised to the fast move, so that the feasibility check is reached.
-        let max_abs = config
-            .trajectory
-            .build("trajectory")
-            .expect("builds")
-            .max_abs_derivatives(1.0, 1e-3);
         config.controller.saturation =
-            PeakingGuard::from_trajectory(max_abs, 5.0, PeakingGuard::ENVELOPE_FLOOR);
+            PeakingGuard::for_trajectory(&config.trajectory.build("trajectory").expect("builds"));
         let text = validate(config, false).expect_err("infeasible").to_string();
         assert!(
             text.contains("trajectory") && text.contains("tilt"),
