@@ -234,7 +234,6 @@ fn run_with_bus(
     );
     announce_external(options, run, scenario_path);
     let connect_time_s = connect(&ports, &mut children, options, spawned, out_dir)?;
-    ports.control.send(RunCommand::Run)?;
     let mut flight = fly(scenario, options, run, &mut ports, &mut children)?;
     let silence_watch = ports.silence.finish();
     stop(&ports.control, &mut children, &flight.end);
@@ -295,22 +294,26 @@ fn fly<'a>(
     ports: &mut RunBus,
     children: &mut Children,
 ) -> Result<Flight<'a>, RunError> {
-    // The run's wall time starts at the go, when the processes do: setting up the
-    // watch below (its rows, locked into memory) takes tens of milliseconds of it.
-    let started = Instant::now();
-    ports.silence.go();
-    let go_ns = bus::now_ns();
-    let started_at = std::time::SystemTime::now();
+    // The watch (its record and one slot per cycle, locked into memory: seconds for
+    // millions of cycles) is set up before the go, so that the supervisor drains the
+    // frames from the first one on.
     let plant_params = scenario.config.plant.true_params(&scenario.config.vehicle);
-    let watch = Watch::new(
+    let mut watch = Watch::new(
         RecordContext::new(scenario, &plant_params),
         scenario.config.evaluation.settle_s,
         scenario.cycles as usize,
         &scenario.config.deadlines,
         scenario.period_ns,
         options.mode == Mode::Realtime,
-        go_ns,
+        bus::now_ns(),
     );
+    ports.control.send(RunCommand::Run)?;
+    // The run's wall time starts at the go, when the processes do.
+    let started = Instant::now();
+    ports.silence.go();
+    let go_ns = bus::now_ns();
+    watch.go(go_ns);
+    let started_at = std::time::SystemTime::now();
     let mut supervision = Supervision::new(
         watch,
         run,

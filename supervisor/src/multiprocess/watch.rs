@@ -154,6 +154,8 @@ pub struct Watch<'a> {
     /// Cycles with a dropped frame: no row.
     pub cycles_without_record: u64,
     final_seen_ns: Option<u64>,
+    /// The latest cycle whose truth frame came in: how far the loop has got.
+    latest_truth: Option<u64>,
 }
 
 /// Whether a cycle's timing can be accounted yet.
@@ -236,7 +238,13 @@ impl<'a> Watch<'a> {
             current_interval: (0.0, LatencyHistogram::new()),
             cycles_without_record: 0,
             final_seen_ns: None,
+            latest_truth: None,
         }
+    }
+
+    /// The go, at `go_ns`: each process's silence counts from it.
+    pub fn go(&mut self, go_ns: u64) {
+        self.last_seen = [go_ns; 3];
     }
 
     fn slot(&mut self, sequence: u64) -> Option<&mut Slot> {
@@ -262,6 +270,7 @@ impl<'a> Watch<'a> {
     }
 
     pub fn put_truth(&mut self, f: TruthFrame) {
+        self.latest_truth = self.latest_truth.max(Some(f.header.sequence));
         if f.header.flags & frames::FLAG_FINAL != 0 {
             self.final_seen_ns = Some(f.header.publish_time_ns);
         }
@@ -307,10 +316,7 @@ impl<'a> Watch<'a> {
             let k = self.next_record;
             let slot = self.slots.get(k)?;
             let Some((observed, infeasible)) = slot.observed() else {
-                let later = self
-                    .slots
-                    .get(k + record_lag(self.timed))
-                    .is_some_and(|s| s.truth.is_some());
+                let later = self.loop_beyond(k);
                 let finished = self
                     .final_seen_ns
                     .is_some_and(|t| now_ns.saturating_sub(t) > 100_000_000);
@@ -376,16 +382,20 @@ impl<'a> Watch<'a> {
         }
     }
 
+    /// Whether the loop is [`record_lag`] cycles beyond cycle `k` (a truth frame that
+    /// late came in), so that a frame of `k` still missing was dropped, however many
+    /// before it were.
+    fn loop_beyond(&self, k: usize) -> bool {
+        self.latest_truth
+            .is_some_and(|t| t as usize >= k + record_lag(self.timed))
+    }
+
     /// Whether cycle k can be accounted: once the plant has said whether the command
     /// came in time (its next truth frame) and the cycle's own frames are in, or, for
     /// frames that were dropped, once the loop is far enough on (lockstep: tap batches
     /// apart).
     fn cycle_timing(&self, k: usize) -> CycleAccount {
-        let later = self.all_frames_in
-            || self
-                .slots
-                .get(k + record_lag(self.timed))
-                .is_some_and(|s| s.truth.is_some());
+        let later = self.all_frames_in || self.loop_beyond(k);
         let slot = &self.slots[k];
         let complete = (slot.estimate.is_some() && slot.command.is_some()) || later;
         let (Some(m), Some(next), true) = (slot.measurement, self.slots[k + 1].truth, complete)
@@ -741,5 +751,29 @@ mod tests {
         );
         // No cycle's latency is made short by a missing frame.
         assert!(equivalent(&h.end_to_end, 0.0, SPANS_NS[2]));
+    }
+
+    #[test]
+    fn a_gap_longer_than_the_lag_is_skipped_and_the_record_goes_on() {
+        let scenario = paper();
+        let n = 1000u64;
+        let mut watch = lockstep_watch(&scenario, n);
+        // The supervisor missed every frame of the first 400 cycles (it was not
+        // draining yet), more than the lag after which a missing frame counts as
+        // dropped.
+        let gap = 400;
+        assert!(gap > record_lag(false));
+        for k in gap as u64..n {
+            let (m, t, e, c) = cycle(k);
+            watch.put_measurement(m);
+            watch.put_truth(t);
+            watch.put_estimate(e);
+            watch.put_command(c);
+        }
+        assert_eq!(watch.record_ready(0), None);
+        assert_eq!(watch.cycles_without_record, gap as u64);
+        assert_eq!(watch.rows.len(), (n as usize) - gap);
+        watch.account_cycles();
+        assert!(!watch.histograms.end_to_end.inner().is_empty());
     }
 }
