@@ -10,6 +10,7 @@ pub mod cli;
 pub mod config;
 pub mod deadline;
 pub mod exit;
+pub mod files;
 pub mod histogram;
 pub mod multiprocess;
 pub mod output;

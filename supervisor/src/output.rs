@@ -4,6 +4,7 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use crate::files::{unused_stamped_path, WriteError};
 use crate::record::TrajectoryRow;
 use crate::summary::Summary;
 
@@ -19,40 +20,6 @@ pub enum OutputError {
     Io(#[from] WriteError),
     #[error(transparent)]
     Plot(#[from] crate::plots::PlotError),
-}
-
-/// A file or folder that could not be written: the one write error of the runs, the
-/// bench and the outputs.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot write {path}: {source}")]
-pub struct WriteError {
-    pub path: PathBuf,
-    pub source: std::io::Error,
-}
-
-impl WriteError {
-    /// For `map_err`: the error of writing `path`.
-    pub fn at(path: &Path) -> impl FnOnce(std::io::Error) -> WriteError + '_ {
-        move |source| WriteError {
-            path: path.to_path_buf(),
-            source,
-        }
-    }
-}
-
-/// A path stamped with the current time, `make(stamp, "")`, or where that exists the
-/// first of `make(stamp, "-2")`, `make(stamp, "-3")`, ... that does not.
-pub fn unused_stamped_path(make: impl Fn(&str, &str) -> PathBuf) -> PathBuf {
-    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-        .to_string()
-        .replace(':', "-");
-    let mut path = make(&stamp, "");
-    let mut n = 1;
-    while path.exists() {
-        n += 1;
-        path = make(&stamp, &format!("-{n}"));
-    }
-    path
 }
 
 /// Writes the record as CSV. Numbers use Rust's shortest round-trip form, so the file

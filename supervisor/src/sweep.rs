@@ -17,8 +17,8 @@ use estimator::{analysis, Discretization, HighGainObserver, IntervalPolicy};
 use serde::Serialize;
 
 use crate::config::ScenarioConfig;
+use crate::files::WriteError;
 use crate::multiprocess::{self, RunOptions, MAX_REALTIME_RATE_HZ};
-use crate::output::WriteError;
 use crate::record::RunEnd;
 use crate::summary::Summary;
 use crate::validate;

@@ -61,6 +61,16 @@ pub struct ValidationFailure {
     pub stability: Vec<FieldError>,
 }
 
+impl ValidationFailure {
+    /// Field problems alone (never overridable).
+    fn fields(errors: FieldErrors) -> Self {
+        Self {
+            field: errors.0,
+            stability: Vec::new(),
+        }
+    }
+}
+
 fn render(field: &[FieldError], stability: &[FieldError]) -> String {
     let mut out = String::from("configuration refused:");
     for e in field.iter().chain(stability) {
@@ -101,17 +111,11 @@ pub fn validate(
         }
     };
     let (Some(trajectory), true) = (trajectory, fields.is_empty()) else {
-        return Err(ValidationFailure {
-            field: fields.0,
-            stability: Vec::new(),
-        });
+        return Err(ValidationFailure::fields(fields));
     };
     guard_below_reference(&config.controller.saturation, &trajectory, &mut fields);
     if !fields.is_empty() {
-        return Err(ValidationFailure {
-            field: fields.0,
-            stability: Vec::new(),
-        });
+        return Err(ValidationFailure::fields(fields));
     }
 
     let rate_hz = config.run.rate_hz;
@@ -128,10 +132,7 @@ pub fn validate(
             duration_s,
             format!("duration x rate must give 1..={MAX_CYCLES} cycles, not {cycles}"),
         ));
-        return Err(ValidationFailure {
-            field: fields.0,
-            stability: Vec::new(),
-        });
+        return Err(ValidationFailure::fields(fields));
     }
 
     let stability = stability_problems(&config, &trajectory, period_s);

@@ -30,8 +30,8 @@ use serde::Serialize;
 
 use crate::config;
 use crate::exit;
+use crate::files::WriteError;
 use crate::multiprocess::{self, RunOptions};
-use crate::output::{self, WriteError};
 use crate::validate::{self, Scenario, MAX_CYCLES};
 
 mod loop_run;
@@ -221,7 +221,9 @@ fn paper_scenario(flag: &str, duration_s: f64) -> Result<Scenario, BenchError> {
 
 /// `runs/bench-<time>.json`, numbered on where that file exists.
 fn default_out() -> PathBuf {
-    output::unused_stamped_path(|stamp, n| Path::new("runs").join(format!("bench-{stamp}{n}.json")))
+    crate::files::unused_stamped_path(|stamp, n| {
+        Path::new("runs").join(format!("bench-{stamp}{n}.json"))
+    })
 }
 
 /// What one bench measures and where it writes, settled before anything runs.

@@ -152,7 +152,7 @@ struct Comparison {
 
 impl Comparison {
     fn of(measured: &Measured, ratios: &Ratios) -> Self {
-        let (ring, lockstep) = measured.median(ratios);
+        let (ring, lockstep) = measured.round_numbers(ratios.median_round);
         let realtime = measured.realtime_numbers();
         Self {
             median_round: ratios.median_round,

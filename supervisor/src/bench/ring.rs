@@ -14,10 +14,10 @@ use serde::Serialize;
 use super::ring_node::{RingRole, RoundTrips};
 use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::children::{ChildExit, Children};
+use crate::files::WriteError;
 use crate::histogram::{Percentiles, StallReport};
 use crate::multiprocess::handshake::{self, ports, ExpectedPorts, NotConnected, Port};
 use crate::multiprocess::{spawn, RunOptions};
-use crate::output::WriteError;
 
 /// The bare ring's numbers, as the JSON shows them.
 #[derive(Debug, Serialize)]

@@ -16,8 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::exit;
+use crate::files::WriteError;
 use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
-use crate::output::WriteError;
 
 /// A node of the bare ring.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]

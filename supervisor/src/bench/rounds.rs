@@ -9,7 +9,6 @@ use bus::Mode;
 
 use super::loop_run::{run_loop, LoopNumbers};
 use super::ring::{run_ring, RingNumbers};
-use super::stats::Ratios;
 use super::{BenchError, Plan};
 use crate::multiprocess::spawn;
 use crate::steal::StealClock;
@@ -46,9 +45,13 @@ pub(super) struct Measured {
 }
 
 impl Measured {
-    /// The median round's ring and lockstep numbers, each where that phase succeeded.
-    pub(super) fn median(&self, ratios: &Ratios) -> (Option<&RingNumbers>, Option<&LoopNumbers>) {
-        let round = ratios.median_round.and_then(|i| self.rounds.get(i));
+    /// Round `index`'s ring and lockstep numbers (the median round's, as the ratios
+    /// name it), each where that phase succeeded.
+    pub(super) fn round_numbers(
+        &self,
+        index: Option<usize>,
+    ) -> (Option<&RingNumbers>, Option<&LoopNumbers>) {
+        let round = index.and_then(|i| self.rounds.get(i));
         (
             round.and_then(|r| r.ring.numbers()),
             round.and_then(|r| r.lockstep.numbers()),

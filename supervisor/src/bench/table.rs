@@ -213,7 +213,7 @@ fn print_latencies(plan: &Plan, measured: &Measured, ratios: &Ratios) {
             ["per s", "p50 us", "p99 us", "p99.9 us", "max us", "samples"]
         )
     );
-    if let (Some(r), Some(l)) = measured.median(ratios) {
+    if let (Some(r), Some(l)) = measured.round_numbers(ratios.median_round) {
         let ring_label = format!("bare ring, {} s (median)", plan.args.ring_seconds);
         print_latency_row(&ring_label, r.round_trips_per_s, &r.rtt_us);
         let loop_label = format!("lockstep loop, {} s (median)", l.duration_s);
@@ -253,7 +253,7 @@ fn print_verdict(ratios: &Ratios) {
 
 /// The median round's cycles, and how many of them stalled.
 fn print_median_round(measured: &Measured, ratios: &Ratios) {
-    let (ring, lockstep) = measured.median(ratios);
+    let (ring, lockstep) = measured.round_numbers(ratios.median_round);
     if let Some(r) = ring {
         println!(
             "  median ring: {} round trips in {:.3} s, {} of them over 1 ms ({:.1} ms together)",

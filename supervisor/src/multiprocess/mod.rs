@@ -27,7 +27,7 @@ use frames::RunCommand;
 
 pub use crate::children::ChildExit;
 use crate::children::Children;
-use crate::output::WriteError;
+use crate::files::WriteError;
 use crate::record::{RecordContext, RunEnd, RunOutcome};
 use crate::validate::Scenario;
 use handshake::NotConnected;

@@ -18,7 +18,7 @@ use bus::Role;
 use super::watch::{DeadlineReport, TimingReport, Watch};
 use super::RunError;
 use crate::children::ChildExit;
-use crate::output::WriteError;
+use crate::files::WriteError;
 
 /// What the run's loop looked like, for summary.json's "loop" section.
 #[derive(Debug, Clone, Serialize)]
@@ -110,7 +110,7 @@ pub(super) fn write_sample_times(out_dir: &Path, sample_times_ns: &[u64]) -> Res
         text.push('\n');
     }
     let path = out_dir.join("sample_times.csv");
-    std::fs::write(&path, text).map_err(|e| RunError::Io(crate::output::WriteError::at(&path)(e)))
+    std::fs::write(&path, text).map_err(|e| RunError::Io(crate::files::WriteError::at(&path)(e)))
 }
 
 /// What iceoryx2's deadlines reported.

@@ -9,7 +9,7 @@ use bus::{Role, RunId};
 use serde::de::DeserializeOwned;
 
 use super::{RunError, RunOptions};
-use crate::output::WriteError;
+use crate::files::WriteError;
 
 /// A new run id: `tag`, this process's pid and the time, so that two supervisors never
 /// share one.
