@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{summary, supervisor, text, Scratch};
+use common::{summary, supervisor, sweep_rows, text, Scratch};
 
 fn stderr(o: &std::process::Output) -> String {
     text(&o.stderr)
@@ -179,12 +179,6 @@ fn bad_configuration_files_name_the_field() {
         "{}",
         stderr(&o)
     );
-}
-
-fn sweep_rows(out: &std::path::Path) -> Vec<serde_json::Value> {
-    let text = std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json");
-    let rows: serde_json::Value = serde_json::from_str(&text).expect("JSON");
-    rows.as_array().expect("rows").clone()
 }
 
 #[test]

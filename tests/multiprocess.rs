@@ -362,11 +362,9 @@ fn a_real_sweep_flies_each_cell_and_agrees_with_the_theory() {
         out.to_str().expect("utf8"),
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
-    let json = std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json");
-    let rows: serde_json::Value = serde_json::from_str(&json).expect("JSON");
-    let rows = rows.as_array().expect("rows");
+    let rows = sweep_rows(&out);
     assert_eq!(rows.len(), 4);
-    for r in rows {
+    for r in &rows {
         // Euler at 250 Hz (eps = 0.005) is unstable by the sampled loop's spectral
         // radius and diverges in flight; the other cells are stable and complete.
         let stable = r["theory"] == "stable";

@@ -56,6 +56,13 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&t).expect("JSON")
 }
 
+/// The cells of a sweep written into `out` (its `sweep.json`).
+pub fn sweep_rows(out: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json");
+    let rows: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    rows.as_array().expect("rows").clone()
+}
+
 pub fn num(v: &serde_json::Value, pointer: &str) -> f64 {
     v.pointer(pointer)
         .and_then(|x| x.as_f64())
