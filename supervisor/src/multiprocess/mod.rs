@@ -237,7 +237,7 @@ fn run_with_bus(
     let mut flight = fly(scenario, options, run, &mut ports, &mut children)?;
     let silence_watch = ports.silence.finish();
     stop(&ports.control, &mut children, &flight.end);
-    land(&mut flight, &mut ports.topics, scenario, options, out_dir)?;
+    let sample_times_ns = land(&mut flight, &mut ports.topics, scenario, options, out_dir)?;
     let report = LoopReport {
         run_id: run.as_str().to_owned(),
         mode: options.mode,
@@ -257,10 +257,7 @@ fn run_with_bus(
         faults_injected_by_supervisor: std::mem::take(&mut flight.supervision.injected),
         deaths: std::mem::take(&mut flight.supervision.deaths),
         silence_watch,
-        growth_rate: report::GrowthRate::of_run(
-            scenario,
-            &flight.supervision.watch.sample_times_ns(),
-        ),
+        growth_rate: report::GrowthRate::of_run(scenario, &sample_times_ns),
     };
     let Watch {
         rows, statistics, ..
@@ -332,14 +329,15 @@ fn fly<'a>(
 }
 
 /// After the processes stopped: what the stages sent last (their last tap batches),
-/// the timing of every cycle left, however the run ended, and the timing files.
+/// the timing of every cycle left, however the run ended, and the timing files;
+/// returns the sample times of the measurements received.
 fn land(
     flight: &mut Flight<'_>,
     topics: &mut WatchedTopics,
     scenario: &Scenario,
     options: &RunOptions,
     out_dir: &Path,
-) -> Result<(), RunError> {
+) -> Result<Vec<u64>, RunError> {
     let watch = &mut flight.supervision.watch;
     if let Err(e) = topics.drain_into(watch) {
         eprintln!("warning: the frames after the run's end could not be read: {e}");
@@ -347,7 +345,8 @@ fn land(
     watch.account_remaining();
     watch.close_intervals();
     report::write_histograms(out_dir, watch, flight.started_at)?;
-    report::write_sample_times(out_dir, &watch.sample_times_ns())?;
+    let sample_times_ns = watch.sample_times_ns();
+    report::write_sample_times(out_dir, &sample_times_ns)?;
     if options.plots {
         let title = format!(
             "{} - {} Hz, {}",
@@ -357,7 +356,7 @@ fn land(
         );
         report::draw_latency_figures(out_dir, watch, &title);
     }
-    Ok(())
+    Ok(sample_times_ns)
 }
 
 /// Starts every role the supervisor launches; if one cannot start, stops those that

@@ -91,11 +91,16 @@ impl GrowthRate {
                 scenario.period_s,
             )
         };
+        let measured = rate(estimator::IntervalPolicy::Measured)?;
+        let nominal = rate(estimator::IntervalPolicy::Nominal)?;
         Some(Self {
             intervals: intervals.len(),
-            configured_per_s: rate(c.observer.interval)?,
-            measured_intervals_per_s: rate(estimator::IntervalPolicy::Measured)?,
-            nominal_interval_per_s: rate(estimator::IntervalPolicy::Nominal)?,
+            configured_per_s: match c.observer.interval {
+                estimator::IntervalPolicy::Measured => measured,
+                estimator::IntervalPolicy::Nominal => nominal,
+            },
+            measured_intervals_per_s: measured,
+            nominal_interval_per_s: nominal,
         })
     }
 }

@@ -204,15 +204,18 @@ impl<'a> Supervision<'a> {
     /// Applies the faults the supervisor injects itself (kill, freeze) whose time has
     /// come.
     fn apply_due_faults(&mut self, children: &Children, t_s: f64, now: u64) {
-        let (due, later): (Vec<Fault>, Vec<Fault>) = std::mem::take(&mut self.pending_faults)
-            .into_iter()
-            .partition(|f| supervisor_signal(f).is_some_and(|(at_s, _)| t_s >= at_s));
-        self.pending_faults = later;
-        for fault in due {
-            if let (Some(pid), Some((_, signal))) = (
-                children.pid_of(fault.role().as_str()),
-                supervisor_signal(&fault),
-            ) {
+        let mut i = 0;
+        while i < self.pending_faults.len() {
+            let Some((at_s, signal)) = supervisor_signal(&self.pending_faults[i]) else {
+                i += 1;
+                continue;
+            };
+            if t_s < at_s {
+                i += 1;
+                continue;
+            }
+            let fault = self.pending_faults.remove(i);
+            if let Some(pid) = children.pid_of(fault.role().as_str()) {
                 // SAFETY: signalling our own child by pid.
                 unsafe { libc::kill(pid as i32, signal) };
             }
