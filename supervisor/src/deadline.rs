@@ -285,10 +285,27 @@ struct StaleRun {
     /// When its first cycle was sampled (that measurement's publication), ns.
     since_ns: u64,
     misses: u32,
-    /// The tick lateness of the tick-late cycles inside it: the host's timer, excused.
+    /// The late wake-ups of the tick-late cycles inside it, as the time they cover
+    /// (successive ticks often report one and the same late wake-up): the host's
+    /// timer, excused.
     excused_ns: u64,
+    /// Where the excused wake-ups end so far.
+    excused_until_ns: u64,
     /// From `since_ns` to the latest missed cycle's deadline, less what is excused, ns.
     stale_ns: u64,
+}
+
+impl StaleRun {
+    /// Excuses a tick that woke `lateness_ns` late and sampled at `woke_ns`: the part of
+    /// that late wake-up inside the run and not excused yet.
+    fn excuse_wakeup(&mut self, woke_ns: u64, lateness_ns: u64) {
+        let start = woke_ns
+            .saturating_sub(lateness_ns)
+            .max(self.since_ns)
+            .max(self.excused_until_ns);
+        self.excused_ns += woke_ns.saturating_sub(start);
+        self.excused_until_ns = self.excused_until_ns.max(woke_ns);
+    }
 }
 
 impl DeadlineMonitor {
@@ -446,7 +463,7 @@ impl DeadlineMonitor {
             Verdict::TickLate { lateness_ns } => {
                 self.counts.tick_late += 1;
                 if let Some(run) = self.stale.as_mut() {
-                    run.excused_ns += lateness_ns;
+                    run.excuse_wakeup(t.measurement_published, lateness_ns);
                 }
             }
             Verdict::StageLate { stage, .. } => {
@@ -471,6 +488,7 @@ impl DeadlineMonitor {
             since_ns: t.measurement_published,
             misses: 0,
             excused_ns: 0,
+            excused_until_ns: 0,
             stale_ns: 0,
         });
         let end = t
@@ -608,6 +626,40 @@ mod tests {
             assert_eq!(m.observe(&on_time, false), Verdict::OnTime);
             assert_eq!(m.failsafe_due(0, [0; 3], ALL_REPORTED), None);
         }
+    }
+
+    #[test]
+    fn one_late_wake_up_reported_by_successive_ticks_is_excused_once() {
+        let config = DeadlineConfig {
+            failsafe_stale_ms: 3.0,
+            ..DeadlineConfig::default()
+        };
+        let mut m = DeadlineMonitor::new(&config, MS);
+        m.observe(&lost_cycle(0, MS), true);
+        m.observe(&lost_cycle(1, MS), true);
+        // The ticks of cycles 2 and 3 both woke 3.9 ms in, 1.9 and 0.9 ms late: one late
+        // wake-up of 1.9 ms, which the two tick-late cycles report together.
+        for (k, lateness_ms) in [(2, 19), (3, 9)] {
+            let woke = 1_000 * MS + 39 * MS / 10;
+            let t = CycleTiming {
+                measurement_published: woke,
+                estimate_published: Some(woke + MS / 10),
+                command_published: Some(woke + MS / 5),
+                tick_lateness: lateness_ms * MS / 10,
+                ..lost_cycle(k, MS)
+            };
+            let v = m.observe(&t, true);
+            assert!(matches!(v, Verdict::TickLate { .. }), "{v:?}");
+        }
+        // Cycle 4 misses: 5 ms since the run began, 1.9 of them excused, not 2.8.
+        m.observe(&lost_cycle(4, MS), true);
+        assert_eq!(
+            m.failsafe_due(0, [0; 3], ALL_REPORTED),
+            Some(FailsafeReason::Stale {
+                stale_ms: 3,
+                misses: 3
+            })
+        );
     }
 
     #[test]
