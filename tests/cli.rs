@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{summary, supervisor, sweep_rows, text, Scratch};
+use common::{num, summary, supervisor, sweep_rows, text, Scratch};
 
 fn stderr(o: &std::process::Output) -> String {
     text(&o.stderr)
@@ -228,4 +228,177 @@ fn a_theory_sweep_puts_eulers_boundary_between_250_and_500_hz() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--rates"), "{}", stderr(&o));
+}
+
+/// A 1 kHz recording of `seconds`: 0-200 us of wake-up lateness, commands 60-110 us
+/// after their sample, and one host stall of `stall_ms` at 1.5 s (the catch-up ticks
+/// back to back, 20 us apart), written as a run writes its sample_times.csv.
+fn recorded_timing(path: &std::path::Path, seconds: u64, stall_ms: u64) {
+    let mut text = String::from("cycle,sample_time_ns,tick_lateness_ns,command_delay_ns\n");
+    let mut previous: Option<u64> = None;
+    for k in 0..seconds * 1000 {
+        let tick = k * 1_000_000;
+        let jitter = (k * 7919 % 200) * 1000;
+        let mut t = if k == 1500 {
+            tick + stall_ms * 1_000_000
+        } else {
+            tick + jitter
+        };
+        if k == 0 {
+            t = 0;
+        }
+        if let Some(p) = previous {
+            t = t.max(p + 20_000);
+        }
+        previous = Some(t);
+        let delay = 60_000 + (k * 104_729 % 50) * 1000;
+        text.push_str(&format!("{k},{t},{},{delay}\n", t - tick));
+    }
+    std::fs::write(path, text).expect("timing file");
+}
+
+#[test]
+fn replayed_jitter_and_a_stall_show_what_the_measured_interval_buys() {
+    let scratch = Scratch::new("replay");
+    let timing = scratch.path("sample_times.csv");
+    recorded_timing(&timing, 3, 30);
+    let run = |interval: &str| {
+        let config = scratch.path(&format!("{interval}.toml"));
+        let shown = supervisor(&["config", "show", "paper"]);
+        let toml = text(&shown.stdout).replace(
+            "interval = \"measured\"",
+            &format!("interval = \"{interval}\""),
+        );
+        std::fs::write(&config, toml).expect("config");
+        let out = scratch.path(interval);
+        let o = supervisor(&[
+            "sim",
+            "--config",
+            config.to_str().expect("utf8"),
+            "--duration",
+            "3",
+            "--no-plots",
+            "--replay-timing",
+            timing.to_str().expect("utf8"),
+            "--out",
+            out.to_str().expect("utf8"),
+        ]);
+        (o.status.code(), summary(&out))
+    };
+    let (code, measured) = run("measured");
+    assert_eq!(code, Some(0), "{measured}");
+    assert_eq!(measured["mode"], "replay");
+    assert_eq!(measured["replayed_timing"]["recorded_samples"], 3000);
+    assert_eq!(measured["replayed_timing"]["repeated"], false);
+    let g = &measured["replayed_timing"]["growth_rate"];
+    assert_eq!(g["intervals"], 2999);
+    // The observer that assumes the nominal period whatever passed loses the vehicle
+    // under this timing (up to 20% jitter, a 30 ms stall); the one that integrates the
+    // measured interval rides it out.
+    let (code, nominal) = run("nominal");
+    assert_eq!(code, Some(3), "{nominal}");
+    assert_eq!(nominal["status"], "diverged");
+    assert!(
+        num(g, "/nominal_interval_per_s") > num(g, "/measured_intervals_per_s"),
+        "{g}"
+    );
+}
+
+#[test]
+fn a_timing_file_that_cannot_be_replayed_is_refused_by_line_and_column() {
+    let scratch = Scratch::new("replay-bad");
+    let timing = scratch.path("sample_times.csv");
+    std::fs::write(
+        &timing,
+        "cycle,sample_time_ns,tick_lateness_ns,command_delay_ns\n0,0,0,5\n1,1000000,x,5\n",
+    )
+    .expect("file");
+    let o = supervisor(&[
+        "sim",
+        "--no-plots",
+        "--replay-timing",
+        timing.to_str().expect("utf8"),
+        "--out",
+        scratch.path("out").to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("line 3: `tick_lateness_ns` = `x`"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn a_replay_sweep_agrees_with_the_theory_and_runs_as_plan_cells_and_merge() {
+    let scratch = Scratch::new("sweep-replay");
+    let timing = scratch.path("sample_times.csv");
+    recorded_timing(&timing, 2, 5);
+    let grid = [
+        "--mode",
+        "replay",
+        "--timing",
+        timing.to_str().expect("utf8"),
+        "--rates",
+        "250,1000",
+        "--discretizations",
+        "discrete,euler",
+    ];
+    let whole = scratch.path("whole");
+    let mut argv = vec!["sweep"];
+    argv.extend(grid);
+    argv.extend(["--out", whole.to_str().expect("utf8")]);
+    let o = supervisor(&argv);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let rows = sweep_rows(&whole);
+    assert_eq!(rows.len(), 4);
+    for r in &rows {
+        let expected = if r["theory"] == "stable" {
+            "completed"
+        } else {
+            "diverged"
+        };
+        assert_eq!(r["outcome"], expected, "{r}");
+        assert!(r["growth_rate_per_s"].as_f64().is_some(), "{r}");
+        assert!(r["tick_jitter_p99_us"].as_f64().is_some(), "{r}");
+    }
+    assert!(whole.join("map_euler_measured.png").exists());
+    // The same grid as a plan, its cells in any order, and a merge.
+    let apart = scratch.path("apart");
+    let mut argv = vec!["sweep", "plan"];
+    argv.extend(grid);
+    argv.extend(["--out", apart.to_str().expect("utf8")]);
+    assert_eq!(supervisor(&argv).status.code(), Some(0));
+    let plan = apart.join("plan.json");
+    let merge = || supervisor(&["sweep", "merge", apart.to_str().expect("utf8")]);
+    for index in ["2", "0", "3"] {
+        let o = supervisor(&[
+            "sweep",
+            "cell",
+            "--plan",
+            plan.to_str().expect("utf8"),
+            "--index",
+            index,
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let o = merge();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("1 of 4 cells have no result yet (first: 1)"),
+        "{}",
+        stderr(&o)
+    );
+    let o = supervisor(&[
+        "sweep",
+        "cell",
+        "--plan",
+        plan.to_str().expect("utf8"),
+        "--index",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(merge().status.code(), Some(0));
+    let csv = |d: &std::path::Path| std::fs::read_to_string(d.join("sweep.csv")).expect("csv");
+    assert_eq!(csv(&apart), csv(&whole));
 }

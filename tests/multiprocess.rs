@@ -299,6 +299,8 @@ fn bench_measures_each_round_cycle_by_cycle_and_alternates_the_order() {
         "--lockstep-duration",
         "2",
         "--skip-realtime",
+        "--skip-rates",
+        "--skip-cyclictest",
         "--out",
         json.to_str().expect("utf8"),
     ]);
@@ -376,4 +378,98 @@ fn a_real_sweep_flies_each_cell_and_agrees_with_the_theory() {
             assert!(r["max_estimation_error"][0].as_f64().is_some(), "{r}");
         }
     }
+    // The same grid replayed on the timing one of those runs recorded gives the same
+    // outcome in every cell.
+    let replayed = scratch.path("replayed");
+    let o = supervisor(&[
+        "sweep",
+        "--mode",
+        "replay",
+        "--timing",
+        out.join("cells/2").to_str().expect("utf8"),
+        "--rates",
+        "250,1000",
+        "--discretizations",
+        "discrete,euler",
+        "--duration",
+        "2",
+        "--out",
+        replayed.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    for (real, replay) in rows.iter().zip(sweep_rows(&replayed)) {
+        assert_eq!(real["outcome"], replay["outcome"], "{real} vs {replay}");
+    }
+}
+
+/// A real run's recorded timing, replayed in-process, flies the same flight: the
+/// tracking error within a few percent (the realtime plant integrates up to its
+/// clock readings; the replay up to the recorded nanoseconds).
+#[test]
+fn a_real_runs_timing_replayed_in_process_reproduces_its_tracking() {
+    let _serial = serial();
+    let scratch = Scratch::new("replay-real");
+    let real = scratch.path("real");
+    let o = supervisor(&[
+        "run",
+        "--duration",
+        "3",
+        "--no-plots",
+        "--out",
+        real.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let replayed = scratch.path("replayed");
+    let o = supervisor(&[
+        "sim",
+        "--duration",
+        "3",
+        "--no-plots",
+        "--replay-timing",
+        real.to_str().expect("utf8"),
+        "--out",
+        replayed.to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let (a, b) = (summary(&real), summary(&replayed));
+    for axis in 0..2 {
+        let pointer = format!("/tracking/rms_m/{axis}");
+        let (x, y) = (num(&a, &pointer), num(&b, &pointer));
+        assert!(
+            (x - y).abs() <= 0.05 * x,
+            "axis {axis}: real {x} m, replayed {y} m"
+        );
+    }
+    assert_eq!(
+        num(&a, "/loop/growth_rate/intervals"),
+        num(&b, "/replayed_timing/growth_rate/intervals")
+    );
+}
+
+/// A realtime rate above the limit is refused with exit code 2, and the reason is a
+/// measurement made there and then: the bare periodic ring at the asked rate.
+#[test]
+fn a_realtime_rate_above_the_limit_is_refused_with_the_ring_measured_at_that_rate() {
+    let _serial = serial();
+    let scratch = Scratch::new("refuse-rate");
+    let o = supervisor(&[
+        "run",
+        "--rate",
+        "20000",
+        "--duration",
+        "1",
+        "--out",
+        scratch.path("run").to_str().expect("utf8"),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    assert!(err.contains("`loop.rate_hz` = 20000"), "{err}");
+    assert!(
+        err.contains(
+            "measured now on this machine, the bare ring of three processes ticking at 20000 Hz"
+        ),
+        "{err}"
+    );
+    assert!(err.contains("% of its "), "{err}");
+    assert!(!scratch.path("run").join("summary.json").exists());
 }

@@ -8,6 +8,7 @@ use crate::config::{self, ScenarioConfig};
 use crate::exit;
 use crate::multiprocess::{self, RunOptions, MAX_REALTIME_RATE_HZ};
 use crate::output;
+use crate::replay::RecordedTiming;
 use crate::sim;
 use crate::summary::Summary;
 use crate::sweep;
@@ -45,11 +46,13 @@ enum Command {
     /// the numbers as JSON.
     #[command(after_help = exit::HELP)]
     Bench(bench::BenchArgs),
-    /// A grid over loop rate, eps, discretization and interval policy: each cell's
-    /// sampled closed-loop spectral radius (theory), and in real mode a short realtime
-    /// multi-process run; writes sweep.csv and sweep.json.
+    /// A grid over loop rate, eps, discretization, interval policy, noise and mass
+    /// mismatch: each cell's sampled closed-loop spectral radius (theory), the
+    /// in-process loop on a real run's recorded timing (replay) or a short realtime
+    /// multi-process run (real); writes sweep.csv, sweep.json and heat maps. `sweep
+    /// plan`, `sweep cell` and `sweep merge` run a grid as separate tasks.
     #[command(after_help = exit::HELP)]
-    Sweep(sweep::SweepArgs),
+    Sweep(Box<sweep::SweepCommand>),
     /// One node of `supervisor bench`'s bare ring (the bench starts it).
     #[command(hide = true)]
     RingNode(bench::RingNodeArgs),
@@ -88,6 +91,11 @@ struct SimArgs {
     /// Skip the figures (faster for sweeps).
     #[arg(long)]
     no_plots: bool,
+    /// Time the cycles on a real run's recorded timing (its folder, or its
+    /// sample_times.csv) instead of the nominal period: its jitter, stalls and command
+    /// delays, at this scenario's rate and length (docs/stability.md).
+    #[arg(long, value_name = "RUN_DIR")]
+    replay_timing: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -194,28 +202,62 @@ fn run_dir(out: Option<&PathBuf>, scenario: &Scenario) -> Result<PathBuf, Failur
     }
 }
 
-fn run_sweep(args: &sweep::SweepArgs) -> Result<u8, Failure> {
-    let base = match &args.config {
-        Some(path) => config::load(path).map_err(Failure::config)?,
-        None => config::load_preset(&args.preset).map_err(Failure::config)?,
-    };
-    let out = match &args.out {
-        Some(dir) => dir.clone(),
-        None => output::new_run_dir(Path::new("runs"), &format!("sweep-{}", base.name))
-            .map_err(Failure::internal)?,
-    };
+fn run_sweep(command: &sweep::SweepCommand) -> Result<u8, Failure> {
     crate::signals::install();
-    let results = sweep::run(&base, args, &out).map_err(|e| match e {
-        sweep::SweepError::BadFlag(_) => Failure::config(e),
-        sweep::SweepError::Write(_) => Failure::internal(e),
-    })?;
+    let sweep_failure = |e: sweep::SweepError| Failure::new(e.exit_code(), e);
+    let started = std::time::Instant::now();
+    let (results, out) = match &command.step {
+        None => {
+            let (base, out) = sweep_base(&command.grid)?;
+            (
+                sweep::run(&base, &command.grid, &out).map_err(sweep_failure)?,
+                out,
+            )
+        }
+        Some(sweep::SweepStep::Plan(grid)) => {
+            let (base, out) = sweep_base(grid)?;
+            let plan = sweep::write_plan(&base, grid, &out).map_err(sweep_failure)?;
+            println!(
+                "{} cells; wrote {}: run each with `supervisor sweep cell --plan {} --index N` (N = 0..{}), then `supervisor sweep merge {}`",
+                plan.cells.len(),
+                out.join("plan.json").display(),
+                out.join("plan.json").display(),
+                plan.cells.len().saturating_sub(1),
+                out.display()
+            );
+            return Ok(exit::COMPLETED);
+        }
+        Some(sweep::SweepStep::Cell { plan, index }) => {
+            let result = sweep::run_one_cell(plan, *index).map_err(sweep_failure)?;
+            println!("{}", result.line());
+            return Ok(exit::COMPLETED);
+        }
+        Some(sweep::SweepStep::Merge { dir }) => {
+            (sweep::merge(dir).map_err(sweep_failure)?, dir.clone())
+        }
+    };
     println!(
-        "{} cells; wrote {} and {}",
+        "{} cells in {:.1} s; wrote {}, {} and the maps (map_*.png, .svg)",
         results.len(),
+        started.elapsed().as_secs_f64(),
         out.join("sweep.csv").display(),
         out.join("sweep.json").display()
     );
     Ok(exit::COMPLETED)
+}
+
+/// The scenario a grid varies, and the folder it writes to.
+fn sweep_base(grid: &sweep::SweepArgs) -> Result<(ScenarioConfig, PathBuf), Failure> {
+    let base = match &grid.config {
+        Some(path) => config::load(path).map_err(Failure::config)?,
+        None => config::load_preset(&grid.preset).map_err(Failure::config)?,
+    };
+    let out = match &grid.out {
+        Some(dir) => dir.clone(),
+        None => output::new_run_dir(Path::new("runs"), &format!("sweep-{}", base.name))
+            .map_err(Failure::internal)?,
+    };
+    Ok((base, out))
 }
 
 fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
@@ -229,8 +271,20 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
             scenario.config.faults.inject
         );
     }
-    let result = sim::simulate(&scenario).map_err(Failure::config)?;
-    let summary = Summary::of(&scenario, &result, None);
+    let (result, summary) = match &args.replay_timing {
+        None => {
+            let result = sim::simulate(&scenario).map_err(Failure::config)?;
+            let summary = Summary::of(&scenario, &result, None);
+            (result, summary)
+        }
+        Some(path) => {
+            let timing = RecordedTiming::load(path).map_err(Failure::config)?;
+            let source = Some(path.display().to_string());
+            let replay = sim::replay(&scenario, &timing, source).map_err(Failure::config)?;
+            let summary = Summary::of_replay(&scenario, &replay);
+            (replay.outcome, summary)
+        }
+    };
     let dir = run_dir(args.out.as_ref(), &scenario)?;
     output::write_run(&dir, &summary, &result.rows, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
@@ -240,11 +294,7 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
 fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     let scenario = load_scenario(&args.scenario)?;
     if args.mode == Mode::Realtime && scenario.rate_hz > MAX_REALTIME_RATE_HZ {
-        return Err(Failure::config(format!(
-            "`loop.rate_hz` = {}: realtime mode needs a period of at least 100 us (the loop's round trip is \
-             15-30 us on this machine), so at most {MAX_REALTIME_RATE_HZ} Hz; lockstep runs any rate",
-            scenario.rate_hz
-        )));
+        return Err(Failure::config(refuse_rate(scenario.rate_hz)));
     }
     for forced in &scenario.forced {
         eprintln!("warning: --allow-unstable overrides: {forced}");
@@ -290,6 +340,31 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     Ok(exit::of(&run.outcome.end))
 }
 
+/// Why a realtime rate above the limit is refused, measured now: the bare periodic
+/// ring (the transport alone, no mathematics) run for a second at that rate.
+fn refuse_rate(rate_hz: f64) -> String {
+    eprintln!(
+        "measuring the bare ring at {rate_hz} Hz for 1 s, to say why this rate is refused ..."
+    );
+    let measured = match bench::probe_periodic_ring(rate_hz, 1.0) {
+        // The ring is the floor: a loop can only do worse than its transport alone.
+        Ok(probe) if probe.missed_fraction > 0.01 => format!(
+            "measured now on this machine, {probe}: the transport alone cannot keep this period here"
+        ),
+        Ok(probe) => format!(
+            "measured now on this machine, {probe}: the transport alone keeps up, but the loop adds three \
+             stages' computation and wake-ups to every round trip, and {MAX_REALTIME_RATE_HZ} Hz is the \
+             highest rate it is measured and tested at (docs/stability.md; compare the two at rate with \
+             `supervisor bench`)"
+        ),
+        Err(e) => format!("the bare ring could not be measured at this rate ({e})"),
+    };
+    format!(
+        "`loop.rate_hz` = {rate_hz}: realtime mode runs at most {MAX_REALTIME_RATE_HZ} Hz; {measured}. \
+         Lockstep (`--mode lockstep`) runs any rate"
+    )
+}
+
 fn print_loop(r: &multiprocess::LoopReport) {
     let t = &r.timing;
     let e = &t.end_to_end;
@@ -315,10 +390,7 @@ fn print_loop(r: &multiprocess::LoopReport) {
         }
     }
     if let Some(g) = &r.growth_rate {
-        println!(
-            "  closed-loop growth rate under this run's {} intervals: {:.3} /s (observer on the nominal period instead: {:.3} /s; negative is stable)",
-            g.intervals, g.configured_per_s, g.nominal_interval_per_s
-        );
+        print_growth_rate(g);
     }
     if let Some(d) = &r.deadlines {
         let c = &d.counts;
@@ -391,7 +463,26 @@ fn print_summary(s: &Summary, dir: &Path) {
         );
         println!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
     }
+    if let Some(r) = &s.replayed_timing {
+        println!(
+            "  on the timing of {} ({} samples over {:.3} s{})",
+            r.source.as_deref().unwrap_or("a recorded run"),
+            r.recorded_samples,
+            r.recorded_span_s,
+            if r.repeated { ", repeated" } else { "" }
+        );
+        if let Some(g) = &r.growth_rate {
+            print_growth_rate(g);
+        }
+    }
     println!("  wrote {}", dir.display());
+}
+
+fn print_growth_rate(g: &crate::replay::GrowthRate) {
+    println!(
+        "  closed-loop growth rate under these {} intervals: {:.3} /s (observer on the nominal period instead: {:.3} /s; negative is stable)",
+        g.intervals, g.configured_per_s, g.nominal_interval_per_s
+    );
 }
 
 fn run(cli: Cli) -> Result<u8, Failure> {

@@ -221,7 +221,7 @@ impl std::fmt::Display for FailsafeReason {
 }
 
 /// Counts of misses, for the report.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct MissCounts {
     pub cycles_checked: u64,
     pub on_time: u64,

@@ -17,6 +17,7 @@ pub mod output;
 pub mod plots;
 pub mod progress;
 pub mod record;
+pub mod replay;
 pub mod signals;
 pub mod sim;
 pub mod steal;

@@ -38,6 +38,10 @@ pub struct Summary {
     /// The multi-process loop: processes, frames, scheduling (`supervisor run` only).
     #[serde(rename = "loop", skip_serializing_if = "Option::is_none")]
     pub loop_report: Option<serde_json::Value>,
+    /// The real run's timing the cycles were replayed on (`supervisor sim
+    /// --replay-timing` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replayed_timing: Option<crate::sim::ReplayedTiming>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -151,6 +155,16 @@ impl Summary {
                 cycles_per_second: s.cycles() as f64 / outcome.wall_time_s.max(1e-12),
             },
             loop_report: loop_report.and_then(|r| serde_json::to_value(r).ok()),
+            replayed_timing: None,
+        }
+    }
+
+    /// The summary of a run replayed on a real run's timing.
+    pub fn of_replay(scenario: &Scenario, replay: &crate::sim::Replay) -> Self {
+        Self {
+            mode: "replay",
+            replayed_timing: Some(replay.timing.clone()),
+            ..Self::of(scenario, &replay.outcome, None)
         }
     }
 }

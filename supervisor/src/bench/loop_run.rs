@@ -8,6 +8,7 @@ use bus::{Mode, Scheduling};
 use serde::Serialize;
 
 use super::BenchError;
+use crate::deadline::MissCounts;
 use crate::histogram::{Percentiles, StallReport};
 use crate::multiprocess::{self, MultiProcessRun, RunOptions};
 use crate::record::RunEnd;
@@ -39,6 +40,9 @@ pub struct LoopNumbers {
     pub tick_jitter_us: Option<Percentiles>,
     /// Ticks at which the answer to the previous measurement had not arrived.
     pub commands_late: Option<u64>,
+    /// Realtime: every judged cycle's verdict (`cycles_checked` = `on_time` +
+    /// `stage_late` + `host_stall` + `tick_late` + `lost`); null in lockstep.
+    pub misses: Option<MissCounts>,
     /// Lockstep: the plant's cycles, and which took over 1 ms (the host or the
     /// kernel's throttling took the core away).
     pub cycle_stalls: Option<StallReport>,
@@ -49,6 +53,9 @@ pub struct LoopNumbers {
     pub scheduling: BTreeMap<String, Scheduling>,
     /// iceoryx2 files of the run left after cleanup (0 on a clean run).
     pub resources_left: usize,
+    /// The failsafe stopped it (`end` says why).
+    #[serde(skip)]
+    pub stopped_by_failsafe: bool,
 }
 
 /// How a run ended, in a word or a sentence: "completed", or why not.
@@ -102,6 +109,7 @@ pub fn run_loop(
             .plant
             .as_ref()
             .map(|p| p.stage.commands_late),
+        misses: report.deadlines.as_ref().map(|d| d.counts),
         cycle_stalls,
         connect_time_s: report.connect_time_s,
         frames_lost_by_supervisor: report
@@ -111,5 +119,6 @@ pub fn run_loop(
             .sum(),
         scheduling,
         resources_left: report.resources_left,
+        stopped_by_failsafe: matches!(outcome.end, RunEnd::Failsafe { .. }),
     })
 }

@@ -7,21 +7,39 @@
 //!    core layout and priority `supervisor run` uses ([`RunOptions::defaults`]).
 //! 2. The real loop (`paper` preset, 1 kHz) in lockstep: cycles per second.
 //! 3. The real loop in realtime at 1 kHz: loop latency, tick jitter, late commands.
+//! 4. At rate (`--rates`, default 1, 2, 5 and 10 kHz; `--skip-rates`): at each rate the
+//!    same bare ring on a clock, A starting each round trip on an absolute-clock tick as
+//!    the realtime plant does ([`periodic`]), and the realtime loop, `--rate-seconds`
+//!    each; every cycle of both judged by the loop's deadline rule
+//!    ([`crate::deadline::DeadlineMonitor`]), and the loop over the ring at each rate:
+//!    the share of cycles missed by class (late answer, tick late, host stall), latency
+//!    and tick jitter at p50, p99 and max.
+//! 5. cyclictest (rt-tests) on the loop's core at the lowest of the rates
+//!    (`--skip-cyclictest`): the machine's own timer latency beside the ring's tick
+//!    jitter; where it is not installed the bench says so and how to install it.
 //!
 //! Ring and lockstep run in rounds, back to back. Each counts its cycles one by one
 //! ([`crate::histogram::StallCount`]): the goal compares the rates over the cycles of 1 ms or
 //! less, since the host's steal and the kernel's real-time throttling (50 ms a second
 //! on a core kept busy by SCHED_FIFO) fall into one phase's window and not the other's.
+//! The stages after the rounds do not touch the goal.
+//!
+//! [`probe_periodic_ring`] runs the ring on a clock alone, for a refusal that gives the
+//! reason measured on the machine at hand.
 //!
 //! The bench prints a table and writes the same numbers as JSON. Every stage removes
 //! its iceoryx2 resources and its scratch files however it ends (a bench killed by a
 //! signal leaves them to the stale-run cleanup of the next run); a stage that fails is
-//! recorded with its error and the others still run (exit code 1 at the end).
+//! recorded with its error and the others still run (exit code 1 at the end). At a
+//! rate, a loop the failsafe stopped is a result (its `end` says so), and cyclictest
+//! missing is said: neither fails the bench.
 //!
-//! The parts: `ring_node` (a node of the bare ring) and `ring` (the ring's parent),
-//! `loop_run` (one run of the real loop), `rounds` (the rounds and the realtime run,
-//! each phase with its load and steal), `stats` (the ratios, the median and its
-//! interval, which [`pool`] shares), `table` (what is printed) and `report` (the JSON).
+//! The parts: `ring_node` (a node of the bare ring), [`periodic`] (its A on a clock)
+//! and `ring` (the ring's parent), `loop_run` (one run of the real loop), `rounds` (the
+//! rounds and the realtime run, each phase with its load and steal), `rates` (the stage
+//! at rate and its ratios), `cyclictest`, `probe`, `stats` (the goal's ratios, the
+//! median and its interval, which [`pool`] shares), `table` and `rates_table` (what
+//! is printed) and `report` (the JSON).
 
 use std::path::{Path, PathBuf};
 
@@ -31,11 +49,16 @@ use serde::Serialize;
 use crate::config;
 use crate::exit;
 use crate::files::WriteError;
-use crate::multiprocess::{self, RunOptions};
+use crate::multiprocess::{self, RunOptions, MAX_REALTIME_RATE_HZ};
 use crate::validate::{self, Scenario, MAX_CYCLES};
 
+mod cyclictest;
 mod loop_run;
+pub mod periodic;
 pub mod pool;
+mod probe;
+mod rates;
+mod rates_table;
 mod report;
 mod ring;
 mod ring_node;
@@ -43,6 +66,10 @@ mod rounds;
 mod stats;
 mod table;
 
+pub use cyclictest::INSTALL_HINT as CYCLICTEST_INSTALL_HINT;
+pub use probe::{
+    probe_periodic_ring, probe_periodic_ring_of, PeriodicRingProbe, MAX_PROBE_RATE_HZ,
+};
 pub use ring_node::{ring_node, RingNodeArgs};
 
 /// The loop's rate in both loop stages, Hz.
@@ -62,6 +89,11 @@ pub const GOAL_RATIO: f64 = 0.9;
 pub const MEDIAN_CONFIDENCE: f64 = 0.95;
 /// The most rounds accepted.
 pub const MAX_ROUNDS: u32 = 100;
+/// The stage at rate's rates by default, Hz.
+pub const DEFAULT_RATES_HZ: [f64; 4] = [1000.0, 2000.0, 5000.0, 10_000.0];
+/// The shortest phase at rate accepted, s (with the loop's 10 ms warm-up, 90 judged
+/// cycles at 1 kHz).
+pub const MIN_RATE_SECONDS: f64 = 0.1;
 
 /// `supervisor bench`'s flags.
 #[derive(Debug, Clone, clap::Args)]
@@ -104,6 +136,32 @@ pub struct BenchArgs {
     /// Skip the realtime run.
     #[arg(long)]
     pub skip_realtime: bool,
+    /// The rates of the stage at rate, Hz, separated by commas: at each, the bare ring
+    /// on a clock and the realtime loop, each `--rate-seconds` long; each rate above 0
+    /// and at most 10000 (a realtime run's limit). cyclictest runs at the lowest.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_values_t = DEFAULT_RATES_HZ,
+        value_name = "HZ,...",
+        allow_negative_numbers = true
+    )]
+    pub rates: Vec<f64>,
+    /// Length of each phase at rate (the ring, the loop) and of cyclictest, s: 3 s at
+    /// the four default rates adds about 30 s to the bench.
+    #[arg(
+        long,
+        default_value_t = 3.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub rate_seconds: f64,
+    /// Skip the stage at rate.
+    #[arg(long)]
+    pub skip_rates: bool,
+    /// Skip cyclictest.
+    #[arg(long)]
+    pub skip_cyclictest: bool,
     /// Do not ask for SCHED_FIFO and mlockall (ring nodes and loop processes).
     #[arg(long)]
     pub no_rt: bool,
@@ -119,7 +177,7 @@ pub struct BenchArgs {
         long,
         value_name = "FILE",
         num_args = 1..,
-        conflicts_with_all = ["ring_seconds", "lockstep_duration", "realtime_duration", "rounds", "skip_realtime", "no_rt"]
+        conflicts_with_all = ["ring_seconds", "lockstep_duration", "realtime_duration", "rounds", "skip_realtime", "no_rt", "rates", "rate_seconds", "skip_rates", "skip_cyclictest"]
     )]
     pub pool: Vec<PathBuf>,
 }
@@ -200,21 +258,48 @@ pub fn check_args(args: &BenchArgs) -> Result<(), BenchError> {
         ),
         ("lockstep-duration", args.lockstep_duration, loop_range),
         ("realtime-duration", args.realtime_duration, loop_range),
+        (
+            "rate-seconds",
+            args.rate_seconds,
+            (false, MIN_RATE_SECONDS, MAX_RING_SECONDS),
+        ),
     ] {
         check_seconds(flag, value, min_exclusive, min, max)?;
     }
-    Ok(())
+    check_rates(&args.rates)
 }
 
-/// The `paper` preset at [`RATE_HZ`] for `duration_s`, validated.
-fn paper_scenario(flag: &str, duration_s: f64) -> Result<Scenario, BenchError> {
+/// Each rate of `--rates` above 0 and at most [`MAX_REALTIME_RATE_HZ`], at least one.
+fn check_rates(rates: &[f64]) -> Result<(), BenchError> {
+    let accepted = format!(
+        "give rates in Hz separated by commas, each greater than 0 and at most {MAX_REALTIME_RATE_HZ} (a realtime run's limit)"
+    );
+    if rates.is_empty() {
+        return Err(BenchError::BadFlag(format!(
+            "`--rates` is empty: {accepted}"
+        )));
+    }
+    match rates
+        .iter()
+        .find(|r| !(r.is_finite() && **r > 0.0 && **r <= MAX_REALTIME_RATE_HZ))
+    {
+        Some(bad) => Err(BenchError::BadFlag(format!(
+            "`--rates` = {bad}: {accepted}"
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// The `paper` preset at `rate_hz` for `duration_s`, validated; `flag` gave the
+/// duration.
+fn paper_scenario(flag: &str, rate_hz: f64, duration_s: f64) -> Result<Scenario, BenchError> {
     let mut c = config::preset("paper")
         .ok_or_else(|| BenchError::Config("the `paper` preset is missing".to_owned()))?;
-    c.run.rate_hz = RATE_HZ;
+    c.run.rate_hz = rate_hz;
     c.run.duration_s = Some(duration_s);
     validate::validate(c, false).map_err(|e| {
         BenchError::Config(format!(
-            "`--{flag}` = {duration_s}: the paper preset at {RATE_HZ} Hz for that long is refused: {e}"
+            "`--{flag}` = {duration_s}: the paper preset at {rate_hz} Hz for that long is refused: {e}"
         ))
     })
 }
@@ -232,6 +317,8 @@ struct Plan<'a> {
     lockstep: Scenario,
     /// `None` with `--skip-realtime`.
     realtime: Option<Scenario>,
+    /// The stage at rate's rates and scenarios (empty with `--skip-rates`).
+    rates: Vec<(f64, Scenario)>,
     out: PathBuf,
     /// This machine's cores, counted before anything pins this process to one.
     cores: usize,
@@ -243,11 +330,23 @@ impl<'a> Plan<'a> {
     /// Checks the flags and the scenarios and makes the report's folder.
     fn new(args: &'a BenchArgs) -> Result<Self, BenchError> {
         check_args(args)?;
-        let lockstep = paper_scenario("lockstep-duration", args.lockstep_duration)?;
+        let lockstep = paper_scenario("lockstep-duration", RATE_HZ, args.lockstep_duration)?;
         let realtime = if args.skip_realtime {
             None
         } else {
-            Some(paper_scenario("realtime-duration", args.realtime_duration)?)
+            Some(paper_scenario(
+                "realtime-duration",
+                RATE_HZ,
+                args.realtime_duration,
+            )?)
+        };
+        let rates = if args.skip_rates {
+            Vec::new()
+        } else {
+            args.rates
+                .iter()
+                .map(|&r| Ok((r, paper_scenario("rate-seconds", r, args.rate_seconds)?)))
+                .collect::<Result<_, BenchError>>()?
         };
         let out = args.out.clone().unwrap_or_else(default_out);
         if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -264,6 +363,7 @@ impl<'a> Plan<'a> {
             args,
             lockstep,
             realtime,
+            rates,
             out,
             cores,
             options,
@@ -308,6 +408,10 @@ mod tests {
             realtime_duration: 10.0,
             rounds: 3,
             skip_realtime: false,
+            rates: DEFAULT_RATES_HZ.to_vec(),
+            rate_seconds: 3.0,
+            skip_rates: false,
+            skip_cyclictest: false,
             no_rt: false,
             out: None,
             pool: Vec::new(),
@@ -332,19 +436,66 @@ mod tests {
     #[test]
     fn defaults_are_accepted() {
         assert!(check_args(&args()).is_ok());
-        assert!(paper_scenario("lockstep-duration", 10.0).is_ok_and(|s| s.cycles == 10_000));
+        assert!(
+            paper_scenario("lockstep-duration", RATE_HZ, 10.0).is_ok_and(|s| s.cycles == 10_000)
+        );
+        for rate in DEFAULT_RATES_HZ {
+            let s = paper_scenario("rate-seconds", rate, 3.0);
+            // The ring judges its cycles by the deadlines every preset has: the loop's.
+            assert!(
+                s.is_ok_and(|s| s.config.deadlines == crate::deadline::DeadlineConfig::default()),
+                "{rate}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_rates_name_the_flag_the_value_and_what_is_accepted() {
+        for bad in [
+            0.0,
+            -1000.0,
+            MAX_REALTIME_RATE_HZ + 1.0,
+            f64::INFINITY,
+            f64::NAN,
+        ] {
+            let a = BenchArgs {
+                rates: vec![1000.0, bad],
+                ..args()
+            };
+            let e = check_args(&a).err();
+            let message = e.as_ref().map(ToString::to_string).unwrap_or_default();
+            assert_eq!(
+                e.map(|e| e.exit_code()),
+                Some(exit::BAD_CONFIGURATION),
+                "{bad}"
+            );
+            assert!(message.contains(&format!("`--rates` = {bad}")), "{message}");
+            assert!(message.contains("at most 10000"), "{message}");
+        }
+        let none = BenchArgs {
+            rates: Vec::new(),
+            ..args()
+        };
+        assert!(check_args(&none).is_err_and(|e| e.to_string().contains("`--rates` is empty")));
+        let at_limit = BenchArgs {
+            rates: vec![MAX_REALTIME_RATE_HZ, 0.5],
+            ..args()
+        };
+        assert!(check_args(&at_limit).is_ok());
     }
 
     #[test]
     fn bad_durations_name_the_flag_the_value_and_what_is_accepted() {
         type Set = fn(&mut BenchArgs, f64);
-        let cases: [(Set, &str, f64); 6] = [
+        let cases: [(Set, &str, f64); 8] = [
             (|a, v| a.ring_seconds = v, "--ring-seconds", 0.0),
             (|a, v| a.ring_seconds = v, "--ring-seconds", -1.0),
             (|a, v| a.ring_seconds = v, "--ring-seconds", f64::NAN),
             (|a, v| a.lockstep_duration = v, "--lockstep-duration", 0.0),
             (|a, v| a.lockstep_duration = v, "--lockstep-duration", -2.5),
             (|a, v| a.realtime_duration = v, "--realtime-duration", 0.0),
+            (|a, v| a.rate_seconds = v, "--rate-seconds", 0.0),
+            (|a, v| a.rate_seconds = v, "--rate-seconds", 0.05),
         ];
         for (set, flag, value) in cases {
             let mut a = args();

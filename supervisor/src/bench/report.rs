@@ -1,10 +1,13 @@
 //! The JSON `supervisor bench` writes: its options, the comparison of the median
-//! round, every round and the realtime run. `--pool` reads these reports back
-//! (`pool::read_run`), so a field renamed here is a field it no longer finds.
+//! round, every round, the realtime run, the stage at rate and cyclictest. `--pool`
+//! reads these reports back (`pool::read_run`), so a field renamed here is a field it
+//! no longer finds.
 
 use serde::Serialize;
 
+use super::cyclictest::{Cyclictest, CyclictestNumbers, INSTALL_HINT};
 use super::loop_run::LoopNumbers;
+use super::rates::{AtRate, RateComparison};
 use super::ring::RingNumbers;
 use super::rounds::{Measured, Phase, Round};
 use super::stats::{MedianInterval, Ratios, RoundRatios};
@@ -24,6 +27,8 @@ pub(super) struct BenchReport<'a> {
     comparison: Comparison,
     rounds: Vec<RoundReport<'a>>,
     realtime: Stage<'a, LoopNumbers>,
+    rates: RatesReport<'a>,
+    cyclictest: CyclictestReport<'a>,
 }
 
 impl<'a> BenchReport<'a> {
@@ -44,6 +49,107 @@ impl<'a> BenchReport<'a> {
                 .realtime
                 .as_ref()
                 .map_or(Stage::Skipped { skipped: true }, Stage::of),
+            rates: RatesReport::of(plan, measured.rates.as_deref()),
+            cyclictest: CyclictestReport::of(&measured.cyclictest),
+        }
+    }
+}
+
+/// The stage at rate in the JSON.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum RatesReport<'a> {
+    Ran {
+        /// Each phase's length, s.
+        seconds: f64,
+        rates: Vec<RateReport<'a>>,
+    },
+    Skipped {
+        skipped: bool,
+    },
+}
+
+impl<'a> RatesReport<'a> {
+    fn of(plan: &Plan, rates: Option<&'a [AtRate]>) -> Self {
+        match rates {
+            Some(rates) => RatesReport::Ran {
+                seconds: plan.args.rate_seconds,
+                rates: rates.iter().map(RateReport::of).collect(),
+            },
+            None => RatesReport::Skipped { skipped: true },
+        }
+    }
+}
+
+/// One rate: the ring on a clock and the realtime loop, and the loop over the ring.
+#[derive(Serialize)]
+struct RateReport<'a> {
+    rate_hz: f64,
+    /// Whether the ring ran before the loop at this rate.
+    ring_first: bool,
+    ring: Stage<'a, RingNumbers>,
+    #[serde(rename = "loop")]
+    realtime: Stage<'a, LoopNumbers>,
+    ring_steal_fraction: Option<f64>,
+    loop_steal_fraction: Option<f64>,
+    /// Null where either phase failed.
+    loop_over_ring: Option<RateComparison>,
+}
+
+impl<'a> RateReport<'a> {
+    fn of(at: &'a AtRate) -> Self {
+        Self {
+            rate_hz: at.rate_hz,
+            ring_first: at.ring_first,
+            ring: Stage::of(&at.ring),
+            realtime: Stage::of(&at.realtime),
+            ring_steal_fraction: at.ring.steal_fraction,
+            loop_steal_fraction: at.realtime.steal_fraction,
+            loop_over_ring: at.comparison(),
+        }
+    }
+}
+
+/// cyclictest in the JSON.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum CyclictestReport<'a> {
+    Ran {
+        available: bool,
+        #[serde(flatten)]
+        numbers: &'a CyclictestNumbers,
+    },
+    Failed {
+        available: bool,
+        error: String,
+    },
+    Missing {
+        available: bool,
+        reason: &'a str,
+        install: &'static str,
+    },
+    Skipped {
+        skipped: bool,
+    },
+}
+
+impl<'a> CyclictestReport<'a> {
+    fn of(c: &'a Cyclictest) -> Self {
+        match c {
+            Cyclictest::Ran(Ok(numbers)) => CyclictestReport::Ran {
+                available: true,
+                numbers,
+            },
+            Cyclictest::Ran(Err(e)) => CyclictestReport::Failed {
+                available: true,
+                error: e.to_string(),
+            },
+            Cyclictest::Missing(reason) => CyclictestReport::Missing {
+                available: false,
+                reason,
+                install: INSTALL_HINT,
+            },
+            Cyclictest::Skipped => CyclictestReport::Skipped { skipped: true },
         }
     }
 }
@@ -90,6 +196,10 @@ struct BenchOptions {
     realtime_duration_s: f64,
     rounds: u32,
     skip_realtime: bool,
+    rates_hz: Vec<f64>,
+    rate_seconds: f64,
+    skip_rates: bool,
+    skip_cyclictest: bool,
     preset: &'static str,
     rate_hz: f64,
     rt_priority: Option<i32>,
@@ -108,6 +218,10 @@ impl BenchOptions {
             realtime_duration_s: args.realtime_duration,
             rounds: args.rounds,
             skip_realtime: args.skip_realtime,
+            rates_hz: args.rates.clone(),
+            rate_seconds: args.rate_seconds,
+            skip_rates: args.skip_rates,
+            skip_cyclictest: args.skip_cyclictest,
             preset: "paper",
             rate_hz: RATE_HZ,
             rt_priority: plan.options.rt_priority,
@@ -225,6 +339,10 @@ pub(super) mod tests {
                 realtime_duration_s: 10.0,
                 rounds: 21,
                 skip_realtime: true,
+                rates_hz: Vec::new(),
+                rate_seconds: 3.0,
+                skip_rates: true,
+                skip_cyclictest: true,
                 preset: "paper",
                 rate_hz: RATE_HZ,
                 rt_priority: Some(80),
@@ -249,6 +367,8 @@ pub(super) mod tests {
             },
             rounds: Vec::new(),
             realtime: Stage::Skipped { skipped: true },
+            rates: RatesReport::Skipped { skipped: true },
+            cyclictest: CyclictestReport::Skipped { skipped: true },
         };
         serde_json::to_string_pretty(&report).unwrap_or_default()
     }

@@ -1,6 +1,7 @@
 //! The bare ring's parent: starts the three nodes ([`super::ring_node`]) on the
 //! loop's cores, waits until they are connected, gives the go, waits for them to end
-//! and reads A's numbers back from its report.
+//! and reads A's numbers back from its report. The ring runs back to back (the goal's)
+//! or on a clock ([`Pace`], [`super::periodic`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,9 +12,11 @@ use bus::{apply_scheduling, Bus, RunControlOutput, RunId, Topic};
 use frames::RunCommand;
 use serde::Serialize;
 
+use super::periodic::PeriodicTrips;
 use super::ring_node::{RingRole, RoundTrips};
 use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::children::{ChildExit, Children};
+use crate::deadline::DeadlineConfig;
 use crate::files::WriteError;
 use crate::histogram::{Percentiles, StallReport};
 use crate::multiprocess::handshake::{self, ports, ExpectedPorts, NotConnected, Port};
@@ -39,6 +42,44 @@ pub struct RingNumbers {
     pub exits: Vec<ChildExit>,
     /// iceoryx2 files of the ring left after cleanup (0 on a clean run).
     pub resources_left: usize,
+    /// On a clock: the rate, the ticks' jitter and every cycle's verdict by the loop's
+    /// rule (`rtt_us` is then the loop's end-to-end measure: an answer after the next
+    /// tick counts up to its publication).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub periodic: Option<PeriodicTrips>,
+}
+
+/// How A starts its round trips.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pace {
+    /// Each as soon as the last one is answered, after [`RING_WARMUP_ROUND_TRIPS`]:
+    /// the goal's ring.
+    BackToBack,
+    /// Each on an absolute-clock tick at this rate, Hz, as the realtime plant; the
+    /// cycles of the loop's warm-up (`deadlines.warmup_ms`) are not judged.
+    Clock { rate_hz: f64 },
+}
+
+impl Pace {
+    /// What A is told to leave unmeasured: round trips, or ticks on a clock.
+    fn warmup(self) -> u64 {
+        match self {
+            Pace::BackToBack => RING_WARMUP_ROUND_TRIPS,
+            Pace::Clock { rate_hz } => DeadlineConfig::default()
+                .first_judged_cycle(quadloop_core::clock::period_ns(rate_hz)),
+        }
+    }
+}
+
+/// One ring to run: its executable (`supervisor`, for `ring-node`), run, pace, length,
+/// files and the options it takes its cores and priority from.
+struct RingRun<'a> {
+    exe: &'a Path,
+    run: &'a RunId,
+    pace: Pace,
+    seconds: f64,
+    files: NodeFiles<'a>,
+    options: &'a RunOptions,
 }
 
 /// The ports the ring's handshake waits for: on each hop, the sender's publisher and
@@ -65,20 +106,44 @@ fn ring_ports() -> Vec<ExpectedPorts> {
     table
 }
 
-/// Runs the bare ring for `seconds`, with the cores and priority of `options`; its
-/// logs and reports go into `scratch`.
+/// This executable, which the ring's nodes are (`supervisor ring-node`).
+pub(super) fn this_executable() -> Result<PathBuf, BenchError> {
+    std::env::current_exe()
+        .map_err(|e| BenchError::Failed(format!("cannot find this executable: {e}")))
+}
+
+/// Runs the bare ring at `pace` for `seconds`, with the cores and priority of
+/// `options`; its logs and reports go into `scratch`.
 pub fn run_ring(
     options: &RunOptions,
+    pace: Pace,
     seconds: f64,
     scratch: &Path,
 ) -> Result<RingNumbers, BenchError> {
-    let exe = std::env::current_exe()
-        .map_err(|e| BenchError::Failed(format!("cannot find this executable: {e}")))?;
+    run_ring_of(&this_executable()?, options, pace, seconds, scratch)
+}
+
+/// [`run_ring`] with the nodes started from `supervisor`, the executable.
+pub(super) fn run_ring_of(
+    supervisor: &Path,
+    options: &RunOptions,
+    pace: Pace,
+    seconds: f64,
+    scratch: &Path,
+) -> Result<RingNumbers, BenchError> {
     std::fs::create_dir_all(scratch).map_err(WriteError::at(scratch))?;
     let run = RunId::new(&spawn::new_run_id("bench"))?;
+    let ring = RingRun {
+        exe: supervisor,
+        run: &run,
+        pace,
+        seconds,
+        files: NodeFiles(scratch),
+        options,
+    };
     let result = spawn::claim(&run)
         .map_err(BenchError::from)
-        .and_then(|()| ring_with_bus(options, seconds, &NodeFiles(scratch), &exe, &run));
+        .and_then(|()| ring_with_bus(&ring));
     // Every node is reaped by now: nothing of the ring stays behind.
     let cleanup = bus::remove_run_resources(&run);
     let left = bus::run_resources(&run).len();
@@ -132,13 +197,14 @@ fn log_tail(path: &Path) -> String {
 }
 
 /// The ring on its claimed run: services, nodes, handshake, go, end, A's numbers.
-fn ring_with_bus(
-    options: &RunOptions,
-    seconds: f64,
-    files: &NodeFiles,
-    exe: &Path,
-    run: &RunId,
-) -> Result<RingNumbers, BenchError> {
+fn ring_with_bus(ring: &RingRun) -> Result<RingNumbers, BenchError> {
+    let RingRun {
+        run,
+        seconds,
+        files,
+        options,
+        ..
+    } = ring;
     let bus = Bus::join(run, "bench")?;
     // Bare: no event deadline (which the lockstep loop does not set either).
     let services = bus.create_services(None, false)?;
@@ -146,7 +212,7 @@ fn ring_with_bus(
     // Declared after the services: dropped (children killed and reaped) before them.
     let mut nodes = Children::default();
     let spawned = Instant::now();
-    start_nodes(&mut nodes, exe, run, seconds, files, options)?;
+    start_nodes(&mut nodes, ring)?;
     // The parent only watches: off the loop's core, without real-time priority.
     apply_scheduling("bench", options.placement.supervisor, None);
 
@@ -162,12 +228,12 @@ fn ring_with_bus(
         )),
     })?;
     control.send(RunCommand::Run)?;
-    await_end(&mut nodes, &control, seconds, files)?;
+    await_end(&mut nodes, &control, *seconds, files)?;
 
     let (processes, a) = read_reports(files)?;
     Ok(RingNumbers {
         run_id: run.as_str().to_owned(),
-        seconds_requested: seconds,
+        seconds_requested: *seconds,
         warmup_round_trips: a.warmup_round_trips,
         round_trips: a.round_trips,
         measured_s: a.measured_s,
@@ -178,21 +244,16 @@ fn ring_with_bus(
         processes,
         exits: std::mem::take(&mut nodes.exits),
         resources_left: 0,
+        periodic: a.periodic,
     })
 }
 
 /// Starts A, B and C into `nodes`, on the plant's, the estimator's and the
 /// controller's cores, each with its log.
-fn start_nodes(
-    nodes: &mut Children,
-    exe: &Path,
-    run: &RunId,
-    seconds: f64,
-    files: &NodeFiles,
-    options: &RunOptions,
-) -> Result<(), BenchError> {
-    for (role, core) in RingRole::ALL.into_iter().zip(options.placement.roles) {
-        let mut cmd = node_command(exe, role, core, run, seconds, files, options);
+fn start_nodes(nodes: &mut Children, ring: &RingRun) -> Result<(), BenchError> {
+    let (exe, files) = (ring.exe, &ring.files);
+    for (role, core) in RingRole::ALL.into_iter().zip(ring.options.placement.roles) {
+        let mut cmd = node_command(ring, role, core);
         let log_file = files.log(role);
         let child = spawn::spawn_logged(&mut cmd, &log_file).map_err(|e| match e {
             spawn::SpawnError::Log(source) => WriteError::at(&log_file)(source).into(),
@@ -207,30 +268,25 @@ fn start_nodes(
     Ok(())
 }
 
-/// `supervisor ring-node` as `role` of the ring on `run`, pinned to `core`, at the
-/// priority of `options`.
-fn node_command(
-    exe: &Path,
-    role: RingRole,
-    core: Option<usize>,
-    run: &RunId,
-    seconds: f64,
-    files: &NodeFiles,
-    options: &RunOptions,
-) -> Command {
-    let mut cmd = Command::new(exe);
+/// `supervisor ring-node` as `role` of `ring`, pinned to `core`, at the priority of
+/// its options.
+fn node_command(ring: &RingRun, role: RingRole, core: Option<usize>) -> Command {
+    let mut cmd = Command::new(ring.exe);
     cmd.arg("ring-node")
         .arg("--role")
         .arg(role.as_str())
         .arg("--run-id")
-        .arg(run.as_str())
+        .arg(ring.run.as_str())
         .arg("--seconds")
-        .arg(seconds.to_string())
+        .arg(ring.seconds.to_string())
         .arg("--warmup")
-        .arg(RING_WARMUP_ROUND_TRIPS.to_string())
+        .arg(ring.pace.warmup().to_string())
         .arg("--report")
-        .arg(files.report(role));
-    spawn::placement_args(&mut cmd, core, options.rt_priority);
+        .arg(ring.files.report(role));
+    if let Pace::Clock { rate_hz } = ring.pace {
+        cmd.arg("--rate").arg(rate_hz.to_string());
+    }
+    spawn::placement_args(&mut cmd, core, ring.options.rt_priority);
     cmd
 }
 

@@ -1,7 +1,8 @@
 //! A node of the bare ring (`supervisor ring-node`): A publishes measurements and
 //! times the round trips, B answers each measurement with an estimate, C each
 //! estimate with a command. B and C are [`bus::StageLoop`]s, as the estimator and the
-//! controller are, with an answer that does no mathematics.
+//! controller are, with an answer that does no mathematics. With `--rate`, A ticks
+//! on a clock instead of starting each round trip at once ([`super::periodic`]).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -14,6 +15,7 @@ use frames::{
 };
 use serde::{Deserialize, Serialize};
 
+use super::periodic::{carry_estimate_stamp, originate_on_clock, Clock, PeriodicTrips, Ports};
 use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::exit;
 use crate::files::WriteError;
@@ -62,9 +64,16 @@ pub struct RingNodeArgs {
     /// Measured length of the ring after the warm-up, s (used by A).
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
-    /// Round trips before measuring (used by A).
+    /// Round trips before measuring (used by A); with `--rate`, the first ticks whose
+    /// cycles are not judged.
     #[arg(long, default_value_t = RING_WARMUP_ROUND_TRIPS)]
     pub warmup: u64,
+    /// Tick at this rate, Hz: A publishes each measurement on an absolute-clock tick,
+    /// as the realtime plant does, for `--seconds` x rate ticks, and C carries the
+    /// estimate's stamp to A (the periodic ring). Without it A starts each round trip
+    /// as soon as the last one is answered.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
     /// Where to write this node's JSON report.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -99,8 +108,11 @@ pub(super) struct RoundTrips {
     pub(super) round_trips_per_s: f64,
     /// Measurement published -> command received, measured round trips.
     pub(super) rtt: Percentiles,
-    /// The measured cycles, and which took over 1 ms.
+    /// The measured cycles, and which took over 1 ms (not on a clock).
     pub(super) cycle_stalls: Option<StallReport>,
+    /// On a clock (`--rate`): the ticks, their jitter and every cycle's verdict.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) periodic: Option<PeriodicTrips>,
 }
 
 impl RoundTrips {
@@ -113,6 +125,7 @@ impl RoundTrips {
             round_trips_per_s: 0.0,
             rtt: LatencyHistogram::new().percentiles_us(),
             cycle_stalls: None,
+            periodic: None,
         }
     }
 }
@@ -137,10 +150,33 @@ const NODE_GO_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long B and C wait for a frame once running before they give up.
 const NODE_IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 /// How long A waits for the command answering its measurement.
-const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
+pub(super) const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn no_go() -> BenchError {
     BenchError::Failed(format!("no run command within {NODE_GO_TIMEOUT:?}"))
+}
+
+/// Refuses a length or a rate that gives A nothing to do.
+fn check_node_args(args: &RingNodeArgs) -> Result<(), BenchError> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        return Err(BenchError::BadFlag(format!(
+            "`--seconds` = {}: give a number of seconds greater than 0",
+            args.seconds
+        )));
+    }
+    if let Some(rate) = args.rate.filter(|r| !(r.is_finite() && *r > 0.0)) {
+        return Err(BenchError::BadFlag(format!(
+            "`--rate` = {rate}: give a rate in Hz greater than 0"
+        )));
+    }
+    if clock_of(args).is_some_and(|c| c.ticks == 0) {
+        return Err(BenchError::BadFlag(format!(
+            "`--seconds` = {} at `--rate` = {}: no tick; give a longer time or a higher rate",
+            args.seconds,
+            args.rate.unwrap_or_default()
+        )));
+    }
+    Ok(())
 }
 
 /// `supervisor ring-node`: one node of the bare ring.
@@ -148,12 +184,7 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
     // A ring node is of no use without the bench that started it.
     // SAFETY: prctl(PR_SET_PDEATHSIG, signal) takes plain integers.
     unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) };
-    if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        return Err(BenchError::BadFlag(format!(
-            "`--seconds` = {}: give a number of seconds greater than 0",
-            args.seconds
-        )));
-    }
+    check_node_args(args)?;
     let role = args.role;
     let scheduling = apply_scheduling(role.node_name(), args.core, args.rt_priority);
     let run = RunId::new(&args.run_id)?;
@@ -169,6 +200,11 @@ pub fn ring_node(args: &RingNodeArgs) -> Result<u8, BenchError> {
             Topic::Estimate,
             estimate_for,
         )?,
+        RingRole::C if args.rate.is_some() => {
+            forwarder(&bus, control, Topic::Estimate, Topic::Command, |e| {
+                carry_estimate_stamp(command_for(e), e)
+            })?
+        }
         RingRole::C => forwarder(&bus, control, Topic::Estimate, Topic::Command, command_for)?,
     };
     let report = RingNodeReport {
@@ -299,13 +335,23 @@ fn originator(
     let (end, published, round_trips, loop_allocations) =
         if wait_for_run(&mut commands, &mut control)? {
             let window = AllocationWindow::open();
-            let (end, published, trips) = originate(
-                &measurements,
-                &mut commands,
-                &mut control,
-                args.seconds,
-                args.warmup,
-            )?;
+            let (end, published, trips) = match clock_of(args) {
+                Some(clock) => {
+                    let ports = Ports {
+                        measurements: &measurements,
+                        commands: &mut commands,
+                        control: &mut control,
+                    };
+                    originate_on_clock(ports, &clock)?
+                }
+                None => originate(
+                    &measurements,
+                    &mut commands,
+                    &mut control,
+                    args.seconds,
+                    args.warmup,
+                )?,
+            };
             (end, published, trips, window.close())
         } else {
             // Stopped before the go: nothing measured.
@@ -321,6 +367,17 @@ fn originator(
         round_trips,
         input: InputReport::from(&commands.counters),
         loop_allocations,
+    })
+}
+
+/// A's clock, with `--rate`: `--seconds` x rate ticks, the first `--warmup` not judged.
+fn clock_of(args: &RingNodeArgs) -> Option<Clock> {
+    let rate_hz = args.rate?;
+    Some(Clock {
+        rate_hz,
+        period_ns: quadloop_core::clock::period_ns(rate_hz),
+        ticks: quadloop_core::clock::cycles(args.seconds, rate_hz) as u64,
+        warmup_cycles: args.warmup,
     })
 }
 
@@ -344,7 +401,7 @@ fn wait_for_run<F: Frame>(
     }
 }
 
-fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
+pub(super) fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
     Ok(matches!(
         control.latest_command()?,
         Some(RunCommand::Stop | RunCommand::Failsafe)
@@ -408,6 +465,7 @@ fn originate(
         // The measured cycles (publish to publish), as the supervisor counts the
         // lockstep plant's from its measurements' stamps.
         cycle_stalls: Some(cycles.report()),
+        periodic: None,
     };
     Ok((end, published, trips))
 }

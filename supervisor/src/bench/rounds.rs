@@ -1,5 +1,6 @@
 //! The bench's measurements: its rounds of bare ring and lockstep loop back to back,
-//! then the realtime run, each phase with the load average it started under and the
+//! then the realtime run, then the stage at rate ([`super::rates`]) and cyclictest
+//! ([`super::cyclictest`]), each phase with the load average it started under and the
 //! share of its wall time the host stole from the loop's core.
 
 use std::path::{Path, PathBuf};
@@ -7,8 +8,10 @@ use std::time::{Instant, SystemTime};
 
 use bus::Mode;
 
+use super::cyclictest::{self, Cyclictest};
 use super::loop_run::{run_loop, LoopNumbers};
-use super::ring::{run_ring, RingNumbers};
+use super::rates::{self, AtRate};
+use super::ring::{run_ring, Pace, RingNumbers};
 use super::{BenchError, Plan};
 use crate::multiprocess::spawn;
 use crate::steal::StealClock;
@@ -42,6 +45,9 @@ pub(super) struct Measured {
     pub(super) rounds: Vec<Round>,
     /// `None` when skipped.
     pub(super) realtime: Option<Phase<LoopNumbers>>,
+    /// The ring and the realtime loop at each rate; `None` with `--skip-rates`.
+    pub(super) rates: Option<Vec<AtRate>>,
+    pub(super) cyclictest: Cyclictest,
 }
 
 impl Measured {
@@ -63,18 +69,29 @@ impl Measured {
         self.realtime.as_ref().and_then(Phase::numbers)
     }
 
-    /// Whether every ring ran and every loop completed (the bench's exit code).
+    /// Whether every ring ran and every loop completed (the bench's exit code): at a
+    /// rate, a loop the failsafe stopped is a result, not a failure; cyclictest missing
+    /// is said, not failed.
     pub(super) fn all_completed(&self) -> bool {
         let completed = |l: &Phase<LoopNumbers>| l.numbers().is_some_and(|l| l.end == "completed");
         self.rounds
             .iter()
             .all(|r| r.ring.outcome.is_ok() && completed(&r.lockstep))
             && self.realtime.as_ref().is_none_or(completed)
+            && self.rates.iter().flatten().all(AtRate::completed)
+            && self.cyclictest.completed()
     }
 }
 
 /// A scratch directory removed when dropped.
-struct Scratch(PathBuf);
+pub(super) struct Scratch(pub(super) PathBuf);
+
+impl Scratch {
+    /// A fresh one under the temporary directory, named after a new run id.
+    pub(super) fn new() -> Self {
+        Scratch(std::env::temp_dir().join(format!("quadloop-{}", spawn::new_run_id("bench"))))
+    }
+}
 
 impl Drop for Scratch {
     fn drop(&mut self) {
@@ -82,11 +99,10 @@ impl Drop for Scratch {
     }
 }
 
-/// Runs `plan`'s rounds and then its realtime run, in a scratch directory removed
-/// after.
+/// Runs `plan`'s rounds, its realtime run, its stage at rate and cyclictest, in a
+/// scratch directory removed after.
 pub(super) fn measure(plan: &Plan) -> Measured {
-    let scratch =
-        Scratch(std::env::temp_dir().join(format!("quadloop-{}", spawn::new_run_id("bench"))));
+    let scratch = Scratch::new();
     let mut steal = StealClock::new(plan.options.placement.loop_cores());
     let started = SystemTime::now();
     let rounds = (1..=plan.args.rounds)
@@ -101,10 +117,14 @@ pub(super) fn measure(plan: &Plan) -> Measured {
             run_loop(s, &plan.options_for(Mode::Realtime), &scratch.0)
         })
     });
+    let rates = (!plan.args.skip_rates).then(|| rates::measure(plan, &scratch.0, &mut steal));
+    let cyclictest = cyclictest::measure(plan, rates.as_deref(), &scratch.0);
     Measured {
         started,
         rounds,
         realtime,
+        rates,
+        cyclictest,
     }
 }
 
@@ -124,7 +144,13 @@ fn one_round(plan: &Plan, round: u32, scratch: &Path, steal: &mut Option<StealCl
             plan.args.ring_seconds
         );
         phase(steal, || {
-            run_ring(&plan.options, plan.args.ring_seconds, &scratch.join("ring"))
+            let ring_scratch = scratch.join("ring");
+            run_ring(
+                &plan.options,
+                Pace::BackToBack,
+                plan.args.ring_seconds,
+                &ring_scratch,
+            )
         })
     };
     let ring_first = ring_first(round);
@@ -155,7 +181,10 @@ fn load_average() -> Option<[f64; 3]> {
 }
 
 /// Runs `f` and measures the share of its wall time stolen from the loop's core.
-fn phase<T>(steal: &mut Option<StealClock>, f: impl FnOnce() -> Result<T, BenchError>) -> Phase<T> {
+pub(super) fn phase<T>(
+    steal: &mut Option<StealClock>,
+    f: impl FnOnce() -> Result<T, BenchError>,
+) -> Phase<T> {
     let load = load_average();
     if let Some(s) = steal.as_mut() {
         s.sample();

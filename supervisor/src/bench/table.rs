@@ -1,7 +1,7 @@
 //! What `supervisor bench` prints: the setting, a line a round, the median round's
 //! rates and latencies beside the realtime run's, then the verdict on the goal and
-//! what the median round and the realtime run saw. The verdict's wording is shared
-//! with `--pool`.
+//! what the median round and the realtime run saw, then the stage at rate and
+//! cyclictest ([`super::rates_table`]). The verdict's wording is shared with `--pool`.
 
 use crate::histogram::{Percentiles, StallReport};
 
@@ -18,10 +18,11 @@ pub(super) fn print(plan: &Plan, measured: &Measured, ratios: &Ratios) {
     print_median_round(measured, ratios);
     print_realtime(measured);
     print_incomplete(measured);
+    super::rates_table::print(plan, measured);
 }
 
 /// Groups digits by thousands: 62813 -> "62,813".
-fn thousands(v: f64) -> String {
+pub(super) fn thousands(v: f64) -> String {
     if !v.is_finite() {
         return v.to_string();
     }

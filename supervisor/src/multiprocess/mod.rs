@@ -29,6 +29,7 @@ pub use crate::children::ChildExit;
 use crate::children::Children;
 use crate::files::WriteError;
 use crate::record::{RecordContext, RunEnd, RunOutcome};
+use crate::replay::{GrowthRate, RecordedTiming};
 use crate::validate::Scenario;
 use handshake::NotConnected;
 pub use report::{DeathReport, InjectedFault, LoopReport, SilenceWatchReport};
@@ -36,8 +37,9 @@ use silence::RunSilence;
 use supervise::{Supervision, WatchedTopics};
 use watch::Watch;
 
-/// The fastest rate the real-time loop is run at: a period of at least 100 us, several
-/// times the 15-30 us a measurement -> estimate -> command round trip takes here.
+/// The fastest rate the real-time loop is run at: the highest it is measured and tested
+/// at (docs/stability.md). A faster rate is refused with the bare ring measured at it
+/// there and then (`bench::probe_periodic_ring`): the transport's floor on that machine.
 pub const MAX_REALTIME_RATE_HZ: f64 = 10_000.0;
 
 /// How to run the processes.
@@ -237,7 +239,7 @@ fn run_with_bus(
     let mut flight = fly(scenario, options, run, &mut ports, &mut children)?;
     let silence_watch = ports.silence.finish();
     stop(&ports.control, &mut children, &flight.end);
-    let sample_times_ns = land(&mut flight, &mut ports.topics, scenario, options, out_dir)?;
+    let timing = land(&mut flight, &mut ports.topics, scenario, options, out_dir)?;
     let report = LoopReport {
         run_id: run.as_str().to_owned(),
         mode: options.mode,
@@ -257,7 +259,7 @@ fn run_with_bus(
         faults_injected_by_supervisor: std::mem::take(&mut flight.supervision.injected),
         deaths: std::mem::take(&mut flight.supervision.deaths),
         silence_watch,
-        growth_rate: report::GrowthRate::of_run(scenario, &sample_times_ns),
+        growth_rate: GrowthRate::of_run(scenario, &timing),
     };
     let Watch {
         rows, statistics, ..
@@ -330,14 +332,14 @@ fn fly<'a>(
 
 /// After the processes stopped: what the stages sent last (their last tap batches),
 /// the timing of every cycle left, however the run ended, and the timing files;
-/// returns the sample times of the measurements received.
+/// returns the timing of the measurements received.
 fn land(
     flight: &mut Flight<'_>,
     topics: &mut WatchedTopics,
     scenario: &Scenario,
     options: &RunOptions,
     out_dir: &Path,
-) -> Result<Vec<u64>, RunError> {
+) -> Result<RecordedTiming, RunError> {
     let watch = &mut flight.supervision.watch;
     if let Err(e) = topics.drain_into(watch) {
         eprintln!("warning: the frames after the run's end could not be read: {e}");
@@ -345,8 +347,8 @@ fn land(
     watch.account_remaining();
     watch.close_intervals();
     report::write_histograms(out_dir, watch, flight.started_at)?;
-    let sample_times_ns = watch.sample_times_ns();
-    report::write_sample_times(out_dir, &sample_times_ns)?;
+    let timing = watch.recorded_timing();
+    report::write_sample_times(out_dir, &timing)?;
     if options.plots {
         let title = format!(
             "{} - {} Hz, {}",
@@ -356,7 +358,7 @@ fn land(
         );
         report::draw_latency_figures(out_dir, watch, &title);
     }
-    Ok(sample_times_ns)
+    Ok(timing)
 }
 
 /// Starts every role the supervisor launches; if one cannot start, stops those that

@@ -19,6 +19,7 @@ use super::watch::{DeadlineReport, TimingReport, Watch};
 use super::RunError;
 use crate::children::ChildExit;
 use crate::files::WriteError;
+use crate::replay::{GrowthRate, RecordedTiming};
 
 /// What the run's loop looked like, for summary.json's "loop" section.
 #[derive(Debug, Clone, Serialize)]
@@ -57,65 +58,10 @@ pub struct LoopReport {
     pub growth_rate: Option<GrowthRate>,
 }
 
-/// The largest Lyapunov exponent of the sampled closed loop (chain, observer, outer
-/// law) over the intervals between the measurements this run really took, per second:
-/// negative, an error dies out under exactly this timing; positive, it grows.
-#[derive(Debug, Clone, Serialize)]
-pub struct GrowthRate {
-    /// Intervals it was taken over.
-    pub intervals: usize,
-    /// With the scenario's interval policy.
-    pub configured_per_s: f64,
-    /// The observer computing its matrices for the measured interval of each sample.
-    pub measured_intervals_per_s: f64,
-    /// The observer assuming the nominal period whatever passed.
-    pub nominal_interval_per_s: f64,
-}
-
-impl GrowthRate {
-    /// From the sample times of a run's measurements; `None` with fewer than two, or
-    /// when the observer cannot be built.
-    pub fn of_run(scenario: &crate::validate::Scenario, sample_times_ns: &[u64]) -> Option<Self> {
-        let intervals: Vec<f64> = sample_times_ns
-            .windows(2)
-            .map(|w| quadloop_core::clock::ns_to_s(w[1].saturating_sub(w[0])))
-            .collect();
-        let c = &scenario.config;
-        let observer = estimator::HighGainObserver::new(&c.observer, scenario.period_s).ok()?;
-        let rate = |policy| {
-            estimator::analysis::closed_loop_growth_rate(
-                &observer,
-                c.controller.gains_k,
-                &intervals,
-                policy,
-                scenario.period_s,
-            )
-        };
-        let measured = rate(estimator::IntervalPolicy::Measured)?;
-        let nominal = rate(estimator::IntervalPolicy::Nominal)?;
-        Some(Self {
-            intervals: intervals.len(),
-            configured_per_s: match c.observer.interval {
-                estimator::IntervalPolicy::Measured => measured,
-                estimator::IntervalPolicy::Nominal => nominal,
-            },
-            measured_intervals_per_s: measured,
-            nominal_interval_per_s: nominal,
-        })
-    }
-}
-
-/// Writes `sample_times.csv`: the sample time of every measurement the supervisor
-/// received, ns since the run's clock epoch, one per line after a header.
-pub(super) fn write_sample_times(out_dir: &Path, sample_times_ns: &[u64]) -> Result<(), RunError> {
-    let mut text = String::with_capacity(16 * sample_times_ns.len() + 16);
-    text.push_str("sample_time_ns\n");
-    for t in sample_times_ns {
-        text.push_str(&t.to_string());
-        text.push('\n');
-    }
-    let path = out_dir.join("sample_times.csv");
-    std::fs::write(&path, text).map_err(|e| RunError::Io(crate::files::WriteError::at(&path)(e)))
+/// Writes the run's timing as `sample_times.csv` ([`crate::replay`]).
+pub(super) fn write_sample_times(out_dir: &Path, timing: &RecordedTiming) -> Result<(), RunError> {
+    let path = out_dir.join(crate::replay::FILE_NAME);
+    std::fs::write(&path, timing.to_csv()).map_err(|e| RunError::Io(WriteError::at(&path)(e)))
 }
 
 /// What iceoryx2's deadlines reported.

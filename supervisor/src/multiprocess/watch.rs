@@ -18,6 +18,7 @@ use crate::deadline::{
     CycleTiming, DeadlineConfig, DeadlineMonitor, FailsafeReason, MissCounts, Stage, Verdict,
 };
 use crate::record::{ObservedCycle, RecordContext, RunEnd, RunStatistics, TrajectoryRow};
+use crate::replay::{RecordedSample, RecordedTiming};
 
 /// One cycle's frames as they arrive.
 #[derive(Clone, Copy, Default)]
@@ -490,13 +491,36 @@ impl<'a> Watch<'a> {
         self.account_cycles();
     }
 
-    /// The sample time of every measurement received, in cycle order (a dropped
-    /// measurement leaves no entry), ns since the run's clock epoch.
-    pub fn sample_times_ns(&self) -> Vec<u64> {
-        self.slots
+    /// The timing of every measurement received, in cycle order (a dropped
+    /// measurement leaves no entry): its sample time, the plant's lateness for its tick
+    /// (from its truth frame) and the arrival of the command that answered it (from the
+    /// next truth frame), counted from the plant's wake-up: the measurement's
+    /// publication less the plant's compute time before it.
+    pub fn recorded_timing(&self) -> RecordedTiming {
+        let samples = self
+            .slots
             .iter()
-            .filter_map(|s| s.measurement.map(|m| m.header.sample_time_ns))
-            .collect()
+            .enumerate()
+            .filter_map(|(k, slot)| {
+                let m = slot.measurement?;
+                let woke = m
+                    .header
+                    .publish_time_ns
+                    .saturating_sub(u64::from(m.header.compute_ns));
+                let received = self
+                    .slots
+                    .get(k + 1)
+                    .and_then(|next| next.truth)
+                    .map_or(0, |t| t.previous_command_received_ns);
+                Some(RecordedSample {
+                    cycle: k as u64,
+                    sample_time_ns: m.header.sample_time_ns,
+                    tick_lateness_ns: slot.truth.map(|t| t.tick_lateness_ns),
+                    command_delay_ns: (received != 0).then(|| received.saturating_sub(woke)),
+                })
+            })
+            .collect();
+        RecordedTiming::new(samples)
     }
 
     /// Whether deadlines are judged (real-time runs).

@@ -66,6 +66,7 @@ mod draw;
 mod flight;
 mod latency;
 mod series;
+mod sweep_map;
 pub mod synthetic;
 #[cfg(test)]
 mod test_support;
@@ -73,6 +74,7 @@ mod test_support;
 pub use flight::write_flight_figures;
 pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
 pub use series::MAX_POINTS_PER_SERIES;
+pub use sweep_map::{write_sweep_maps, MapCell};
 
 /// Why the figures could not be written.
 #[derive(Debug, thiserror::Error)]

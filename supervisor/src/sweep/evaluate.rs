@@ -1,0 +1,265 @@
+//! One cell of a sweep: its theory, and in replay or real mode its run.
+
+use std::path::Path;
+
+use estimator::{analysis, HighGainObserver};
+use quadloop_core::clock::{ns_to_s, period_ns};
+use serde::{Deserialize, Serialize};
+
+use super::{Cell, Plan, SweepMode};
+use crate::config::ScenarioConfig;
+use crate::histogram::LatencyHistogram;
+use crate::multiprocess::{self, RunOptions};
+use crate::record::{RunEnd, RunOutcome};
+use crate::replay::RecordedTiming;
+use crate::summary::Summary;
+use crate::validate::{self, Scenario};
+
+/// The sampled theory's verdict on a cell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Theory {
+    /// Spectral radius below 1.
+    Stable,
+    Unstable,
+}
+
+/// What a cell gave.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CellResult {
+    pub index: usize,
+    #[serde(flatten)]
+    pub cell: Cell,
+    /// The sampled closed loop's spectral radius at the nominal period (`None`: the
+    /// observer cannot be built for this cell, which `reason` says).
+    pub spectral_radius: Option<f64>,
+    pub theory: Option<Theory>,
+    /// The run's status ("completed", "diverged", "failsafe", ...), "refused"
+    /// (validation), "failed" (the run could not start) or "not-run" (theory mode).
+    pub outcome: String,
+    pub reason: Option<String>,
+    /// When the run ended early, s.
+    pub end_t_s: Option<f64>,
+    /// RMS of the position error over the run, its norm over the axes, m.
+    pub rms_tracking_m: Option<f64>,
+    /// Largest error of each chain component (position, velocity, acceleration, jerk)
+    /// over the three axes, after `evaluation.settle_s` (`None`: the run ended before).
+    pub max_estimation_error: Option<[f64; 4]>,
+    /// Misses by class (real mode): stage late, host stall, tick late, lost.
+    pub misses: Option<[u64; 4]>,
+    /// p99 of the plant's tick lateness, us: measured (real) or replayed (replay).
+    pub tick_jitter_p99_us: Option<f64>,
+    pub end_to_end_p99_us: Option<f64>,
+    /// The sampled closed loop's growth rate under the run's own sample intervals
+    /// (the largest Lyapunov exponent), per second: negative is stable.
+    pub growth_rate_per_s: Option<f64>,
+}
+
+impl CellResult {
+    /// The cell and its verdicts on one line, for the console.
+    pub fn line(&self) -> String {
+        let c = &self.cell;
+        format!(
+            "cell {}: {} Hz, eps {}, {}, {}, noise {} m, mass x{}: radius {}, {}",
+            self.index,
+            c.rate_hz,
+            c.eps,
+            serde_name(&c.discretization),
+            serde_name(&c.interval),
+            c.noise_std_m,
+            c.mass_scale,
+            self.spectral_radius
+                .map_or("-".to_owned(), |r| format!("{r:.6}")),
+            self.outcome
+        )
+    }
+}
+
+/// A unit enum's name as its serde form gives it ("held-exp").
+pub(super) fn serde_name(value: &impl Serialize) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
+}
+
+/// The base scenario with the cell's values.
+pub fn cell_config(base: &ScenarioConfig, cell: &Cell, duration_s: f64) -> ScenarioConfig {
+    let mut c = base.clone();
+    c.run.rate_hz = cell.rate_hz;
+    c.run.duration_s = Some(duration_s);
+    c.observer.eps = cell.eps;
+    c.observer.discretization = cell.discretization;
+    c.observer.interval = cell.interval;
+    c.plant.noise.std_m = cell.noise_std_m;
+    c.plant.mass_scale = cell.mass_scale;
+    c
+}
+
+/// The sampled closed loop's spectral radius for `config` at its nominal period.
+pub fn spectral_radius(config: &ScenarioConfig) -> Result<f64, String> {
+    let period_s = ns_to_s(period_ns(config.run.rate_hz));
+    let observer = HighGainObserver::new(&config.observer, period_s).map_err(|e| e.to_string())?;
+    Ok(analysis::closed_loop_spectral_radius(
+        &observer,
+        config.controller.gains_k,
+        period_s,
+    ))
+}
+
+/// One cell of `plan`: its theory, and in replay mode its run on `timing`, in real
+/// mode its realtime run in `out/cells/<index>/`.
+pub fn evaluate(
+    index: usize,
+    cell: Cell,
+    plan: &Plan,
+    timing: Option<&RecordedTiming>,
+    out: &Path,
+) -> CellResult {
+    let config = cell_config(&plan.base, &cell, plan.duration_s);
+    let radius = spectral_radius(&config);
+    let mut result = CellResult {
+        index,
+        cell,
+        spectral_radius: radius.as_ref().ok().copied(),
+        theory: radius.as_ref().ok().map(|r| {
+            if *r < 1.0 {
+                Theory::Stable
+            } else {
+                Theory::Unstable
+            }
+        }),
+        outcome: "not-run".to_owned(),
+        reason: radius.err(),
+        end_t_s: None,
+        rms_tracking_m: None,
+        max_estimation_error: None,
+        misses: None,
+        tick_jitter_p99_us: None,
+        end_to_end_p99_us: None,
+        growth_rate_per_s: None,
+    };
+    if plan.mode == SweepMode::Theory {
+        return result;
+    }
+    // Stability checks overridden: the grid is there to show where they fail.
+    let scenario = match validate::validate(config, true) {
+        Ok(s) => s,
+        Err(e) => {
+            result.outcome = "refused".to_owned();
+            result.reason = Some(e.to_string());
+            return result;
+        }
+    };
+    match (plan.mode, timing) {
+        (SweepMode::Replay, Some(timing)) => replay_cell(&mut result, &scenario, timing),
+        (SweepMode::Real, _) => run_cell(
+            &mut result,
+            &scenario,
+            &out.join("cells").join(index.to_string()),
+        ),
+        _ => {
+            result.outcome = "failed".to_owned();
+            result.reason = Some("a replay cell without a recorded timing".to_owned());
+        }
+    }
+    result
+}
+
+/// The in-process loop on the recorded timing.
+fn replay_cell(result: &mut CellResult, scenario: &Scenario, timing: &RecordedTiming) {
+    let replay = match crate::sim::replay(scenario, timing, None) {
+        Ok(r) => r,
+        Err(e) => {
+            result.outcome = "refused".to_owned();
+            result.reason = Some(e.to_string());
+            return;
+        }
+    };
+    fill_from_run(
+        result,
+        &Summary::of_replay(scenario, &replay),
+        &replay.outcome,
+    );
+    // The replayed lateness, as a real run's tick jitter is measured.
+    let mut lateness = LatencyHistogram::new();
+    for (k, row) in replay.outcome.rows.iter().enumerate() {
+        let t_ns = (row.t * 1e9).round() as u64;
+        lateness.record_ns(t_ns.saturating_sub(k as u64 * scenario.period_ns));
+    }
+    result.tick_jitter_p99_us = Some(lateness.percentiles_us().p99_us);
+    result.growth_rate_per_s = replay
+        .timing
+        .growth_rate
+        .as_ref()
+        .map(|g| g.configured_per_s);
+}
+
+/// A realtime multi-process run of the cell in `dir`.
+fn run_cell(result: &mut CellResult, scenario: &Scenario, dir: &Path) {
+    let mut options = RunOptions::defaults(bus::Mode::Realtime);
+    options.plots = false;
+    let run = match multiprocess::run(scenario, &options, dir) {
+        Ok(run) => run,
+        Err(e) => {
+            result.outcome = "failed".to_owned();
+            result.reason = Some(e.to_string());
+            return;
+        }
+    };
+    let summary = Summary::of(scenario, &run.outcome, Some(&run.report));
+    fill_from_run(result, &summary, &run.outcome);
+    if let Some(d) = &run.report.deadlines {
+        let c = &d.counts;
+        result.misses = Some([c.stage_late.iter().sum(), c.host_stall, c.tick_late, c.lost]);
+    }
+    let timing = &run.report.timing;
+    result.tick_jitter_p99_us = timing.tick_jitter.as_ref().map(|p| p.p99_us);
+    result.end_to_end_p99_us = Some(timing.end_to_end.p99_us);
+    result.growth_rate_per_s = run.report.growth_rate.as_ref().map(|g| g.configured_per_s);
+}
+
+/// What every run gives: its outcome, when it ended, its errors.
+fn fill_from_run(result: &mut CellResult, summary: &Summary, outcome: &RunOutcome) {
+    result.outcome = summary.status.to_owned();
+    result.reason = summary.reason.clone();
+    result.end_t_s = match outcome.end {
+        RunEnd::Diverged { t_s, .. } | RunEnd::Failsafe { t_s, .. } => Some(t_s),
+        _ => None,
+    };
+    let rms = summary.tracking.rms_m;
+    result.rms_tracking_m = Some(rms.iter().map(|e| e * e).sum::<f64>().sqrt());
+    let e = &summary.estimation.max_abs_after_s;
+    result.max_estimation_error = (summary.estimation.cycles_after_settle > 0)
+        .then(|| std::array::from_fn(|k| e.x[k].max(e.y[k]).max(e.z[k])));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use estimator::{Discretization, IntervalPolicy};
+
+    fn cell(rate_hz: f64, discretization: Discretization) -> Cell {
+        Cell {
+            rate_hz,
+            eps: 0.005,
+            discretization,
+            interval: IntervalPolicy::Measured,
+            noise_std_m: 0.0,
+            mass_scale: 1.3,
+        }
+    }
+
+    #[test]
+    fn at_the_papers_eps_euler_is_unstable_at_250_hz_and_stable_at_500_hz_the_discrete_observer_at_both(
+    ) {
+        let base = crate::config::preset("paper").expect("preset");
+        let radius =
+            |rate, d| spectral_radius(&cell_config(&base, &cell(rate, d), 1.0)).expect("observer");
+        assert!(radius(250.0, Discretization::Euler) > 1.0);
+        assert!(radius(500.0, Discretization::Euler) < 1.0);
+        for rate in [250.0, 500.0, 1000.0, 10_000.0] {
+            assert!(radius(rate, Discretization::Discrete) < 1.0, "{rate} Hz");
+        }
+    }
+}
