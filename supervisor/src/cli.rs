@@ -189,7 +189,11 @@ fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
     if c.resolved.take().is_some() {
         eprintln!("warning: the configuration's [resolved] section (a run's record) is ignored: a run resolves it again from the other sections");
     }
-    validate::validate(c, args.allow_unstable).map_err(Failure::config)
+    let scenario = validate::validate(c, args.allow_unstable).map_err(Failure::config)?;
+    for warning in &scenario.warnings {
+        eprintln!("warning: {warning}");
+    }
+    Ok(scenario)
 }
 
 /// `--out`, or a new folder under runs/ named for the time and the scenario.

@@ -34,6 +34,8 @@ pub struct Scenario {
     pub initial_thrust_n: f64,
     /// Stability checks that failed and were overridden by `--allow-unstable`.
     pub forced: Vec<String>,
+    /// What runs but is likely not what was meant (the command line prints them).
+    pub warnings: Vec<String>,
 }
 
 impl Scenario {
@@ -148,6 +150,7 @@ pub fn validate(
     };
     Ok(Scenario {
         forced: stability.iter().map(|e| e.to_string()).collect(),
+        warnings: eps_below_noise_rule(&config).into_iter().collect(),
         trajectory,
         rate_hz,
         period_ns,
@@ -156,6 +159,26 @@ pub fn validate(
         cycles: cycles as u64,
         initial_thrust_n,
         config,
+    })
+}
+
+/// An eps well below what the noise rule gives for the configured noise: the jerk
+/// estimate then carries `sigma / eps^3` of noise, which can drive the thrust to zero
+/// (docs/paper.md, Measurement noise and eps). A warning, not a refusal: a noise study
+/// may want exactly that.
+pub fn eps_below_noise_rule(config: &ScenarioConfig) -> Option<String> {
+    let sigma = config.plant.noise.std_m;
+    let eps = config.observer.eps;
+    let rule = estimator::ObserverConfig::eps_for_noise(sigma);
+    (sigma > 0.0 && eps < 0.5 * rule).then(|| {
+        format!(
+            "`observer.eps` = {eps} is below what the noise rule gives for `plant.noise.std_m` = {sigma} m: \
+             {rule:.3} (eps = cbrt(sigma / {} m/s^3), at least {}); at {eps} the jerk estimate carries about \
+             {:.1e} m/s^3 of noise",
+            estimator::ObserverConfig::JERK_NOISE_TARGET_MPS3,
+            estimator::ObserverConfig::EPS_NOISE_FREE,
+            sigma / eps.powi(3)
+        )
     })
 }
 
@@ -389,5 +412,25 @@ mod tests {
             text.contains("trajectory") && text.contains("tilt"),
             "{text}"
         );
+    }
+
+    #[test]
+    fn an_eps_far_below_the_noise_rule_is_warned_of_naming_both_fields() {
+        let mut c = crate::config::preset("paper").expect("preset");
+        c.plant.noise.std_m = 1e-3;
+        let warning = eps_below_noise_rule(&c).expect("warned");
+        assert!(warning.contains("`observer.eps` = 0.005"), "{warning}");
+        assert!(
+            warning.contains("`plant.noise.std_m` = 0.001 m: 0.100"),
+            "{warning}"
+        );
+        assert!(warning.contains("8.0e3 m/s^3"), "{warning}");
+        // The rule's own eps, the noise-free paper and the `noisy` preset: no warning.
+        c.observer.eps = estimator::ObserverConfig::eps_for_noise(1e-3);
+        assert_eq!(eps_below_noise_rule(&c), None);
+        for name in ["paper", "noisy"] {
+            let p = crate::config::preset(name).expect("preset");
+            assert_eq!(eps_below_noise_rule(&p), None, "{name}");
+        }
     }
 }
