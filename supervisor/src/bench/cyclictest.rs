@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::rates::AtRate;
 use super::{BenchError, Plan};
 use crate::children::Children;
 use crate::files::WriteError;
@@ -87,28 +86,29 @@ fn missing_reason() -> String {
     format!("cyclictest is not installed (not found on PATH); install it with `{INSTALL_HINT}` (Debian package rt-tests)")
 }
 
-/// Runs cyclictest as `plan` says, unless skipped or missing; `rates` gives the ring's
-/// tick jitter to set beside it.
-pub(super) fn measure(plan: &Plan, rates: Option<&[AtRate]>, scratch: &Path) -> Cyclictest {
+/// The rate cyclictest wakes at: the lowest of the bench's `--rates`.
+pub(super) fn rate_hz(plan: &Plan) -> f64 {
+    plan.args
+        .rates
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Runs cyclictest as `plan` says, unless skipped or missing, at [`rate_hz`];
+/// `ring_tick_jitter_us` is the ring's at that rate, to set beside it.
+pub(super) fn measure(
+    plan: &Plan,
+    ring_tick_jitter_us: Option<Percentiles>,
+    scratch: &Path,
+) -> Cyclictest {
     if plan.args.skip_cyclictest {
         return Cyclictest::Skipped;
     }
     let Some(path) = find_on_path("cyclictest") else {
         return Cyclictest::Missing(missing_reason());
     };
-    let rate_hz = plan
-        .args
-        .rates
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min);
-    let ring_tick_jitter_us = rates
-        .into_iter()
-        .flatten()
-        .find(|r| r.rate_hz == rate_hz)
-        .and_then(|r| r.ring.numbers())
-        .and_then(|n| n.periodic.as_ref())
-        .map(|p| p.tick_jitter_us);
+    let rate_hz = rate_hz(plan);
     let run = CyclictestRun {
         core: plan.options.placement.roles[0],
         rt_priority: plan.options.rt_priority,

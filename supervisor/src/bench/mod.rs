@@ -34,9 +34,10 @@
 //! rate, a loop the failsafe stopped is a result (its `end` says so), and cyclictest
 //! missing is said: neither fails the bench.
 //!
-//! The parts: `ring_node` (a node of the bare ring), [`periodic`] (its A on a clock)
-//! and `ring` (the ring's parent), `loop_run` (one run of the real loop), `rounds` (the
-//! rounds and the realtime run, each phase with its load and steal), `rates` (the stage
+//! The parts: `ring_node` (a node of the bare ring), [`periodic`] (its A on a clock),
+//! `trips` (what A reports, both ways) and `ring` (the ring's parent), `loop_run` (one
+//! run of the real loop), `phase` (one phase with its load and steal), `rounds` (the
+//! rounds, the realtime run and the stages after them), `rates` (the stage
 //! at rate and its ratios), `cyclictest`, `probe`, `stats` (the goal's ratios, the
 //! median and its interval, which [`pool`] shares), `table` and `rates_table` (what
 //! is printed) and `report` (the JSON).
@@ -55,6 +56,7 @@ use crate::validate::{self, Scenario, MAX_CYCLES};
 mod cyclictest;
 mod loop_run;
 pub mod periodic;
+mod phase;
 pub mod pool;
 mod probe;
 mod rates;
@@ -65,6 +67,7 @@ mod ring_node;
 mod rounds;
 mod stats;
 mod table;
+mod trips;
 
 pub use cyclictest::INSTALL_HINT as CYCLICTEST_INSTALL_HINT;
 pub use probe::{
@@ -388,6 +391,7 @@ pub fn run(args: &BenchArgs) -> Result<u8, BenchError> {
     let measured = rounds::measure(&plan);
     let ratios = stats::Ratios::of(&measured.rounds);
     table::print(&plan, &measured, &ratios);
+    rates_table::print(&plan, &measured);
     let report = report::BenchReport::new(&plan, &measured, &ratios);
     write_json_report(&plan.out, &report, "the results")?;
     Ok(if measured.all_completed() {

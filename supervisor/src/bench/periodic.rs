@@ -25,12 +25,11 @@ use bus::{now_ns, Input, Output};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, FLAG_FINAL, NO_SEQUENCE,
 };
-use serde::{Deserialize, Serialize};
 
-use super::ring_node::{stop_requested, RoundTrips, ANSWER_TIMEOUT};
+use super::trips::{stop_requested, PeriodicTrips, RoundTrips, ANSWER_TIMEOUT};
 use super::BenchError;
-use crate::deadline::{CycleTiming, DeadlineConfig, DeadlineMonitor, MissCounts};
-use crate::histogram::{LatencyHistogram, Percentiles};
+use crate::deadline::{CycleTiming, DeadlineConfig, DeadlineMonitor};
+use crate::histogram::LatencyHistogram;
 
 /// C's command answering estimate `e`, carrying `e`'s publication stamp (ns) in
 /// `tau1_dot`, a field the bare ring leaves unused; an f64 holds it to the nanosecond
@@ -43,22 +42,6 @@ pub(super) fn carry_estimate_stamp(mut command: CommandFrame, e: &EstimateFrame)
 /// The estimate's publication stamp a command carries ([`carry_estimate_stamp`]).
 fn carried_estimate_stamp(c: &CommandFrame) -> Option<u64> {
     (c.tau1_dot.is_finite() && c.tau1_dot > 0.0).then_some(c.tau1_dot as u64)
-}
-
-/// What a periodic ring's A adds to its report.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct PeriodicTrips {
-    pub rate_hz: f64,
-    pub period_ns: u64,
-    /// Ticks A ran (one measurement each).
-    pub ticks: u64,
-    /// The first ticks, whose cycles are not judged (`deadlines.warmup_ms`).
-    pub warmup_cycles: u64,
-    /// Every judged cycle's verdict by the loop's rule: `cycles_checked` = `on_time` +
-    /// `stage_late` + `host_stall` + `tick_late` + `lost`.
-    pub misses: MissCounts,
-    /// Actual minus intended wake-up of every tick after the first, as the plant's.
-    pub tick_jitter_us: Percentiles,
 }
 
 /// The ticks of a periodic ring: period, how many, how many not judged.
@@ -367,6 +350,7 @@ fn drain_until_final(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::deadline::MissCounts;
     use frames::{FrameHeader, FrameKind};
 
     const US: u64 = 1_000;

@@ -10,8 +10,8 @@ use bus::Mode;
 use serde::Serialize;
 
 use super::loop_run::{run_loop, LoopNumbers};
+use super::phase::{phase, Phase};
 use super::ring::{run_ring, Pace, RingNumbers};
-use super::rounds::{phase, Phase};
 use super::Plan;
 use crate::deadline::MissCounts;
 use crate::histogram::Percentiles;
@@ -42,6 +42,16 @@ impl AtRate {
         let realtime = self.realtime.numbers()?;
         Some(RateComparison::of(ring, realtime))
     }
+}
+
+/// The bare ring's tick jitter at `rate_hz`, if it ran there.
+pub(super) fn ring_tick_jitter_us(rates: &[AtRate], rate_hz: f64) -> Option<Percentiles> {
+    rates
+        .iter()
+        .find(|r| r.rate_hz == rate_hz)
+        .and_then(|r| r.ring.numbers())
+        .and_then(|n| n.periodic.as_ref())
+        .map(|p| p.tick_jitter_us)
 }
 
 /// Runs the stage at rate of `plan`, in `scratch`.

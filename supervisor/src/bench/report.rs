@@ -7,9 +7,10 @@ use serde::Serialize;
 
 use super::cyclictest::{Cyclictest, CyclictestNumbers, INSTALL_HINT};
 use super::loop_run::LoopNumbers;
+use super::phase::Phase;
 use super::rates::{AtRate, RateComparison};
 use super::ring::RingNumbers;
-use super::rounds::{Measured, Phase, Round};
+use super::rounds::{Measured, Round};
 use super::stats::{MedianInterval, Ratios, RoundRatios};
 use super::{Plan, GOAL_RATIO, RATE_HZ, RING_WARMUP_ROUND_TRIPS};
 use crate::histogram::Percentiles;

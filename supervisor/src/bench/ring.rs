@@ -12,8 +12,8 @@ use bus::{apply_scheduling, Bus, RunControlOutput, RunId, Topic};
 use frames::RunCommand;
 use serde::Serialize;
 
-use super::periodic::PeriodicTrips;
-use super::ring_node::{RingRole, RoundTrips};
+use super::ring_node::RingRole;
+use super::trips::{PeriodicTrips, RoundTrips};
 use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::children::{ChildExit, Children};
 use crate::deadline::DeadlineConfig;

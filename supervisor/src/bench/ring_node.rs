@@ -8,18 +8,19 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use bus::{apply_scheduling, AllocationWindow, InputReport, Stage, StageLoop};
-use bus::{now_ns, Bus, BusError, Input, Output, RunId, Topic};
+use bus::{now_ns, Bus, Input, Output, RunId, Topic};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
     RunCommand, FLAG_FINAL, NO_SEQUENCE,
 };
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-use super::periodic::{carry_estimate_stamp, originate_on_clock, Clock, PeriodicTrips, Ports};
+use super::periodic::{carry_estimate_stamp, originate_on_clock, Clock, Ports};
+use super::trips::{stop_requested, RoundTrips, ANSWER_TIMEOUT};
 use super::{BenchError, RING_WARMUP_ROUND_TRIPS};
 use crate::exit;
 use crate::files::WriteError;
-use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
+use crate::histogram::{LatencyHistogram, StallCount};
 
 /// A node of the bare ring.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -94,42 +95,6 @@ struct RingNodeReport {
     scheduling: bus::Scheduling,
 }
 
-/// A's measurement in its report (zeros and empty for B and C), which the bench
-/// reads back.
-#[derive(Debug, Serialize, Deserialize)]
-pub(super) struct RoundTrips {
-    /// Round trips before measuring.
-    pub(super) warmup_round_trips: u64,
-    /// Measured round trips.
-    pub(super) round_trips: u64,
-    /// From the first measured publish to the last receive, s.
-    pub(super) measured_s: f64,
-    /// `round_trips / measured_s`.
-    pub(super) round_trips_per_s: f64,
-    /// Measurement published -> command received, measured round trips.
-    pub(super) rtt: Percentiles,
-    /// The measured cycles, and which took over 1 ms (not on a clock).
-    pub(super) cycle_stalls: Option<StallReport>,
-    /// On a clock (`--rate`): the ticks, their jitter and every cycle's verdict.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub(super) periodic: Option<PeriodicTrips>,
-}
-
-impl RoundTrips {
-    /// B's and C's: they time nothing.
-    fn none() -> Self {
-        Self {
-            warmup_round_trips: 0,
-            round_trips: 0,
-            measured_s: 0.0,
-            round_trips_per_s: 0.0,
-            rtt: LatencyHistogram::new().percentiles_us(),
-            cycle_stalls: None,
-            periodic: None,
-        }
-    }
-}
-
 /// How a node's run went: its report but for its role and scheduling.
 #[derive(Debug, Serialize)]
 struct NodeRun {
@@ -149,8 +114,6 @@ struct NodeRun {
 const NODE_GO_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long B and C wait for a frame once running before they give up.
 const NODE_IDLE_TIMEOUT: Duration = Duration::from_secs(30);
-/// How long A waits for the command answering its measurement.
-pub(super) const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn no_go() -> BenchError {
     BenchError::Failed(format!("no run command within {NODE_GO_TIMEOUT:?}"))
@@ -399,13 +362,6 @@ fn wait_for_run<F: Frame>(
         }
         input.wait(Duration::from_millis(20))?;
     }
-}
-
-pub(super) fn stop_requested(control: &mut Input<ControlFrame>) -> Result<bool, BusError> {
-    Ok(matches!(
-        control.latest_command()?,
-        Some(RunCommand::Stop | RunCommand::Failsafe)
-    ))
 }
 
 /// A: the round trips, timed; how they ended, the measurements published (the last

@@ -4,31 +4,18 @@
 //! share of its wall time the host stole from the loop's core.
 
 use std::path::{Path, PathBuf};
-use std::time::{Instant, SystemTime};
+use std::time::SystemTime;
 
 use bus::Mode;
 
 use super::cyclictest::{self, Cyclictest};
 use super::loop_run::{run_loop, LoopNumbers};
+use super::phase::{phase, Phase};
 use super::rates::{self, AtRate};
 use super::ring::{run_ring, Pace, RingNumbers};
-use super::{BenchError, Plan};
+use super::Plan;
 use crate::multiprocess::spawn;
 use crate::steal::StealClock;
-
-/// One phase's outcome, its load average before and the steal during it.
-pub(super) struct Phase<T> {
-    pub(super) outcome: Result<T, BenchError>,
-    pub(super) load: Option<[f64; 3]>,
-    pub(super) steal_fraction: Option<f64>,
-}
-
-impl<T> Phase<T> {
-    /// The phase's numbers, if it succeeded.
-    pub(super) fn numbers(&self) -> Option<&T> {
-        self.outcome.as_ref().ok()
-    }
-}
 
 /// One round: the bare ring and the lockstep loop, back to back.
 pub(super) struct Round {
@@ -118,7 +105,10 @@ pub(super) fn measure(plan: &Plan) -> Measured {
         })
     });
     let rates = (!plan.args.skip_rates).then(|| rates::measure(plan, &scratch.0, &mut steal));
-    let cyclictest = cyclictest::measure(plan, rates.as_deref(), &scratch.0);
+    let ring_tick_jitter_us = rates
+        .as_deref()
+        .and_then(|r| rates::ring_tick_jitter_us(r, cyclictest::rate_hz(plan)));
+    let cyclictest = cyclictest::measure(plan, ring_tick_jitter_us, &scratch.0);
     Measured {
         started,
         rounds,
@@ -170,34 +160,5 @@ fn one_round(plan: &Plan, round: u32, scratch: &Path, steal: &mut Option<StealCl
         ring_first,
         ring,
         lockstep,
-    }
-}
-
-/// /proc/loadavg's first three numbers.
-fn load_average() -> Option<[f64; 3]> {
-    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
-    let mut it = text.split_whitespace().map(|s| s.parse::<f64>().ok());
-    Some([it.next()??, it.next()??, it.next()??])
-}
-
-/// Runs `f` and measures the share of its wall time stolen from the loop's core.
-pub(super) fn phase<T>(
-    steal: &mut Option<StealClock>,
-    f: impl FnOnce() -> Result<T, BenchError>,
-) -> Phase<T> {
-    let load = load_average();
-    if let Some(s) = steal.as_mut() {
-        s.sample();
-    }
-    let started = Instant::now();
-    let outcome = f();
-    let wall_s = started.elapsed().as_secs_f64();
-    let steal_fraction = steal
-        .as_mut()
-        .map(|s| s.sample() as f64 / 1e9 / wall_s.max(1e-9));
-    Phase {
-        outcome,
-        load,
-        steal_fraction,
     }
 }

@@ -4,8 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::loop_run::LoopNumbers;
+use super::phase::Phase;
 use super::ring::RingNumbers;
-use super::rounds::{Phase, Round};
+use super::rounds::Round;
 use super::MEDIAN_CONFIDENCE;
 
 /// The index of the median of `values` (the lower one of an even count).

@@ -9,7 +9,7 @@ use super::rounds::{Measured, Round};
 use super::stats::{MedianInterval, Ratios, RoundRatios};
 use super::{BenchError, Plan, GOAL_RATIO, MEDIAN_CONFIDENCE};
 
-/// Prints the whole table.
+/// Prints the goal's table (the rates' follows it: `rates_table`).
 pub(super) fn print(plan: &Plan, measured: &Measured, ratios: &Ratios) {
     print_setting(plan);
     print_rounds(measured, ratios);
@@ -18,7 +18,6 @@ pub(super) fn print(plan: &Plan, measured: &Measured, ratios: &Ratios) {
     print_median_round(measured, ratios);
     print_realtime(measured);
     print_incomplete(measured);
-    super::rates_table::print(plan, measured);
 }
 
 /// Groups digits by thousands: 62813 -> "62,813".

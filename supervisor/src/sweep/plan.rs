@@ -10,9 +10,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::{
-    cells, check_args, evaluate, table, Cell, CellResult, SweepArgs, SweepError, SweepMode,
-};
+use super::table::{self, write_text};
+use super::{cells, check_args, evaluate, Cell, CellResult, SweepArgs, SweepError, SweepMode};
 use crate::config::ScenarioConfig;
 use crate::files::WriteError;
 use crate::replay::RecordedTiming;
@@ -55,7 +54,7 @@ pub fn write_plan(base: &ScenarioConfig, args: &SweepArgs, out: &Path) -> Result
         .transpose()?;
     std::fs::create_dir_all(out).map_err(WriteError::at(out))?;
     if let Some(timing) = &timing {
-        write(&out.join(TIMING_FILE), &timing.to_csv())?;
+        write_text(&out.join(TIMING_FILE), &timing.to_csv())?;
     }
     let plan = Plan {
         mode: args.mode,
@@ -64,7 +63,7 @@ pub fn write_plan(base: &ScenarioConfig, args: &SweepArgs, out: &Path) -> Result
         base: base.clone(),
         cells: cells(args, base),
     };
-    write(&out.join(PLAN_FILE), &to_json(&plan))?;
+    write_text(&out.join(PLAN_FILE), &to_json(&plan))?;
     Ok(plan)
 }
 
@@ -83,7 +82,7 @@ pub fn run_one_cell(plan_path: &Path, index: usize) -> Result<CellResult, SweepE
     let result = evaluate(index, cell, &plan, timing.as_ref(), dir);
     let cell_dir = cell_dir(dir, index);
     std::fs::create_dir_all(&cell_dir).map_err(WriteError::at(&cell_dir))?;
-    write(&cell_dir.join("cell.json"), &to_json(&result))?;
+    write_text(&cell_dir.join("cell.json"), &to_json(&result))?;
     Ok(result)
 }
 
@@ -120,10 +119,6 @@ fn cell_dir(dir: &Path, index: usize) -> PathBuf {
 
 fn to_json(value: &impl Serialize) -> String {
     serde_json::to_string_pretty(value).unwrap_or_default() + "\n"
-}
-
-pub(super) fn write(path: &Path, text: &str) -> Result<(), SweepError> {
-    std::fs::write(path, text).map_err(|e| SweepError::Write(WriteError::at(path)(e)))
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, SweepError> {

@@ -3,20 +3,26 @@
 use std::path::Path;
 
 use super::evaluate::serde_name;
-use super::{plan, CellResult, SweepError, Theory};
+use super::{CellResult, SweepError, Theory};
+use crate::files::WriteError;
 use crate::plots::{write_sweep_maps, MapCell};
 
 /// Writes `sweep.csv`, `sweep.json` and the maps of `results` into `out`. A map that
 /// cannot be drawn is a warning: the tables are the record.
 pub fn write(out: &Path, results: &[CellResult]) -> Result<(), SweepError> {
-    plan::write(&out.join("sweep.csv"), &csv(results))?;
+    write_text(&out.join("sweep.csv"), &csv(results))?;
     let json = serde_json::to_string_pretty(results).unwrap_or_default();
-    plan::write(&out.join("sweep.json"), &(json + "\n"))?;
+    write_text(&out.join("sweep.json"), &(json + "\n"))?;
     let cells: Vec<MapCell> = results.iter().map(map_cell).collect();
     if let Err(e) = write_sweep_maps(&cells, out) {
         eprintln!("warning: the sweep's maps were not drawn: {e}");
     }
     Ok(())
+}
+
+/// Writes `text` to `path`, the error naming the path.
+pub(super) fn write_text(path: &Path, text: &str) -> Result<(), SweepError> {
+    std::fs::write(path, text).map_err(|e| SweepError::Write(WriteError::at(path)(e)))
 }
 
 fn map_cell(r: &CellResult) -> MapCell {
