@@ -221,36 +221,38 @@ impl RecordedTiming {
     /// The sample times of `cycles` cycles of period `period_ns` replayed on this
     /// timing (the module's doc says how).
     pub fn schedule(&self, period_ns: u64, cycles: u64) -> Vec<ScheduledSample> {
+        // (tick, sample) of every sample whose lateness is known, in order.
         let ticked: Vec<(u64, &RecordedSample)> = self
             .samples
             .iter()
             .filter_map(|s| s.tick_ns().map(|t| (t, s)))
             .collect();
-        let ticks: Vec<u64> = ticked.iter().map(|(t, _)| *t).collect();
         // The recording repeats after its last tick and one of its periods.
-        let span = ticks.last().copied().unwrap_or(0) + median_step(&ticks).max(1);
+        let last_tick = ticked.last().map_or(0, |(t, _)| *t);
+        let span = last_tick + median_step(&ticked).max(1);
         // Never more than the recording's own shortest interval, so that at its own
         // rate the recorded times come out unchanged.
         let min_gap = self.shortest_interval_ns().clamp(1, CATCH_UP_NS);
-        let mut out = Vec::with_capacity(usize::try_from(cycles).unwrap_or(0));
-        let mut previous: Option<u64> = None;
+        let mut out: Vec<ScheduledSample> =
+            Vec::with_capacity(usize::try_from(cycles).unwrap_or(0));
         for k in 0..cycles {
             let tick = k.saturating_mul(period_ns);
             let wrapped = tick % span;
-            let j = ticks.partition_point(|&t| t <= wrapped).saturating_sub(1);
-            let Some((_, recorded)) = ticked.get(j) else {
+            let j = ticked
+                .partition_point(|(t, _)| *t <= wrapped)
+                .saturating_sub(1);
+            let Some(&(recorded_tick, recorded)) = ticked.get(j) else {
                 break;
             };
             let lateness = if k == 0 {
                 0
             } else {
-                recorded.tick_lateness_ns.unwrap_or(0)
+                recorded.sample_time_ns - recorded_tick
             };
-            let mut t_ns = tick + lateness;
-            if let Some(p) = previous {
-                t_ns = t_ns.max(p + min_gap);
-            }
-            previous = Some(t_ns);
+            let t_ns = match out.last() {
+                Some(previous) => (tick + lateness).max(previous.t_ns + min_gap),
+                None => tick + lateness,
+            };
             out.push(ScheduledSample {
                 t_ns,
                 command_delay_ns: recorded.command_delay_ns,
@@ -278,8 +280,8 @@ impl RecordedTiming {
 }
 
 /// The median difference between successive ticks (the recording's period).
-fn median_step(ticks: &[u64]) -> u64 {
-    let mut steps: Vec<u64> = ticks.windows(2).map(|w| w[1] - w[0]).collect();
+fn median_step(ticked: &[(u64, &RecordedSample)]) -> u64 {
+    let mut steps: Vec<u64> = ticked.windows(2).map(|w| w[1].0 - w[0].0).collect();
     steps.sort_unstable();
     steps.get(steps.len() / 2).copied().unwrap_or(0)
 }
