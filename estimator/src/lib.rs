@@ -17,10 +17,14 @@
 //! [`IntervalPolicy::Nominal`] assumes the nominal period instead, only to show why that
 //! fails under jitter.
 //!
+//! With `[observer.adaptive_eps]`, eps is chosen online from the measured noise
+//! ([`adaptive`]), between `eps` and the section's `eps_max`.
+//!
 //! All three reduce to one affine update, [`ObserverUpdate`]:
 //! `s+ = F s + g_v v + g_new y_new + g_prev y_prev`, which is also what the sampled
 //! closed-loop analysis ([`analysis`]) is built from.
 
+pub mod adaptive;
 pub mod analysis;
 pub mod discrete;
 pub mod process;
@@ -30,6 +34,7 @@ use quadloop_core::field::FieldErrors;
 use quadloop_core::{FieldError, FlatState, GainPolynomial};
 use serde::{Deserialize, Serialize};
 
+use adaptive::{AdaptiveEps, AdaptiveEpsTrace, EpsAdaptation};
 use discrete::{chain_input, PoleSet, Toeplitz4};
 
 /// How the continuous observer is turned into a sampled one.
@@ -68,11 +73,14 @@ pub struct ObserverConfig {
     /// `G1..G4`: the observer's error polynomial is `s^4 + G1 s^3 + G2 s^2 + G3 s + G4`
     /// scaled by `1 / eps`.
     pub gains_g: GainPolynomial,
-    /// The high-gain parameter, s.
+    /// The high-gain parameter, s; with `adaptive_eps`, the smallest eps it may choose.
     pub eps: f64,
     pub discretization: Discretization,
     pub interval: IntervalPolicy,
     pub initial: InitialEstimate,
+    /// eps chosen online from the measured noise (absent: eps is fixed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_eps: Option<AdaptiveEps>,
 }
 
 impl ObserverConfig {
@@ -84,6 +92,7 @@ impl ObserverConfig {
             discretization: Discretization::Discrete,
             interval: IntervalPolicy::Measured,
             initial: InitialEstimate::FirstMeasurement,
+            adaptive_eps: None,
         }
     }
 
@@ -103,9 +112,7 @@ impl ObserverConfig {
     /// [`Self::EPS_NOISE_FREE`]. It gives 0.1 for 1 mm and 0.046 for 0.1 mm, the values
     /// found necessary in simulation (docs/paper.md, Measurement noise and eps).
     pub fn eps_for_noise(std_m: f64) -> f64 {
-        (std_m / Self::JERK_NOISE_TARGET_MPS3)
-            .cbrt()
-            .max(Self::EPS_NOISE_FREE)
+        adaptive::eps_rule(std_m, Self::JERK_NOISE_TARGET_MPS3, Self::EPS_NOISE_FREE)
     }
 
     /// Field checks that no flag can override (the Hurwitz check is separate).
@@ -114,12 +121,15 @@ impl ObserverConfig {
         for (i, g) in self.gains_g.0.iter().enumerate() {
             errors.finite(&format!("observer.gains_g[{i}]"), *g);
         }
+        if let Some(adaptive) = &self.adaptive_eps {
+            adaptive.validate_fields(self.eps, errors);
+        }
     }
 
-    /// Continuous gains `L = [G1/eps, G2/eps^2, G3/eps^3, G4/eps^4]`.
-    pub fn continuous_gain(&self) -> [f64; 4] {
+    /// Continuous gains `L = [G1/eps, G2/eps^2, G3/eps^3, G4/eps^4]` at `eps`.
+    pub fn continuous_gain(&self, eps: f64) -> [f64; 4] {
         let g = self.gains_g.0;
-        let e = self.eps;
+        let e = eps;
         [
             g[0] / e,
             g[1] / (e * e),
@@ -158,11 +168,13 @@ pub struct HighGainObserver {
     estimate: FlatState,
     last_measurement: [f64; 3],
     started: bool,
-    /// The update of the last interval, by the interval's bits: at a steady rate (every
-    /// lockstep cycle, the in-process simulation) the same interval comes again and its
-    /// matrix exponentials and gain need not be recomputed. It is a pure function of
-    /// the interval, so reuse changes no bit of the estimate.
-    last_update: Option<(u64, ObserverUpdate)>,
+    /// The adaptive eps, when configured.
+    adaptation: Option<EpsAdaptation>,
+    /// The update of the last interval, by the bits of the interval and the eps: at a
+    /// steady rate (every lockstep cycle, the in-process simulation) the same interval
+    /// comes again and its matrix exponentials and gain need not be recomputed. It is a
+    /// pure function of the two, so reuse changes no bit of the estimate.
+    last_update: Option<((u64, u64), ObserverUpdate)>,
 }
 
 impl HighGainObserver {
@@ -178,13 +190,18 @@ impl HighGainObserver {
             estimate: FlatState::default(),
             last_measurement: [0.0; 3],
             started: false,
+            adaptation: config
+                .adaptive_eps
+                .map(|a| EpsAdaptation::new(a, config.eps, nominal_period_s)),
             last_update: None,
         })
     }
 
-    /// The observer's update over an interval of `h` seconds.
+    /// The observer's update over an interval of `h` seconds at the configured eps
+    /// (with an adaptive eps, the smallest it may choose: the fastest observer, which
+    /// the stability analysis is made for).
     pub fn update_for(&self, h: f64) -> ObserverUpdate {
-        update_for(&self.config, &self.poles, h)
+        update_for(&self.config, &self.poles, h, self.config.eps)
     }
 
     /// Takes measurement `y` taken `interval_s` after the previous one, with `v_prev`
@@ -206,20 +223,29 @@ impl HighGainObserver {
             };
             self.last_measurement = y;
             self.started = true;
+            if let Some(a) = &mut self.adaptation {
+                a.eps_after(y, 0.0, [0.0; 3]);
+            }
             return Ok(self.estimate);
         }
         if !(interval_s.is_finite() && interval_s > 0.0) {
             return Err(ObserverError::BadInterval { interval_s });
         }
+        let eps = match &mut self.adaptation {
+            // With the acceleration estimate at the previous measurement.
+            Some(a) => a.eps_after(y, interval_s, self.estimate.axes.map(|c| c[2])),
+            None => self.config.eps,
+        };
         let h = match self.config.interval {
             IntervalPolicy::Measured => interval_s,
             IntervalPolicy::Nominal => self.nominal_period_s,
         };
+        let key = (h.to_bits(), eps.to_bits());
         let u = match self.last_update {
-            Some((bits, u)) if bits == h.to_bits() => u,
+            Some((bits, u)) if bits == key => u,
             _ => {
-                let u = self.update_for(h);
-                self.last_update = Some((h.to_bits(), u));
+                let u = update_for(&self.config, &self.poles, h, eps);
+                self.last_update = Some((key, u));
                 u
             }
         };
@@ -242,6 +268,11 @@ impl HighGainObserver {
     pub fn config(&self) -> &ObserverConfig {
         &self.config
     }
+
+    /// What the adaptive eps did so far (`None`: eps is fixed).
+    pub fn adaptive_eps(&self) -> Option<AdaptiveEpsTrace> {
+        self.adaptation.as_ref().map(EpsAdaptation::trace)
+    }
 }
 
 fn toeplitz_matrix(t: Toeplitz4) -> Matrix4<f64> {
@@ -254,13 +285,13 @@ fn shift() -> Matrix4<f64> {
     toeplitz_matrix(Toeplitz4([0.0, 1.0, 0.0, 0.0]))
 }
 
-fn update_for(config: &ObserverConfig, poles: &PoleSet, h: f64) -> ObserverUpdate {
+fn update_for(config: &ObserverConfig, poles: &PoleSet, h: f64, eps: f64) -> ObserverUpdate {
     let zero = Vector4::zeros();
     let e4 = Vector4::new(0.0, 0.0, 0.0, 1.0);
     match config.discretization {
         Discretization::Discrete => {
             let ad = Toeplitz4::chain_transition(h);
-            let ld = poles.discrete_gain(h, config.eps);
+            let ld = poles.discrete_gain(h, eps);
             // Filtered form: M = Ad^-1 Ld and Ad^-1 = Ad(-h); then
             // s+ = (I - M C)(Ad s + Bd v) + M y_new, whose error map (I - M C) Ad has the
             // same eigenvalues as Ad - Ld C.
@@ -277,7 +308,7 @@ fn update_for(config: &ObserverConfig, poles: &PoleSet, h: f64) -> ObserverUpdat
             }
         }
         Discretization::Euler => {
-            let l = Vector4::from(config.continuous_gain());
+            let l = Vector4::from(config.continuous_gain(eps));
             let mut a_lc = shift();
             for i in 0..4 {
                 a_lc[(i, 0)] -= l[i];
@@ -290,7 +321,7 @@ fn update_for(config: &ObserverConfig, poles: &PoleSet, h: f64) -> ObserverUpdat
             }
         }
         Discretization::HeldExp => {
-            let l = Vector4::from(config.continuous_gain());
+            let l = Vector4::from(config.continuous_gain(eps));
             // exp([[A0 - L C, I], [0, 0]] h) = [[Phi, Gamma], [0, I]].
             let mut augmented = SMatrix::<f64, 8, 8>::zeros();
             for i in 0..4 {

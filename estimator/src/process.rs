@@ -46,6 +46,9 @@ pub struct EstimatorReport {
     /// Measurements the observer refused (non-increasing sample time).
     pub refused_samples: u64,
     pub measurement_input: InputReport,
+    /// What the adaptive eps did (absent: eps is fixed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_eps: Option<crate::adaptive::AdaptiveEpsTrace>,
 }
 
 /// The estimator's part of the stage loop: one observer step per measurement.
@@ -129,6 +132,7 @@ fn run() -> anyhow::Result<ExitCode> {
         estimates_published: estimation.published,
         refused_samples: estimation.refused,
         measurement_input: InputReport::from(&ports.input.counters),
+        adaptive_eps: estimation.observer.adaptive_eps(),
     };
     let faults = estimation.faults.report();
     let report = ports.report(role, process.mode, end, faults, scheduling, stage);

@@ -293,7 +293,7 @@ fn reusing_the_last_intervals_update_changes_no_bit_of_the_estimate() {
             let interval = if k == 0 { 0.0 } else { t - times[k - 1] };
             let y = traj.sample(*t).derivative(0);
             let v = traj.sample(*t).derivative(4);
-            let before = cached.last_update.map(|(bits, _)| bits);
+            let before = cached.last_update.map(|((bits, _), _)| bits);
             fresh.last_update = None;
             let a = cached.step(y, interval, v).expect("step");
             let b = fresh.step(y, interval, v).expect("step");
@@ -360,5 +360,56 @@ fn eps_rule_follows_the_noise_level() {
         let eps = ObserverConfig::eps_for_noise(i as f64 * 1e-4);
         assert!(eps >= last);
         last = eps;
+    }
+}
+
+/// The paper trajectory measured at 1 kHz with noise of `std_m`, through `config`'s
+/// observer: the eps in use at the end (`None`: fixed) and the largest jerk error over
+/// the three axes after 1 s.
+fn noisy_run(config: &ObserverConfig, std_m: f64) -> (Option<f64>, f64) {
+    let traj = paper_trajectory();
+    let h = 1e-3;
+    let mut obs = HighGainObserver::new(config, h).expect("valid");
+    let mut noise = plant::PositionNoise::new(std_m, 5);
+    let mut worst_jerk = 0.0f64;
+    for k in 0..5000 {
+        let t = k as f64 * h;
+        let truth = traj.sample(t).chain();
+        let v_prev = traj.sample(t - h).derivative(4);
+        let interval = if k == 0 { 0.0 } else { h };
+        let estimate = obs
+            .step(noise.corrupt(truth.derivative(0)), interval, v_prev)
+            .expect("finite");
+        if t >= 1.0 {
+            for axis in 0..3 {
+                worst_jerk = worst_jerk.max((estimate.axes[axis][3] - truth.axes[axis][3]).abs());
+            }
+        }
+    }
+    (obs.adaptive_eps().map(|a| a.eps_final), worst_jerk)
+}
+
+#[test]
+fn the_adaptive_eps_settles_where_the_rule_puts_it_and_keeps_the_jerk_estimate_usable() {
+    let settings = adaptive::AdaptiveEps::recommended();
+    let adaptive = ObserverConfig {
+        adaptive_eps: Some(settings),
+        ..ObserverConfig::paper_corrected()
+    };
+    let fixed = ObserverConfig::paper_corrected();
+    for std_m in [1e-5, 1e-4, 1e-3] {
+        let (eps, adaptive_jerk) = noisy_run(&adaptive, std_m);
+        let eps = eps.expect("adaptive");
+        let wanted = settings.eps_for(std_m, fixed.eps);
+        assert!(
+            (eps / wanted - 1.0).abs() < 0.1,
+            "{std_m}: {eps} against {wanted}"
+        );
+        let (_, fixed_jerk) = noisy_run(&fixed, std_m);
+        // The paper's eps amplifies the noise into the jerk estimate by 1/eps^3.
+        assert!(
+            adaptive_jerk < fixed_jerk / 10.0,
+            "{std_m}: jerk error {adaptive_jerk} adaptive, {fixed_jerk} at eps = 0.005"
+        );
     }
 }

@@ -467,6 +467,17 @@ fn print_summary(s: &Summary, dir: &Path) {
         );
         println!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
     }
+    if let Some(a) = &s.observer.adaptive_eps_result {
+        println!(
+            "  adaptive eps: {:.4} at the end (from {:.4} to {:.4}, {} changes), measured noise {}",
+            a.eps_final,
+            a.eps_smallest,
+            a.eps_largest,
+            a.changes,
+            a.noise_std_m
+                .map_or("not yet measured".to_owned(), |n| format!("{n:.2e} m"))
+        );
+    }
     if let Some(r) = &s.replayed_timing {
         println!(
             "  on the timing of {} ({} samples over {:.3} s{})",

@@ -3,6 +3,7 @@
 //! `--config FILE` reads back.
 
 use controller::{ControllerConfig, FlightLimits, InitialThrust, PeakingGuard};
+use estimator::adaptive::AdaptiveEps;
 use estimator::ObserverConfig;
 use plant::{NoiseConfig, PlantConfig};
 use quadloop_core::{GainPolynomial, TrajectorySpec, VehicleParams};
@@ -96,6 +97,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("paper-minus-30", "the paper's scenario with -30% m and l"),
     ("nominal", "no parameter mismatch, no noise"),
     ("noisy", "the paper's scenario with 1 mm position noise and eps chosen from that noise level"),
+    ("noisy-adaptive", "the paper's scenario with 1 mm position noise and eps chosen online from the noise it measures"),
 ];
 
 /// The preset named `name`, or `None`.
@@ -118,6 +120,10 @@ pub fn preset(name: &str) -> Option<ScenarioConfig> {
             let std_m = 1e-3;
             c.plant.noise.std_m = std_m;
             c.observer.eps = ObserverConfig::eps_for_noise(std_m);
+        }
+        "noisy-adaptive" => {
+            c.plant.noise.std_m = 1e-3;
+            c.observer.adaptive_eps = Some(AdaptiveEps::recommended());
         }
         _ => return None,
     }

@@ -201,9 +201,9 @@ fn observed(
 pub fn simulate(scenario: &Scenario) -> Result<RunOutcome, FieldErrors> {
     let mut sim = InProcessLoop::new(scenario)?;
     let cycles = scenario.cycles;
-    Ok(run_cycles(scenario, cycles, |k| {
-        (k * scenario.period_ns, sim.cycle(k))
-    }))
+    let mut outcome = run_cycles(scenario, cycles, |k| (k * scenario.period_ns, sim.cycle(k)));
+    outcome.adaptive_eps = sim.observer.adaptive_eps();
+    Ok(outcome)
 }
 
 /// Runs the scenario on `schedule`'s sample times (a real run's timing replayed,
@@ -214,11 +214,13 @@ pub fn simulate_replayed(
 ) -> Result<RunOutcome, FieldErrors> {
     let mut sim = InProcessLoop::new(scenario)?;
     let cycles = (schedule.len() as u64).min(scenario.cycles);
-    Ok(run_cycles(scenario, cycles, |k| {
+    let mut outcome = run_cycles(scenario, cycles, |k| {
         let i = k as usize;
         let next = schedule.get(i + 1).map(|s| s.t_ns);
         (schedule[i].t_ns, sim.replayed_cycle(schedule[i], next))
-    }))
+    });
+    outcome.adaptive_eps = sim.observer.adaptive_eps();
+    Ok(outcome)
 }
 
 /// A run replayed on a real run's timing.
@@ -296,5 +298,6 @@ fn run_cycles(
         rows,
         statistics,
         wall_time_s: started.elapsed().as_secs_f64(),
+        adaptive_eps: None,
     }
 }

@@ -50,6 +50,11 @@ pub struct ObserverSummary {
     pub gains_g: [f64; 4],
     pub discretization: estimator::Discretization,
     pub interval: estimator::IntervalPolicy,
+    /// The adaptive eps's settings and what it did (absent: eps is fixed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adaptive_eps: Option<estimator::adaptive::AdaptiveEps>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adaptive_eps_result: Option<estimator::adaptive::AdaptiveEpsTrace>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -132,6 +137,8 @@ impl Summary {
                 gains_g: c.observer.gains_g.0,
                 discretization: c.observer.discretization,
                 interval: c.observer.interval,
+                adaptive_eps: c.observer.adaptive_eps,
+                adaptive_eps_result: outcome.adaptive_eps,
             },
             forced: !scenario.forced.is_empty(),
             forced_checks: scenario.forced.clone(),

@@ -165,12 +165,13 @@ pub fn validate(
 /// An eps well below what the noise rule gives for the configured noise: the jerk
 /// estimate then carries `sigma / eps^3` of noise, which can drive the thrust to zero
 /// (docs/paper.md, Measurement noise and eps). A warning, not a refusal: a noise study
-/// may want exactly that.
+/// may want exactly that. An adaptive eps measures the noise itself: no warning.
 pub fn eps_below_noise_rule(config: &ScenarioConfig) -> Option<String> {
     let sigma = config.plant.noise.std_m;
     let eps = config.observer.eps;
     let rule = estimator::ObserverConfig::eps_for_noise(sigma);
-    (sigma > 0.0 && eps < 0.5 * rule).then(|| {
+    let fixed = config.observer.adaptive_eps.is_none();
+    (fixed && sigma > 0.0 && eps < 0.5 * rule).then(|| {
         format!(
             "`observer.eps` = {eps} is below what the noise rule gives for `plant.noise.std_m` = {sigma} m: \
              {rule:.3} (eps = cbrt(sigma / {} m/s^3), at least {}); at {eps} the jerk estimate carries about \
@@ -320,7 +321,13 @@ mod tests {
 
     #[test]
     fn shipped_presets_pass_except_the_printed_one() {
-        for name in ["paper", "paper-minus-30", "nominal", "noisy"] {
+        for name in [
+            "paper",
+            "paper-minus-30",
+            "nominal",
+            "noisy",
+            "noisy-adaptive",
+        ] {
             let config = preset(name).expect("preset");
             if let Err(e) = validate(config, false) {
                 panic!("{name}: {e}");
@@ -425,7 +432,11 @@ mod tests {
             "{warning}"
         );
         assert!(warning.contains("8.0e3 m/s^3"), "{warning}");
-        // The rule's own eps, the noise-free paper and the `noisy` preset: no warning.
+        // An adaptive eps from 0.005, the rule's own eps, the noise-free paper and the
+        // `noisy` preset: no warning.
+        c.observer.adaptive_eps = Some(estimator::adaptive::AdaptiveEps::recommended());
+        assert_eq!(eps_below_noise_rule(&c), None);
+        c.observer.adaptive_eps = None;
         c.observer.eps = estimator::ObserverConfig::eps_for_noise(1e-3);
         assert_eq!(eps_below_noise_rule(&c), None);
         for name in ["paper", "noisy"] {

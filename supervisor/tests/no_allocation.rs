@@ -48,7 +48,7 @@ fn the_counter_sees_allocations() {
 
 #[test]
 fn whole_cycles_allocate_nothing() {
-    for name in ["paper", "noisy"] {
+    for name in ["paper", "noisy", "noisy-adaptive"] {
         let scenario = validate(preset(name).expect("preset"), false).expect("valid");
         let mut sim = InProcessLoop::new(&scenario).expect("builds");
         // Each cycle runs the plant step, the observer step and the controller step.

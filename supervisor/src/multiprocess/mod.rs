@@ -264,12 +264,18 @@ fn run_with_bus(
     let Watch {
         rows, statistics, ..
     } = flight.supervision.watch;
+    let adaptive_eps = report
+        .processes
+        .estimator
+        .as_ref()
+        .and_then(|r| r.stage.adaptive_eps);
     Ok(MultiProcessRun {
         outcome: RunOutcome {
             end: flight.end,
             rows,
             statistics,
             wall_time_s: flight.wall_time_s,
+            adaptive_eps,
         },
         report,
     })

@@ -55,4 +55,7 @@ pub struct RunOutcome {
     pub statistics: RunStatistics,
     /// Wall time of the loop alone (no file writing), s.
     pub wall_time_s: f64,
+    /// What the observer's adaptive eps did (`None`: eps is fixed, or the estimator's
+    /// report did not come).
+    pub adaptive_eps: Option<estimator::adaptive::AdaptiveEpsTrace>,
 }

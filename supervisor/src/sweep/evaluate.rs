@@ -53,17 +53,23 @@ pub struct CellResult {
     /// The sampled closed loop's growth rate under the run's own sample intervals
     /// (the largest Lyapunov exponent), per second: negative is stable.
     pub growth_rate_per_s: Option<f64>,
+    /// The adaptive eps at the end of the run (cells with an adaptive eps).
+    pub eps_final: Option<f64>,
 }
 
 impl CellResult {
     /// The cell and its verdicts on one line, for the console.
     pub fn line(&self) -> String {
         let c = &self.cell;
+        let eps = match (c.adaptive_eps, self.eps_final) {
+            (None, _) => c.eps.to_string(),
+            (Some(_), None) => format!("adaptive from {}", c.eps),
+            (Some(_), Some(last)) => format!("adaptive from {} (ended at {last:.4})", c.eps),
+        };
         format!(
-            "cell {}: {} Hz, eps {}, {}, {}, noise {} m, mass x{}: radius {}, {}",
+            "cell {}: {} Hz, eps {eps}, {}, {}, noise {} m, mass x{}: radius {}, {}",
             self.index,
             c.rate_hz,
-            c.eps,
             serde_name(&c.discretization),
             serde_name(&c.interval),
             c.noise_std_m,
@@ -89,6 +95,7 @@ pub fn cell_config(base: &ScenarioConfig, cell: &Cell, duration_s: f64) -> Scena
     c.run.rate_hz = cell.rate_hz;
     c.run.duration_s = Some(duration_s);
     c.observer.eps = cell.eps;
+    c.observer.adaptive_eps = cell.adaptive_eps;
     c.observer.discretization = cell.discretization;
     c.observer.interval = cell.interval;
     c.plant.noise.std_m = cell.noise_std_m;
@@ -138,6 +145,7 @@ pub fn evaluate(
         tick_jitter_p99_us: None,
         end_to_end_p99_us: None,
         growth_rate_per_s: None,
+        eps_final: None,
     };
     if plan.mode == SweepMode::Theory {
         return result;
@@ -229,6 +237,7 @@ fn fill_from_run(result: &mut CellResult, summary: &Summary, outcome: &RunOutcom
     };
     let rms = summary.tracking.rms_m;
     result.rms_tracking_m = Some(rms.iter().map(|e| e * e).sum::<f64>().sqrt());
+    result.eps_final = outcome.adaptive_eps.map(|a| a.eps_final);
     let e = &summary.estimation.max_abs_after_s;
     result.max_estimation_error = (summary.estimation.cycles_after_settle > 0)
         .then(|| std::array::from_fn(|k| e.x[k].max(e.y[k]).max(e.z[k])));
@@ -247,7 +256,62 @@ mod tests {
             interval: IntervalPolicy::Measured,
             noise_std_m: 0.0,
             mass_scale: 1.3,
+            adaptive_eps: None,
         }
+    }
+
+    #[test]
+    fn an_adaptive_cell_replays_and_reports_the_eps_it_ended_at() {
+        let base = crate::config::preset("paper").expect("preset");
+        let a = crate::sweep::tests::args(&[
+            "--rates",
+            "1000",
+            "--discretizations",
+            "discrete",
+            "--eps",
+            "0.1,adaptive",
+            "--noise",
+            "0.0001",
+        ]);
+        let plan = Plan {
+            mode: SweepMode::Replay,
+            duration_s: 1.0,
+            timing_source: None,
+            cells: crate::sweep::cells(&a, &base),
+            base,
+        };
+        // A 1 kHz recording with a 20 ms stall every 250 ms, commands 100 us late.
+        let timing = RecordedTiming::synthetic(
+            1_000_000,
+            1000,
+            1_000,
+            |k| if k % 250 == 100 { 20_000_000 } else { 0 },
+            |_| Some(100_000),
+        );
+        let results: Vec<CellResult> = plan
+            .cells
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| evaluate(i, c, &plan, Some(&timing), Path::new("unused")))
+            .collect();
+        assert!(
+            results.iter().all(|r| r.outcome == "completed"),
+            "{results:?}"
+        );
+        assert_eq!(results[0].eps_final, None);
+        // 0.1 mm of noise: the rule's eps for what it measured, within 10%.
+        let eps = results[1].eps_final.expect("adaptive");
+        let wanted = estimator::adaptive::AdaptiveEps::recommended().eps_for(1e-4, 0.005);
+        assert!((eps / wanted - 1.0).abs() < 0.1, "{eps} against {wanted}");
+        assert!(results[1]
+            .line()
+            .contains("eps adaptive from 0.005 (ended at"));
+        let csv = super::super::csv(&results);
+        let rows: Vec<&str> = csv.lines().collect();
+        assert!(
+            rows[1].ends_with(",fixed,") && rows[2].contains(",adaptive,"),
+            "{csv}"
+        );
     }
 
     #[test]

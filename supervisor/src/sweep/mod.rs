@@ -22,7 +22,8 @@
 
 use std::path::{Path, PathBuf};
 
-use estimator::{Discretization, IntervalPolicy};
+use estimator::adaptive::AdaptiveEps;
+use estimator::{Discretization, IntervalPolicy, ObserverConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::config::ScenarioConfig;
@@ -101,7 +102,9 @@ pub struct SweepArgs {
     )]
     pub rates: Vec<f64>,
     /// Observer eps values; `noise-rule`: eps chosen from each cell's noise by the
-    /// documented rule (`ObserverConfig::eps_for_noise`, docs/paper.md).
+    /// documented rule (`ObserverConfig::eps_for_noise`, docs/paper.md); `adaptive`: eps
+    /// chosen online from the measured noise (the scenario's `[observer.adaptive_eps]`,
+    /// or the recommended one), from 0.005 up.
     #[arg(long, value_delimiter = ',', default_value = "0.005")]
     pub eps: Vec<EpsArg>,
     /// Observer discretizations: discrete, euler, held-exp.
@@ -133,20 +136,26 @@ pub struct SweepArgs {
     pub out: Option<PathBuf>,
 }
 
-/// An eps as the command line gives it: a number, or the rule that picks it from the
-/// cell's noise.
+/// An eps as the command line gives it: a number, the rule that picks it from the
+/// cell's noise, or the adaptive eps that measures the noise itself.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum EpsArg {
     Value(f64),
     NoiseRule,
+    Adaptive,
 }
 
 impl EpsArg {
-    /// The eps of a cell whose position noise is `noise_std_m`.
-    pub fn for_noise(self, noise_std_m: f64) -> f64 {
+    /// The eps of a cell whose position noise is `noise_std_m` over `base`, and its
+    /// adaptive eps when it has one (eps is then the smallest the adaptation may choose).
+    pub fn for_noise(self, noise_std_m: f64, base: &ObserverConfig) -> (f64, Option<AdaptiveEps>) {
         match self {
-            Self::Value(eps) => eps,
-            Self::NoiseRule => estimator::ObserverConfig::eps_for_noise(noise_std_m),
+            Self::Value(eps) => (eps, None),
+            Self::NoiseRule => (ObserverConfig::eps_for_noise(noise_std_m), None),
+            Self::Adaptive => (
+                ObserverConfig::EPS_NOISE_FREE,
+                Some(base.adaptive_eps.unwrap_or_else(AdaptiveEps::recommended)),
+            ),
         }
     }
 }
@@ -156,10 +165,11 @@ impl std::str::FromStr for EpsArg {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "noise-rule" => Ok(Self::NoiseRule),
+            "adaptive" => Ok(Self::Adaptive),
             _ => s
                 .parse()
                 .map(Self::Value)
-                .map_err(|_| format!("`{s}`: expected a number > 0 or `noise-rule`")),
+                .map_err(|_| format!("`{s}`: expected a number > 0, `noise-rule` or `adaptive`")),
         }
     }
 }
@@ -241,6 +251,9 @@ pub struct Cell {
     pub interval: IntervalPolicy,
     pub noise_std_m: f64,
     pub mass_scale: f64,
+    /// The adaptive eps, when the cell has one (`eps` is then its smallest eps).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_eps: Option<AdaptiveEps>,
 }
 
 /// Every cell of the grid over `base`, rates outermost.
@@ -260,9 +273,11 @@ pub fn cells(args: &SweepArgs, base: &ScenarioConfig) -> Vec<Cell> {
                 for &i in &args.intervals {
                     for &noise_std_m in &noise {
                         for &mass_scale in &masses {
+                            let (eps, adaptive_eps) = eps.for_noise(noise_std_m, &base.observer);
                             cells.push(Cell {
                                 rate_hz,
-                                eps: eps.for_noise(noise_std_m),
+                                eps,
+                                adaptive_eps,
                                 discretization: d.into(),
                                 interval: i.into(),
                                 noise_std_m,
@@ -299,7 +314,7 @@ pub fn check_args(args: &SweepArgs) -> Result<(), SweepError> {
     for &e in &args.eps {
         if let EpsArg::Value(e) = e {
             if !(e > 0.0 && e.is_finite()) {
-                return bad("eps", &e, "a number > 0, or `noise-rule`");
+                return bad("eps", &e, "a number > 0, `noise-rule` or `adaptive`");
             }
         }
     }
@@ -462,10 +477,27 @@ mod tests {
         assert_eq!(eps.len(), 4);
         assert_eq!(eps[..3], [0.005, 0.005, 0.005]);
         assert!((eps[3] - 0.1).abs() < 1e-12, "{eps:?}");
+        let a = args(&[
+            "--rates",
+            "1000",
+            "--discretizations",
+            "discrete",
+            "--eps",
+            "adaptive",
+        ]);
+        let adaptive = cells(&a, &base);
+        assert_eq!(adaptive.len(), 1);
+        assert_eq!(adaptive[0].eps, estimator::ObserverConfig::EPS_NOISE_FREE);
+        assert_eq!(adaptive[0].adaptive_eps, Some(AdaptiveEps::recommended()));
+        assert!(cells(&args(&[]), &base)
+            .iter()
+            .all(|c| c.adaptive_eps.is_none()));
         let err = Cli::try_parse_from(["sweep", "--eps", "fast"])
             .err()
             .map(|e| e.to_string());
-        assert!(err.is_some_and(|e| e.contains("expected a number > 0 or `noise-rule`")));
+        assert!(
+            err.is_some_and(|e| e.contains("expected a number > 0, `noise-rule` or `adaptive`"))
+        );
     }
 
     #[test]

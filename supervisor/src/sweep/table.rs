@@ -13,7 +13,12 @@ pub fn write(out: &Path, results: &[CellResult]) -> Result<(), SweepError> {
     write_text(&out.join("sweep.csv"), &csv(results))?;
     let json = serde_json::to_string_pretty(results).unwrap_or_default();
     write_text(&out.join("sweep.json"), &(json + "\n"))?;
-    let cells: Vec<MapCell> = results.iter().map(map_cell).collect();
+    // An adaptive cell's eps is no point on the maps' eps axis: the tables have it.
+    let cells: Vec<MapCell> = results
+        .iter()
+        .filter(|r| r.cell.adaptive_eps.is_none())
+        .map(map_cell)
+        .collect();
     if let Err(e) = write_sweep_maps(&cells, out) {
         eprintln!("warning: the sweep's maps were not drawn: {e}");
     }
@@ -45,7 +50,8 @@ pub fn csv(results: &[CellResult]) -> String {
         "index,rate_hz,eps,discretization,interval,noise_std_m,mass_scale,spectral_radius,\
          theory,outcome,end_t_s,rms_tracking_m,max_err_position_m,max_err_velocity_mps,\
          max_err_acceleration_mps2,max_err_jerk_mps3,misses_stage_late,misses_host_stall,\
-         misses_tick_late,misses_lost,tick_jitter_p99_us,end_to_end_p99_us,growth_rate_per_s\n",
+         misses_tick_late,misses_lost,tick_jitter_p99_us,end_to_end_p99_us,growth_rate_per_s,\
+         eps_policy,eps_final\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
     for r in results {
@@ -81,6 +87,13 @@ pub fn csv(results: &[CellResult]) -> String {
             opt(r.tick_jitter_p99_us),
             opt(r.end_to_end_p99_us),
             opt(r.growth_rate_per_s),
+            if r.cell.adaptive_eps.is_some() {
+                "adaptive"
+            } else {
+                "fixed"
+            }
+            .to_owned(),
+            opt(r.eps_final),
         ];
         out.push_str(&fields.join(","));
         out.push('\n');
