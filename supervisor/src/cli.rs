@@ -290,7 +290,7 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
         }
     };
     let dir = run_dir(args.out.as_ref(), &scenario)?;
-    output::write_run(&dir, &summary, &result.rows, !args.no_plots).map_err(Failure::internal)?;
+    output::write_run(&dir, &summary, &result, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
     Ok(exit::of(&result.end))
 }
@@ -337,7 +337,7 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     let dir = run_dir(args.out.as_ref(), &scenario)?;
     let run = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
     let summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
-    output::write_run(&dir, &summary, &run.outcome.rows, !args.no_plots)
+    output::write_run(&dir, &summary, &run.outcome, !args.no_plots)
         .map_err(Failure::internal)?;
     print_summary(&summary, &dir);
     print_loop(&run.report);

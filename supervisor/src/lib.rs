@@ -12,6 +12,7 @@ pub mod deadline;
 pub mod exit;
 pub mod files;
 pub mod histogram;
+pub mod mcap_log;
 pub mod multiprocess;
 pub mod output;
 pub mod plots;

@@ -5,7 +5,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::files::{unused_stamped_path, WriteError};
-use crate::record::TrajectoryRow;
+use crate::record::{RunOutcome, TrajectoryRow};
 use crate::summary::Summary;
 
 /// The CSV header; the first 29 columns are the documented interface, the rest extras.
@@ -70,20 +70,29 @@ pub fn new_run_dir(root: &Path, label: &str) -> Result<PathBuf, OutputError> {
     Ok(dir)
 }
 
-/// Writes every file of a run into `dir`: the CSV and summary first, so that a
-/// failure to draw loses no numbers.
+/// Writes every file of a run into `dir`: the summary first, then the record as CSV
+/// and as MCAP (`run.mcap`, [`crate::mcap_log`]), then the figures, so that a failure
+/// to write a large file loses no verdict and a failure to draw loses no numbers.
 pub fn write_run(
     dir: &Path,
     summary: &Summary,
-    rows: &[TrajectoryRow],
+    outcome: &RunOutcome,
     plots: bool,
 ) -> Result<Vec<PathBuf>, OutputError> {
     fs::create_dir_all(dir).map_err(WriteError::at(dir))?;
-    let csv = dir.join("trajectory.csv");
-    write_csv(&csv, rows)?;
     let json = dir.join("summary.json");
     write_summary(&json, summary)?;
-    let mut written = vec![json, csv];
+    let rows = &outcome.rows;
+    let csv = dir.join("trajectory.csv");
+    write_csv(&csv, rows)?;
+    let mcap = dir.join("run.mcap");
+    let record = crate::mcap_log::McapRecord {
+        rows,
+        misses: &outcome.deadline_misses,
+        summary,
+    };
+    crate::mcap_log::write(&mcap, &record)?;
+    let mut written = vec![json, csv, mcap];
     if plots && !rows.is_empty() {
         let title = format!(
             "{} - {} Hz, {} ({})",

@@ -299,5 +299,6 @@ fn run_cycles(
         statistics,
         wall_time_s: started.elapsed().as_secs_f64(),
         adaptive_eps: None,
+        deadline_misses: Vec::new(),
     }
 }

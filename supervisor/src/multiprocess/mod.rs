@@ -261,6 +261,7 @@ fn run_with_bus(
         silence_watch,
         growth_rate: GrowthRate::of_run(scenario, &timing),
     };
+    let deadline_misses = flight.supervision.watch.miss_times();
     let Watch {
         rows, statistics, ..
     } = flight.supervision.watch;
@@ -276,6 +277,7 @@ fn run_with_bus(
             statistics,
             wall_time_s: flight.wall_time_s,
             adaptive_eps,
+            deadline_misses,
         },
         report,
     })

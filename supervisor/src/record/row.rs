@@ -8,7 +8,7 @@
 /// Angles are radians in the paper's order: `theta` (pitch), `phi` (roll), `psi` (yaw).
 /// The estimate and the reference carry pitch and roll only: they come out of the
 /// flatness map, which assumes zero yaw.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct TrajectoryRow {
     /// Physical sample time, s.
     pub t: f64,
