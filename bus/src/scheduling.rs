@@ -28,11 +28,13 @@ pub fn apply_scheduling(role: &str, core: Option<usize>, rt_priority: Option<i32
     if let Some(core) = core {
         // Not filtered by get_core_ids(): that lists only the cores of the current
         // mask, which a child inherits from whoever started it.
-        if !core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
+        if let Err(e) = core_exists(core) {
+            fallbacks.push(format!("pinning to core {core} refused: {e}"));
+        } else if !core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
             fallbacks.push(format!(
-                "pinning to core {core} refused ({}; this machine has {} cores)",
+                "pinning to core {core} refused ({}; this machine has cores {})",
                 errno_text(),
-                std::thread::available_parallelism().map_or(1, |n| n.get())
+                cores_text()
             ));
         }
     }
@@ -71,6 +73,38 @@ pub fn apply_scheduling(role: &str, core: Option<usize>, rt_priority: Option<i32
         policy: current_policy(),
         memory_locked,
         fallbacks,
+    }
+}
+
+impl Scheduling {
+    /// `core` must be one this machine has (what `--cores` and `--core` are checked
+    /// with): the error says which exist.
+    pub fn core_exists(core: usize) -> Result<(), String> {
+        core_exists(core)
+    }
+}
+
+/// How many cores this machine has (cores `0..n`): those the kernel was configured
+/// with, never more than a `cpu_set_t` holds (`CPU_SET` aborts beyond it).
+fn core_count() -> usize {
+    // SAFETY: sysconf takes a constant and returns a number (-1 when unknown).
+    let configured = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    let configured = usize::try_from(configured).unwrap_or(1).max(1);
+    configured.min(libc::CPU_SETSIZE as usize)
+}
+
+fn cores_text() -> String {
+    format!("0..={}", core_count() - 1)
+}
+
+fn core_exists(core: usize) -> Result<(), String> {
+    if core < core_count() {
+        Ok(())
+    } else {
+        Err(format!(
+            "core {core} does not exist: this machine has cores {}",
+            cores_text()
+        ))
     }
 }
 
@@ -122,5 +156,28 @@ pub fn sleep_until_ns(deadline_ns: u64) {
         if rc != libc::EINTR {
             break;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_core_the_machine_lacks_is_a_fallback_not_an_abort() {
+        assert!(core_exists(0).is_ok());
+        let err = core_exists(libc::CPU_SETSIZE as usize).expect_err("beyond any machine");
+        assert!(
+            err.contains("core 1024 does not exist") && err.contains("cores 0..="),
+            "{err}"
+        );
+        // CPU_SET itself aborts the process on this core.
+        let s = apply_scheduling("test", Some(libc::CPU_SETSIZE as usize), None);
+        assert_eq!(s.fallbacks.len(), 1, "{:?}", s.fallbacks);
+        assert!(
+            s.fallbacks[0].contains("does not exist"),
+            "{:?}",
+            s.fallbacks
+        );
     }
 }

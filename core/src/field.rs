@@ -81,6 +81,23 @@ impl FieldErrors {
         }
     }
 
+    /// `value` must lie in the closed interval `[low, high]`, `unit` naming its unit in
+    /// the message (`"kg"`; empty for none).
+    pub fn within(&mut self, field: &str, value: f64, low: f64, high: f64, unit: &str) {
+        if !(value.is_finite() && value >= low && value <= high) {
+            let unit = if unit.is_empty() {
+                String::new()
+            } else {
+                format!(" {unit}")
+            };
+            self.push(FieldError::new(
+                field,
+                value,
+                format!("must be a finite number in [{low:e}, {high:e}]{unit}"),
+            ));
+        }
+    }
+
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }

@@ -53,14 +53,35 @@ impl VehicleParams {
         }
     }
 
-    /// Every parameter must be finite and positive.
+    /// The range each parameter may take: from a 1 g micro drone to a 10 t vehicle,
+    /// wide enough for any rotorcraft, narrow enough that the flatness map's products
+    /// (thrust, inertia times angular acceleration) stay normal floating-point numbers
+    /// (an inertia of 1e-300 or 1e300 diverges in the first cycle).
+    pub const MASS_KG: (f64, f64) = (1e-3, 1e4);
+    pub const ARM_M: (f64, f64) = (1e-3, 1e2);
+    pub const INERTIA_KGM2: (f64, f64) = (1e-9, 1e6);
+    /// Up to ten times the Earth's.
+    pub const GRAVITY_MPS2: (f64, f64) = (1e-2, 1e2);
+
+    /// Every parameter must be finite and within its range.
     pub fn validate(&self, prefix: &str, errors: &mut FieldErrors) {
-        errors.positive(&format!("{prefix}.mass_kg"), self.mass_kg);
-        errors.positive(&format!("{prefix}.arm_m"), self.arm_m);
-        errors.positive(&format!("{prefix}.ix_kgm2"), self.ix_kgm2);
-        errors.positive(&format!("{prefix}.iy_kgm2"), self.iy_kgm2);
-        errors.positive(&format!("{prefix}.iz_kgm2"), self.iz_kgm2);
-        errors.positive(&format!("{prefix}.gravity_mps2"), self.gravity_mps2);
+        let field = |name: &str| format!("{prefix}.{name}");
+        let (low, high) = Self::MASS_KG;
+        errors.within(&field("mass_kg"), self.mass_kg, low, high, "kg");
+        let (low, high) = Self::ARM_M;
+        errors.within(&field("arm_m"), self.arm_m, low, high, "m");
+        let (low, high) = Self::INERTIA_KGM2;
+        errors.within(&field("ix_kgm2"), self.ix_kgm2, low, high, "kg m^2");
+        errors.within(&field("iy_kgm2"), self.iy_kgm2, low, high, "kg m^2");
+        errors.within(&field("iz_kgm2"), self.iz_kgm2, low, high, "kg m^2");
+        let (low, high) = Self::GRAVITY_MPS2;
+        errors.within(
+            &field("gravity_mps2"),
+            self.gravity_mps2,
+            low,
+            high,
+            "m/s^2",
+        );
     }
 }
 
@@ -79,6 +100,34 @@ mod tests {
         assert_eq!(errors.0.len(), 2, "{text}");
         assert!(text.contains("`vehicle.mass_kg` = -1.0"), "{text}");
         assert!(text.contains("`vehicle.iz_kgm2` = NaN"), "{text}");
+    }
+
+    #[test]
+    fn parameters_beyond_any_vehicle_are_refused_naming_the_range() {
+        for (set, field) in [
+            (
+                (|p: &mut VehicleParams| p.mass_kg = 1e308) as fn(&mut VehicleParams),
+                "mass_kg",
+            ),
+            (|p| p.ix_kgm2 = 1e300, "ix_kgm2"),
+            (|p| p.ix_kgm2 = 1e-300, "ix_kgm2"),
+            (|p| p.gravity_mps2 = 1e-300, "gravity_mps2"),
+        ] {
+            let mut p = VehicleParams::AR_DRONE;
+            set(&mut p);
+            let mut errors = FieldErrors::default();
+            p.validate("vehicle", &mut errors);
+            let text = errors.to_string();
+            assert_eq!(errors.0.len(), 1, "{text}");
+            assert!(
+                text.contains(&format!("`vehicle.{field}`"))
+                    && text.contains("must be a finite number in ["),
+                "{text}"
+            );
+        }
+        let mut errors = FieldErrors::default();
+        VehicleParams::AR_DRONE.validate("vehicle", &mut errors);
+        assert!(errors.is_empty(), "{errors}");
     }
 
     #[test]

@@ -83,10 +83,13 @@ impl PlantConfig {
     }
 
     pub fn validate(&self, errors: &mut FieldErrors) {
-        errors.positive("plant.mass_scale", self.mass_scale);
-        errors.positive("plant.arm_scale", self.arm_scale);
+        // The true vehicle is the nominal one scaled: a factor of 100 either way is far
+        // beyond any mismatch study and keeps the true parameters normal numbers.
+        let (low, high) = (1e-2, 1e2);
+        errors.within("plant.mass_scale", self.mass_scale, low, high, "");
+        errors.within("plant.arm_scale", self.arm_scale, low, high, "");
         for (i, s) in self.inertia_scale.iter().enumerate() {
-            errors.positive(&format!("plant.inertia_scale[{i}]"), *s);
+            errors.within(&format!("plant.inertia_scale[{i}]"), *s, low, high, "");
         }
         if self.substeps == 0 || self.substeps > 1000 {
             errors.push(quadloop_core::FieldError::new(

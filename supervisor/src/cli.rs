@@ -8,6 +8,7 @@ use crate::config::{self, ScenarioConfig};
 use crate::exit;
 use crate::multiprocess::{self, RunOptions, MAX_REALTIME_RATE_HZ};
 use crate::output;
+use crate::progress;
 use crate::replay::RecordedTiming;
 use crate::sim;
 use crate::summary::Summary;
@@ -187,11 +188,11 @@ fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
         c.plant.noise.seed = seed;
     }
     if c.resolved.take().is_some() {
-        eprintln!("warning: the configuration's [resolved] section (a run's record) is ignored: a run resolves it again from the other sections");
+        progress::err(format_args!("warning: the configuration's [resolved] section (a run's record) is ignored: a run resolves it again from the other sections"));
     }
     let scenario = validate::validate(c, args.allow_unstable).map_err(Failure::config)?;
     for warning in &scenario.warnings {
-        eprintln!("warning: {warning}");
+        progress::err(format_args!("warning: {warning}"));
     }
     Ok(scenario)
 }
@@ -221,32 +222,32 @@ fn run_sweep(command: &sweep::SweepCommand) -> Result<u8, Failure> {
         Some(sweep::SweepStep::Plan(grid)) => {
             let (base, out) = sweep_base(grid)?;
             let plan = sweep::write_plan(&base, grid, &out).map_err(sweep_failure)?;
-            println!(
+            progress::out(format_args!(
                 "{} cells; wrote {}: run each with `supervisor sweep cell --plan {} --index N` (N = 0..{}), then `supervisor sweep merge {}`",
                 plan.cells.len(),
                 out.join("plan.json").display(),
                 out.join("plan.json").display(),
                 plan.cells.len().saturating_sub(1),
                 out.display()
-            );
+            ));
             return Ok(exit::COMPLETED);
         }
         Some(sweep::SweepStep::Cell { plan, index }) => {
             let result = sweep::run_one_cell(plan, *index).map_err(sweep_failure)?;
-            println!("{}", result.line());
+            progress::out(format_args!("{}", result.line()));
             return Ok(exit::COMPLETED);
         }
         Some(sweep::SweepStep::Merge { dir }) => {
             (sweep::merge(dir).map_err(sweep_failure)?, dir.clone())
         }
     };
-    println!(
+    progress::out(format_args!(
         "{} cells in {:.1} s; wrote {}, {} and the maps (map_*.png, .svg)",
         results.len(),
         started.elapsed().as_secs_f64(),
         out.join("sweep.csv").display(),
         out.join("sweep.json").display()
-    );
+    ));
     Ok(exit::COMPLETED)
 }
 
@@ -256,6 +257,8 @@ fn sweep_base(grid: &sweep::SweepArgs) -> Result<(ScenarioConfig, PathBuf), Fail
         Some(path) => config::load(path).map_err(Failure::config)?,
         None => config::load_preset(&grid.preset).map_err(Failure::config)?,
     };
+    // The name names the folder before any cell is validated.
+    validate::check_name(&base.name).map_err(Failure::config)?;
     let out = match &grid.out {
         Some(dir) => dir.clone(),
         None => output::new_run_dir(Path::new("runs"), &format!("sweep-{}", base.name))
@@ -267,13 +270,15 @@ fn sweep_base(grid: &sweep::SweepArgs) -> Result<(ScenarioConfig, PathBuf), Fail
 fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     let scenario = load_scenario(&args.scenario)?;
     for forced in &scenario.forced {
-        eprintln!("warning: --allow-unstable overrides: {forced}");
+        progress::err(format_args!(
+            "warning: --allow-unstable overrides: {forced}"
+        ));
     }
     if !scenario.config.faults.is_empty() {
-        eprintln!(
+        progress::err(format_args!(
             "warning: [faults] is for `supervisor run` (the processes apply them); the in-process simulation ignores {:?}",
             scenario.config.faults.inject
-        );
+        ));
     }
     let (result, summary) = match &args.replay_timing {
         None => {
@@ -301,7 +306,9 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         return Err(Failure::config(refuse_rate(scenario.rate_hz)));
     }
     for forced in &scenario.forced {
-        eprintln!("warning: --allow-unstable overrides: {forced}");
+        progress::err(format_args!(
+            "warning: --allow-unstable overrides: {forced}"
+        ));
     }
     let mut options = RunOptions::defaults(args.mode);
     if let Some(cores) = &args.cores {
@@ -309,6 +316,21 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
             return Err(Failure::config(format!(
                 "`--cores` = {cores:?}: give four cores, for plant,estimator,controller,supervisor"
             )));
+        }
+        for (process, core) in ["plant", "estimator", "controller", "supervisor"]
+            .iter()
+            .zip(cores)
+        {
+            bus::Scheduling::core_exists(*core).map_err(|e| {
+                Failure::config(format!(
+                    "`--cores` = {}: the {process}'s {e}",
+                    cores
+                        .iter()
+                        .map(|c| c.to_string())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                ))
+            })?;
         }
         options.placement = multiprocess::Placement {
             roles: [Some(cores[0]), Some(cores[1]), Some(cores[2])],
@@ -337,8 +359,7 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     let dir = run_dir(args.out.as_ref(), &scenario)?;
     let run = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
     let summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
-    output::write_run(&dir, &summary, &run.outcome, !args.no_plots)
-        .map_err(Failure::internal)?;
+    output::write_run(&dir, &summary, &run.outcome, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
     print_loop(&run.report);
     Ok(exit::of(&run.outcome.end))
@@ -347,9 +368,9 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
 /// Why a realtime rate above the limit is refused, measured now: the bare periodic
 /// ring (the transport alone, no mathematics) run for a second at that rate.
 fn refuse_rate(rate_hz: f64) -> String {
-    eprintln!(
+    progress::err(format_args!(
         "measuring the bare ring at {rate_hz} Hz for 1 s, to say why this rate is refused ..."
-    );
+    ));
     let measured = match bench::probe_periodic_ring(rate_hz, 1.0) {
         // The ring is the floor: a loop can only do worse than its transport alone.
         Ok(probe) if probe.missed_fraction > 0.01 => format!(
@@ -372,25 +393,28 @@ fn refuse_rate(rate_hz: f64) -> String {
 fn print_loop(r: &multiprocess::LoopReport) {
     let t = &r.timing;
     let e = &t.end_to_end;
-    println!(
+    progress::out(format_args!(
         "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  ({} cycles)",
         e.p50_us, e.p99_us, e.p999_us, e.max_us, e.count
-    );
+    ));
     let c = &t.compute;
-    println!(
+    progress::out(format_args!(
         "  compute p50 / p99: plant {:.2} / {:.2} us, estimator {:.2} / {:.2} us, controller {:.2} / {:.2} us",
         c.plant.p50_us, c.plant.p99_us, c.estimator.p50_us, c.estimator.p99_us, c.controller.p50_us, c.controller.p99_us
-    );
+    ));
     if let Some(j) = &t.tick_jitter {
-        println!(
+        progress::out(format_args!(
             "  plant tick jitter: p50 {:.1} us  p99 {:.1} us  max {:.1} us",
             j.p50_us, j.p99_us, j.max_us
-        );
+        ));
     }
     for (role, s) in r.processes.scheduling() {
-        println!("  {role}: {} on cores {:?}", s.policy, s.cores_allowed);
+        progress::out(format_args!(
+            "  {role}: {} on cores {:?}",
+            s.policy, s.cores_allowed
+        ));
         for f in &s.fallbacks {
-            println!("  {role}: fell back: {f}");
+            progress::out(format_args!("  {role}: fell back: {f}"));
         }
     }
     if let Some(g) = &r.growth_rate {
@@ -398,7 +422,7 @@ fn print_loop(r: &multiprocess::LoopReport) {
     }
     if let Some(d) = &r.deadlines {
         let c = &d.counts;
-        println!(
+        progress::out(format_args!(
             "  deadlines ({:.0} us): {} of {} cycles missed: stage late {:?} (plant->estimator, estimator->controller, controller->plant), host stall {} in {} episodes, tick late {}, lost {}",
             d.deadline_us,
             c.misses(),
@@ -408,24 +432,24 @@ fn print_loop(r: &multiprocess::LoopReport) {
             c.stall_episodes,
             c.tick_late,
             c.lost
-        );
+        ));
         if d.steal_monitored {
-            println!(
+            progress::out(format_args!(
                 "  the hypervisor took {:.0} ms from the loop's cores (vCPU steal, read {} times)",
                 c.stolen_ns as f64 / 1e6,
                 c.steal_events
-            );
+            ));
         }
     }
     let lost: u64 = r.observed.values().map(|i| i.missing + i.rejected).sum();
-    println!(
+    progress::out(format_args!(
         "  run {}: connected in {:.3} s, frames the supervisor missed or rejected: {lost}, iceoryx2 files left: {}",
         r.run_id, r.connect_time_s, r.resources_left
-    );
+    ));
 }
 
 fn print_summary(s: &Summary, dir: &Path) {
-    println!(
+    progress::out(format_args!(
         "{} {} at {} Hz: {} of {} cycles in {:.3} s ({:.0} cycles/s)",
         s.preset,
         s.status,
@@ -434,10 +458,12 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.cycles_planned,
         s.performance.wall_time_s,
         s.performance.cycles_per_second
-    );
+    ));
     match (&s.reason, s.t_s) {
-        (Some(reason), Some(t)) => println!("  {} at t = {t:.4} s: {reason}", s.status),
-        (Some(reason), None) => println!("  {reason}"),
+        (Some(reason), Some(t)) => {
+            progress::out(format_args!("  {} at t = {t:.4} s: {reason}", s.status))
+        }
+        (Some(reason), None) => progress::out(format_args!("  {reason}")),
         _ => {}
     }
     let mm = |v: [f64; 3]| {
@@ -448,27 +474,32 @@ fn print_summary(s: &Summary, dir: &Path) {
             v[2] * 1e3
         )
     };
-    println!(
+    progress::out(format_args!(
         "  tracking rms {}  max {}",
         mm(s.tracking.rms_m),
         mm(s.tracking.max_m)
-    );
+    ));
     let e = &s.estimation.max_abs_after_s;
     let chain = |v: [f64; 4]| format!("[{:.2e}, {:.2e}, {:.2e}, {:.2e}]", v[0], v[1], v[2], v[3]);
     if s.estimation.cycles_after_settle == 0 {
-        println!(
+        progress::out(format_args!(
             "  estimation error not measured: the run ended before evaluation.settle_s = {} s",
             s.estimation.settle_s
-        );
+        ));
     } else {
-        println!(
+        progress::out(format_args!(
             "  estimation max |error| after {} s (pos m, vel m/s, acc m/s^2, jerk m/s^3):",
             s.estimation.settle_s
-        );
-        println!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
+        ));
+        progress::out(format_args!(
+            "    x {}  y {}  z {}",
+            chain(e.x),
+            chain(e.y),
+            chain(e.z)
+        ));
     }
     if let Some(a) = &s.observer.adaptive_eps_result {
-        println!(
+        progress::out(format_args!(
             "  adaptive eps: {:.4} at the end (from {:.4} to {:.4}, {} changes), measured noise {}",
             a.eps_final,
             a.eps_smallest,
@@ -476,28 +507,28 @@ fn print_summary(s: &Summary, dir: &Path) {
             a.changes,
             a.noise_std_m
                 .map_or("not yet measured".to_owned(), |n| format!("{n:.2e} m"))
-        );
+        ));
     }
     if let Some(r) = &s.replayed_timing {
-        println!(
+        progress::out(format_args!(
             "  on the timing of {} ({} samples over {:.3} s{})",
             r.source.as_deref().unwrap_or("a recorded run"),
             r.recorded_samples,
             r.recorded_span_s,
             if r.repeated { ", repeated" } else { "" }
-        );
+        ));
         if let Some(g) = &r.growth_rate {
             print_growth_rate(g);
         }
     }
-    println!("  wrote {}", dir.display());
+    progress::out(format_args!("  wrote {}", dir.display()));
 }
 
 fn print_growth_rate(g: &crate::replay::GrowthRate) {
-    println!(
+    progress::out(format_args!(
         "  closed-loop growth rate under these {} intervals: {:.3} /s (observer on the nominal period instead: {:.3} /s; negative is stable)",
         g.intervals, g.configured_per_s, g.nominal_interval_per_s
-    );
+    ));
 }
 
 fn run(cli: Cli) -> Result<u8, Failure> {
@@ -509,25 +540,26 @@ fn run(cli: Cli) -> Result<u8, Failure> {
         Command::Sweep(args) => run_sweep(&args),
         Command::Config(ConfigCommand::Show { preset }) => {
             let c = config::load_preset(&preset).map_err(Failure::config)?;
-            print!("{}", config::to_toml(&c));
+            let text = config::to_toml(&c);
+            progress::out(format_args!("{}", text.trim_end_matches('\n')));
             Ok(exit::COMPLETED)
         }
         Command::Config(ConfigCommand::List) => {
             for (name, what) in config::PRESETS {
-                println!("{name:18} {what}");
+                progress::out(format_args!("{name:18} {what}"));
             }
             Ok(exit::COMPLETED)
         }
         Command::Config(ConfigCommand::Check(args)) => {
             let s = load_scenario(&args)?;
-            println!(
+            progress::out(format_args!(
                 "{}: valid at {} Hz for {} s ({} cycles){}",
                 s.config.name,
                 s.rate_hz,
                 s.duration_s,
                 s.cycles,
                 if s.forced.is_empty() { "" } else { " (forced)" }
-            );
+            ));
             Ok(exit::COMPLETED)
         }
     }
@@ -539,7 +571,7 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(f) => {
-            eprintln!("error: {}", f.message);
+            progress::err(format_args!("error: {}", f.message));
             ExitCode::from(f.code)
         }
     }

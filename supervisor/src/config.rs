@@ -6,6 +6,8 @@ use controller::{ControllerConfig, FlightLimits, InitialThrust, PeakingGuard};
 use estimator::adaptive::AdaptiveEps;
 use estimator::ObserverConfig;
 use plant::{NoiseConfig, PlantConfig};
+use quadloop_core::config_file;
+use quadloop_core::field::FieldErrors;
 use quadloop_core::{GainPolynomial, TrajectorySpec, VehicleParams};
 use serde::{Deserialize, Serialize};
 
@@ -190,7 +192,7 @@ pub enum ConfigFileError {
     #[error("cannot read configuration file {path}: {source}")]
     Read {
         path: String,
-        source: std::io::Error,
+        source: config_file::ReadError,
     },
     #[error("configuration file {path} is not valid: {message}")]
     Parse { path: String, message: String },
@@ -214,12 +216,34 @@ pub fn from_toml(text: &str, origin: &str) -> Result<ScenarioConfig, ConfigFileE
             }
         }
     }
+    if let Ok(read) = toml::from_str::<ScenarioConfig>(text) {
+        let errors = arrays_read_short(&table, &read);
+        if !errors.is_empty() {
+            return Err(parse_error(errors.to_string()));
+        }
+    }
     table.try_into().map_err(|e| parse_error(e.to_string()))
 }
 
-/// Reads a scenario file.
+/// The arrays of `table` longer or shorter than what `read` (the text as the parser
+/// read it) holds: each named with the length its field takes.
+fn arrays_read_short(table: &toml::Table, read: &ScenarioConfig) -> FieldErrors {
+    let mut errors = FieldErrors::default();
+    if let Ok(toml::Value::Table(back)) = toml::Value::try_from(read) {
+        config_file::check_array_lengths(table, &back, "", &mut errors);
+    }
+    // `[resolved]` is read but never written back, so it is compared on its own.
+    let given = table.get("resolved").and_then(toml::Value::as_table);
+    let back = read.resolved.as_ref().map(toml::Value::try_from);
+    if let (Some(given), Some(Ok(toml::Value::Table(back)))) = (given, back) {
+        config_file::check_array_lengths(given, &back, "resolved", &mut errors);
+    }
+    errors
+}
+
+/// Reads a scenario file (a regular file of at most `config_file::MAX_BYTES`).
 pub fn load(path: &std::path::Path) -> Result<ScenarioConfig, ConfigFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+    let text = config_file::read_text(path).map_err(|source| ConfigFileError::Read {
         path: path.display().to_string(),
         source,
     })?;
@@ -291,6 +315,82 @@ mod tests {
                 "{err}"
             );
         }
+    }
+
+    #[test]
+    fn an_array_too_long_is_refused_like_one_too_short_naming_the_length() {
+        let text = to_toml(&preset("paper").expect("preset"));
+        for (given, field, expected) in [
+            (
+                "gains_g = [12, 54, 108, 81, \"junk\", true]",
+                "observer.gains_g",
+                "must have exactly 4 elements, not 6",
+            ),
+            (
+                "inertia_scale = [1.0, 1.0, 1.0, 1.0]",
+                "plant.inertia_scale",
+                "must have exactly 3 elements, not 4",
+            ),
+            (
+                "stage_budget_periods = [0.3, 0.3, 0.3, 0.1]",
+                "deadlines.stage_budget_periods",
+                "must have exactly 3 elements, not 4",
+            ),
+            // The tagged trajectory is read through serde's buffer, which refuses it.
+            (
+                "to = [6.0, 5.0, 0.0, 1.0]",
+                "trajectory",
+                "invalid length 4, expected 3 elements",
+            ),
+        ] {
+            let key = given.split(" = ").next().expect("key");
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(&format!("{key} = ")))
+                .expect("the preset has the key");
+            let err = from_toml(&text.replace(line, given), "long.toml")
+                .expect_err("refused")
+                .to_string();
+            assert!(
+                err.contains("long.toml")
+                    && err.contains(&format!("`{field}`"))
+                    && err.contains(expected),
+                "{err}"
+            );
+        }
+        let short = text.replace(
+            "gains_g = [12.0, 54.0, 108.0, 81.0]",
+            "gains_g = [12.0, 54.0, 108.0]",
+        );
+        let err = from_toml(&short, "short.toml")
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            err.contains("observer.gains_g") && err.contains("length 4"),
+            "{err}"
+        );
+        let resolved = format!(
+            "{text}\n[resolved]\nrate_hz = 1000.0\nperiod_ns = 1000000\nduration_s = 10.0\ncycles = 10000\ninitial_thrust_n = 5.1\ninitial_position_m = [0.0, 0.0, 0.0, 9.0]\n"
+        );
+        let err = from_toml(&resolved, "run.toml")
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            err.contains("`resolved.initial_position_m`")
+                && err.contains("exactly 3 elements, not 4"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_configuration_file_must_be_a_regular_file_of_bounded_size() {
+        let err = load(std::path::Path::new("/dev/zero"))
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            err.contains("/dev/zero") && err.contains("not a regular file"),
+            "{err}"
+        );
     }
 
     #[test]

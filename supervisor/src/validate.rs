@@ -17,6 +17,32 @@ use crate::config::ScenarioConfig;
 /// per cycle (about 300 bytes), so this caps it near 6 GB.
 pub const MAX_CYCLES: u64 = 20_000_000;
 
+/// The longest configuration `name`: it names the run's folder (`runs/<time>-<name>`).
+pub const MAX_NAME_CHARS: usize = 64;
+
+/// A configuration's `name` names files (the run's folder under `runs/`), so it must
+/// never be a path: 1..=[`MAX_NAME_CHARS`] characters of `[A-Za-z0-9._-]`, not `.` or
+/// `..`.
+pub fn check_name(name: &str) -> Result<(), FieldError> {
+    let plain = |c: char| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-');
+    let chars = name.chars().count();
+    if (1..=MAX_NAME_CHARS).contains(&chars)
+        && name.chars().all(plain)
+        && name != "."
+        && name != ".."
+    {
+        return Ok(());
+    }
+    Err(FieldError::new(
+        "name",
+        name,
+        format!(
+            "must be a plain name of 1 to {MAX_NAME_CHARS} characters from A-Z, a-z, 0-9, '.', '_' \
+             and '-' (not \".\" or \"..\"), since it names the run's folder; it has {chars} characters"
+        ),
+    ))
+}
+
 /// A configuration that passed validation (or was forced through), with everything
 /// derived from it resolved.
 #[derive(Debug, Clone)]
@@ -93,6 +119,9 @@ pub fn validate(
     allow_unstable: bool,
 ) -> Result<Scenario, ValidationFailure> {
     let mut fields = FieldErrors::default();
+    if let Err(e) = check_name(&config.name) {
+        fields.push(e);
+    }
     config.vehicle.validate("vehicle", &mut fields);
     config.plant.validate(&mut fields);
     config.observer.validate_fields(&mut fields);
@@ -115,6 +144,16 @@ pub fn validate(
     let (Some(trajectory), true) = (trajectory, fields.is_empty()) else {
         return Err(ValidationFailure::fields(fields));
     };
+    // The guard and feasibility checks sample the reference every millisecond.
+    let max_trajectory_s = MAX_CYCLES as f64 / 1e3;
+    if !(trajectory.duration_s() <= max_trajectory_s) {
+        fields.push(FieldError::new(
+            "trajectory",
+            format!("{} s long", trajectory.duration_s()),
+            format!("a reference may last at most {max_trajectory_s} s (it is checked every ms)"),
+        ));
+        return Err(ValidationFailure::fields(fields));
+    }
     guard_below_reference(&config.controller.saturation, &trajectory, &mut fields);
     if !fields.is_empty() {
         return Err(ValidationFailure::fields(fields));
@@ -134,6 +173,10 @@ pub fn validate(
             duration_s,
             format!("duration x rate must give 1..={MAX_CYCLES} cycles, not {cycles}"),
         ));
+        return Err(ValidationFailure::fields(fields));
+    }
+    within_the_run(&config, &trajectory, duration_s, cycles, &mut fields);
+    if !fields.is_empty() {
         return Err(ValidationFailure::fields(fields));
     }
 
@@ -160,6 +203,77 @@ pub fn validate(
         initial_thrust_n,
         config,
     })
+}
+
+/// The fields whose bound is the run itself (its `duration_s` and `cycles`): a time the
+/// run never reaches would judge, measure or guard nothing, and a deadline's budgets
+/// must fit in it, or a late cycle could be blamed on no stage.
+fn within_the_run(
+    config: &ScenarioConfig,
+    trajectory: &Trajectory,
+    duration_s: f64,
+    cycles: f64,
+    fields: &mut FieldErrors,
+) {
+    let duration_ms = duration_s * 1e3;
+    let run = format!("the run lasts {duration_s} s ({cycles} cycles)");
+    // A run shortened below the settle time (`--duration 0.5`, a quick look) reports
+    // its estimation error as not measured; one beyond the reference too is no setting.
+    let settle = config.evaluation.settle_s;
+    let reference_s = trajectory.duration_s();
+    if !(settle <= duration_s.max(reference_s)) {
+        fields.push(FieldError::new(
+            "evaluation.settle_s",
+            settle,
+            format!(
+                "must be at most the run's duration or the reference's ({reference_s} s), \
+                 or no estimation error is ever measured: {run}"
+            ),
+        ));
+    }
+    let d = &config.deadlines;
+    if !(d.warmup_ms < duration_ms) {
+        fields.push(FieldError::new(
+            "deadlines.warmup_ms",
+            d.warmup_ms,
+            format!("must be below the run's duration in ms, or no cycle is judged: {run}"),
+        ));
+    }
+    // `failsafe_stale_ms` is not bounded by the run: beyond it, the miss failsafe is
+    // off (a run that counts misses without ending on them), which a run honours. A
+    // silence beyond the run would keep a frozen run waiting that long.
+    for (field, value) in [
+        ("deadlines.stall_threshold_ms", d.stall_threshold_ms),
+        ("deadlines.failsafe_silence_ms", d.failsafe_silence_ms),
+    ] {
+        if !(value <= duration_ms) {
+            fields.push(FieldError::new(
+                field,
+                value,
+                format!("must be at most the run's duration, {duration_ms} ms: {run}"),
+            ));
+        }
+    }
+    if !(d.deadline_periods <= cycles) {
+        fields.push(FieldError::new(
+            "deadlines.deadline_periods",
+            d.deadline_periods,
+            format!("must be at most the run's {cycles} cycles: {run}"),
+        ));
+    }
+    let budgets: f64 = d.stage_budget_periods.iter().sum();
+    // A third each sums to the deadline only up to rounding.
+    if !(budgets <= d.deadline_periods * (1.0 + 1e-9)) {
+        fields.push(FieldError::new(
+            "deadlines.stage_budget_periods",
+            d.stage_budget_periods,
+            format!(
+                "the three budgets sum to {budgets} periods; they share the deadline, \
+                 `deadlines.deadline_periods` = {}, and must sum to at most it",
+                d.deadline_periods
+            ),
+        ));
+    }
 }
 
 /// An eps well below what the noise rule gives for the configured noise: the jerk
@@ -400,6 +514,115 @@ mod tests {
         assert!(text.contains("`vehicle.mass_kg` = -0.4"), "{text}");
         assert!(text.contains("`loop.rate_hz` = NaN"), "{text}");
         assert!(!text.contains("--allow-unstable"), "{text}");
+    }
+
+    /// One change to a configuration.
+    type Edit = fn(&mut ScenarioConfig);
+
+    #[test]
+    fn a_name_that_is_not_a_plain_name_is_refused() {
+        for bad in [
+            "/../../../../tmp/x".to_owned(),
+            "a/b".to_owned(),
+            "x\0y".to_owned(),
+            "n".repeat(5000),
+            String::new(),
+            ".".to_owned(),
+            "..".to_owned(),
+            "caf\u{e9}".to_owned(),
+        ] {
+            let mut config = preset("paper").expect("preset");
+            config.name = bad.clone();
+            let err = validate(config, true).expect_err("refused");
+            let text = err.to_string();
+            assert!(
+                text.contains("`name` = ") && text.contains("1 to 64 characters from A-Z"),
+                "{bad:?}: {text}"
+            );
+        }
+        for good in ["paper", "my-run_2.v1", &"n".repeat(64)] {
+            assert_eq!(check_name(good), Ok(()), "{good}");
+        }
+    }
+
+    #[test]
+    fn every_bound_that_depends_on_the_run_names_the_run() {
+        let paper = || preset("paper").expect("preset");
+        let cases: [(Edit, &str, &str); 7] = [
+            (
+                |c| c.deadlines.failsafe_silence_ms = 1e300,
+                "deadlines.failsafe_silence_ms",
+                "10000 ms",
+            ),
+            (
+                |c| c.deadlines.stall_threshold_ms = 2e4,
+                "deadlines.stall_threshold_ms",
+                "10000 ms",
+            ),
+            (
+                |c| c.deadlines.warmup_ms = 999999999999.0,
+                "deadlines.warmup_ms",
+                "no cycle is judged",
+            ),
+            (
+                |c| c.evaluation.settle_s = 1e9,
+                "evaluation.settle_s",
+                "the run lasts 10 s (10000 cycles)",
+            ),
+            (
+                |c| c.deadlines.stage_budget_periods = [5.0; 3],
+                "deadlines.stage_budget_periods",
+                "sum to 15 periods",
+            ),
+            (
+                |c| c.deadlines.deadline_periods = 4294967295.0,
+                "deadlines.deadline_periods",
+                "10000 cycles",
+            ),
+            (
+                |c| c.evaluation.settle_s = 10.5,
+                "evaluation.settle_s",
+                "the reference's (10 s)",
+            ),
+        ];
+        for (set, field, says) in cases {
+            let mut config = paper();
+            set(&mut config);
+            let err = validate(config, true).expect_err("refused");
+            let text = err.to_string();
+            assert!(!err.field.is_empty(), "{text}");
+            assert!(
+                text.contains(&format!("`{field}` = ")) && text.contains(says),
+                "{field}: {text}"
+            );
+        }
+        // A run shortened below the settle time runs, its estimation error not measured.
+        let mut config = paper();
+        config.run.duration_s = Some(0.5);
+        assert!(validate(config, false).is_ok());
+        let mut config = paper();
+        config.deadlines.deadline_periods = 2.0;
+        config.deadlines.stage_budget_periods = [0.5, 0.5, 1.0];
+        assert!(validate(config, false).is_ok());
+    }
+
+    #[test]
+    fn a_vehicle_beyond_any_rotorcraft_is_refused() {
+        let cases: [(Edit, &str); 4] = [
+            (|c| c.vehicle.mass_kg = 1e308, "`vehicle.mass_kg` = 1e308"),
+            (|c| c.vehicle.ix_kgm2 = 1e300, "`vehicle.ix_kgm2` = 1e300"),
+            (|c| c.vehicle.ix_kgm2 = 1e-300, "`vehicle.ix_kgm2` = 1e-300"),
+            (|c| c.plant.mass_scale = 1e300, "`plant.mass_scale` = 1e300"),
+        ];
+        for (set, says) in cases {
+            let mut config = preset("paper").expect("preset");
+            set(&mut config);
+            let text = validate(config, true).expect_err("refused").to_string();
+            assert!(
+                text.contains(says) && text.contains("must be a finite number in ["),
+                "{text}"
+            );
+        }
     }
 
     #[test]
