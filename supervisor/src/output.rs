@@ -71,8 +71,10 @@ pub fn new_run_dir(root: &Path, label: &str) -> Result<PathBuf, OutputError> {
 }
 
 /// Writes every file of a run into `dir`: the summary first, then the record as CSV
-/// and as MCAP (`run.mcap`, [`crate::mcap_log`]), then the figures, so that a failure
-/// to write a large file loses no verdict and a failure to draw loses no numbers.
+/// and as MCAP (`run.mcap`, [`crate::mcap_log`]), then, with `plots`, the flight
+/// figures and the error figure, so that a failure to write a large file loses no
+/// verdict and a failure to draw loses no numbers. A figure that cannot be drawn is
+/// a warning on stderr, not a failed run: the numbers are already written.
 pub fn write_run(
     dir: &Path,
     summary: &Summary,
@@ -98,7 +100,131 @@ pub fn write_run(
             "{} - {} Hz, {} ({})",
             summary.preset, summary.rate_hz, summary.mode, summary.status
         );
-        written.extend(crate::plots::write_flight_figures(dir, rows, &title)?);
+        let ending = run_ending(summary);
+        let flight = crate::plots::write_run_flight_figures(dir, rows, &title, ending);
+        let errors = crate::plots::write_error_figures(dir, rows, &title, ending);
+        for figures in [flight, errors] {
+            match figures {
+                Ok(paths) => written.extend(paths),
+                Err(e) => eprintln!("warning: figures: {e}"),
+            }
+        }
     }
     Ok(written)
+}
+
+/// How the run ended, for its figures' time axes: a run that stopped early
+/// (diverged, failsafe: the summary has its time) at that time, marked; a completed
+/// one at its planned duration (its last sample is one period earlier); any other
+/// (interrupted, failed: no time known) where its record ends.
+fn run_ending(summary: &Summary) -> crate::plots::RunEnding<'_> {
+    match summary.t_s {
+        Some(t_s) if summary.status != "completed" => crate::plots::RunEnding {
+            end_s: Some(t_s),
+            early: Some(summary.status),
+        },
+        _ if summary.status == "completed" => crate::plots::RunEnding {
+            end_s: Some(summary.duration_s),
+            early: None,
+        },
+        _ => crate::plots::RunEnding::default(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::{RunEnd, RunStatistics};
+
+    /// A fresh folder under the system's temp folder, removed when dropped.
+    struct TempDir(PathBuf);
+
+    impl TempDir {
+        fn new(tag: &str) -> Self {
+            let nanos = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos())
+                .unwrap_or(0);
+            Self(std::env::temp_dir().join(format!(
+                "quadloop-output-{tag}-{}-{nanos}",
+                std::process::id()
+            )))
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn synthetic_outcome(end: RunEnd) -> RunOutcome {
+        RunOutcome {
+            end,
+            rows: crate::plots::synthetic::flight(2000, 0.001),
+            statistics: RunStatistics::new(1.0),
+            wall_time_s: 0.0,
+            adaptive_eps: None,
+            deadline_misses: Vec::new(),
+        }
+    }
+
+    fn summary_of(outcome: &RunOutcome) -> Summary {
+        let preset = crate::config::preset("paper").expect("preset");
+        let scenario = crate::validate::validate(preset, false).expect("valid");
+        Summary::of(&scenario, outcome, None)
+    }
+
+    #[test]
+    fn write_run_writes_the_error_figure_beside_the_flight_figures() {
+        let outcome = synthetic_outcome(RunEnd::Failsafe {
+            reason: "controller silent".to_owned(),
+            t_s: 1.5,
+        });
+        let summary = summary_of(&outcome);
+        let tmp = TempDir::new("errors");
+        let written = write_run(&tmp.0, &summary, &outcome, true).expect("written");
+        for name in ["errors.png", "errors.svg", "position.png", "velocity.svg"] {
+            let path = tmp.0.join(name);
+            assert!(written.contains(&path), "{name} is listed");
+            let size = fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            assert!(size > 1000, "{name}: {size} bytes");
+        }
+        // The failsafe is marked on every time axis: three subplots per figure.
+        for name in ["errors.svg", "position.svg"] {
+            let svg = fs::read_to_string(tmp.0.join(name)).expect("svg");
+            let marks = svg.matches("failsafe at 1.500 s").count();
+            assert_eq!(marks, 3, "{name}");
+        }
+
+        let tmp = TempDir::new("no-plots");
+        let written = write_run(&tmp.0, &summary, &outcome, false).expect("written");
+        assert!(!tmp.0.join("errors.png").exists());
+        assert_eq!(written.len(), 3, "{written:?}");
+    }
+
+    #[test]
+    fn the_figures_end_where_the_run_ended() {
+        let completed = summary_of(&synthetic_outcome(RunEnd::Completed));
+        assert_eq!(
+            run_ending(&completed),
+            crate::plots::RunEnding {
+                end_s: Some(completed.duration_s),
+                early: None
+            }
+        );
+        let diverged = summary_of(&synthetic_outcome(RunEnd::Diverged {
+            reason: "estimate".to_owned(),
+            t_s: 0.75,
+        }));
+        assert_eq!(
+            run_ending(&diverged),
+            crate::plots::RunEnding {
+                end_s: Some(0.75),
+                early: Some("diverged")
+            }
+        );
+        let interrupted = summary_of(&synthetic_outcome(RunEnd::Interrupted { signal: 2 }));
+        assert_eq!(run_ending(&interrupted), crate::plots::RunEnding::default());
+    }
 }

@@ -6,11 +6,13 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use plotters::chart::{MeshStyle, SecondaryMeshStyle};
-use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::ranged1d::{KeyPointHint, NoDefaultFormatting, Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use super::series::TimeAxis;
 use super::PlotError;
 
 /// Size of every figure, px.
@@ -418,6 +420,170 @@ pub(super) fn draw_boxed_legend<DB: DrawingBackend>(
     draw_legend(&inner, entries, output)
 }
 
+/// A linear axis whose labelled ticks are given: plotters picks its own, which need
+/// not reach the axis's end (a 0-10 s axis ticked up to 9).
+#[derive(Clone)]
+pub(super) struct TickedAxis {
+    linear: RangedCoordf64,
+    /// Labelled, with bold grid lines.
+    ticks: Vec<f64>,
+    /// Light grid lines only.
+    light_ticks: Vec<f64>,
+}
+
+impl TickedAxis {
+    pub(super) fn new((lo, hi): (f64, f64), ticks: Vec<f64>, light_ticks: Vec<f64>) -> Self {
+        Self {
+            linear: (lo..hi).into(),
+            ticks,
+            light_ticks,
+        }
+    }
+
+    /// The axis of a [`TimeAxis`], its ticks and light grid lines.
+    pub(super) fn time(axis: &TimeAxis) -> Self {
+        Self::new(axis.range, axis.ticks.clone(), axis.light_ticks.clone())
+    }
+}
+
+impl Ranged for TickedAxis {
+    type FormatOption = NoDefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        self.linear.map(value, limit)
+    }
+
+    fn key_points<Hint: KeyPointHint>(&self, hint: Hint) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            self.light_ticks.clone()
+        } else {
+            self.ticks.clone()
+        }
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        self.linear.range()
+    }
+}
+
+impl ValueFormatter<f64> for TickedAxis {
+    fn format(value: &f64) -> String {
+        tick_label(*value)
+    }
+}
+
+/// An axis tick label: whole numbers without a decimal point, others with up to six
+/// decimals and no trailing zeros.
+pub(super) fn tick_label(v: f64) -> String {
+    let r = v.round();
+    if (v - r).abs() <= 1e-9 * v.abs().max(1.0) && r.abs() < 1e15 {
+        // `+ 0.0` turns -0 into 0.
+        format!("{:.0}", r + 0.0)
+    } else if v.abs() >= 1e15 || v.abs() < 1e-4 {
+        format!("{v:e}")
+    } else {
+        let text = format!("{v:.6}");
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+/// [`tick_label`] in the form a mesh's label formatter takes.
+pub(super) fn format_tick(v: &f64) -> String {
+    tick_label(*v)
+}
+
+/// The label of a log axis's tick at `log10` position `x` (a [`super::series::LogAxis`]):
+/// the decade written out between 0.001 and 1000, as `1e-12` beyond; none off the decades.
+pub(super) fn decade_label(x: &f64) -> String {
+    let d = x.round();
+    if (x - d).abs() > 1e-6 || !d.is_finite() {
+        return String::new();
+    }
+    match d as i32 {
+        d @ -3..=-1 => format!("{:.*}", (-d) as usize, 10f64.powi(d)),
+        d @ 0..=3 => format!("{}", 10i32.pow(d as u32)),
+        d => format!("1e{d}"),
+    }
+}
+
+/// A time at which the run stopped before its planned end, marked on every time axis
+/// of its figures.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct EndMark {
+    pub(super) t_s: f64,
+    /// What the line is labelled with, e.g. "failsafe at 4.213 s".
+    pub(super) label: String,
+}
+
+impl EndMark {
+    /// The mark of a run that ended (`status`, e.g. "failsafe") at `t_s`; `None` if
+    /// `t_s` is not a finite time.
+    pub(super) fn new(status: &str, t_s: f64) -> Option<Self> {
+        t_s.is_finite().then(|| Self {
+            t_s,
+            label: format!("{status} at {t_s:.3} s"),
+        })
+    }
+}
+
+const END_MARK_STYLE: ShapeStyle = ShapeStyle {
+    color: RGBAColor(200, 0, 0, 1.0),
+    filled: false,
+    stroke_width: 2,
+};
+
+/// Draws `mark` into `chart` as a vertical line over the y-range `y_range` with its
+/// label at the top, on the side of the line that has room.
+pub(super) fn draw_end_mark<DB, X, Y>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<X, Y>>,
+    mark: &EndMark,
+    y_range: (f64, f64),
+    output: Output,
+) -> DrawResult<DB>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let x_range = chart.x_range();
+    let (t, (y0, y1)) = (mark.t_s, y_range);
+    let line = vec![vec![(t, y0), (t, y1)]];
+    chart.draw_series(path_elements(&line, END_MARK_STYLE, output))?;
+    // Left of the line when it is in the right half, so that the label stays inside.
+    let in_right_half = t > x_range.start / 2.0 + x_range.end / 2.0;
+    let (hpos, dx) = if in_right_half {
+        (HPos::Right, -6)
+    } else {
+        (HPos::Left, 6)
+    };
+    let label = EmptyElement::at((t, y1))
+        + Text::new(
+            mark.label.clone(),
+            (dx, 4),
+            font(17)
+                .color(&END_MARK_STYLE.color)
+                .pos(Pos::new(hpos, VPos::Top)),
+        );
+    chart.draw_series(std::iter::once(label))?;
+    Ok(())
+}
+
+/// The runs that draw a horizontal line at `y` from `x0` to `x1` with `stroke`;
+/// `scale` is pixels per unit on each axis.
+pub(super) fn horizontal_line_runs(
+    (x0, x1): (f64, f64),
+    y: f64,
+    stroke: Stroke,
+    scale: (f64, f64),
+) -> Vec<Vec<(f64, f64)>> {
+    // Dashed along x only: the line's own y does not enter the dash lengths.
+    stroke_runs(&[(x0, 0.0), (x1, 0.0)], stroke, scale)
+        .into_iter()
+        .map(|run| run.into_iter().map(|(x, _)| (x, y)).collect())
+        .collect()
+}
+
 /// Writes `note` in grey in the middle of `area`.
 pub(super) fn draw_note<DB: DrawingBackend>(area: &Area<DB>, note: &str) -> DrawResult<DB> {
     let (w, h) = area.dim_in_pixel();
@@ -441,5 +607,26 @@ mod tests {
             assert_eq!(h.join().ok(), Some(Ok(())));
         }
         assert_eq!(ensure_font(), Ok(()));
+    }
+
+    #[test]
+    fn tick_and_decade_labels_read_as_numbers() {
+        assert_eq!(tick_label(3500.0), "3500");
+        assert_eq!(tick_label(-0.0), "0");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(0.30000000000000004), "0.3");
+        assert_eq!(decade_label(&-12.0), "1e-12");
+        assert_eq!(decade_label(&-3.0), "0.001");
+        assert_eq!(decade_label(&0.0), "1");
+        assert_eq!(decade_label(&3.0), "1000");
+        assert_eq!(decade_label(&4.0), "1e4");
+        assert_eq!(decade_label(&2.5), "");
+    }
+
+    #[test]
+    fn an_end_mark_needs_a_finite_time() {
+        let mark = EndMark::new("failsafe", 4.2126).expect("finite");
+        assert_eq!(mark.label, "failsafe at 4.213 s");
+        assert_eq!(EndMark::new("diverged", f64::NAN), None);
     }
 }

@@ -6,14 +6,15 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::draw::{
-    chart_builder, draw_legend, path_elements, stroke_runs, style_mesh, Area, ChartFrame,
-    DrawResult, Figure, FigureWriter, LegendEntry, Output, Stroke, LEGEND_WIDTH,
+    chart_builder, draw_end_mark, draw_legend, format_tick, path_elements, stroke_runs, style_mesh,
+    Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter, LegendEntry, Output, Stroke,
+    TickedAxis, LEGEND_WIDTH,
 };
 use super::series::{
-    decimate_min_max, path_length_px, pixels_per_unit, simplify_segments, time_range, value_range,
-    Segments, MAX_POINTS_PER_SERIES,
+    decimate_min_max, path_length_px, pixels_per_unit, simplify_segments, time_axis, value_range,
+    Segments, TimeAxis, MAX_POINTS_PER_SERIES,
 };
-use super::PlotError;
+use super::{PlotError, RunEnding};
 use crate::record::TrajectoryRow;
 
 const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
@@ -39,6 +40,21 @@ pub fn write_flight_figures(
     rows: &[TrajectoryRow],
     title: &str,
 ) -> Result<Vec<PathBuf>, PlotError> {
+    write_run_flight_figures(dir, rows, title, RunEnding::default())
+}
+
+/// [`write_flight_figures`] for a run that ended as `ending` says: the time axes
+/// reach its end, and an early end is marked on each of them.
+///
+/// # Errors
+///
+/// As [`write_flight_figures`].
+pub fn write_run_flight_figures(
+    dir: &Path,
+    rows: &[TrajectoryRow],
+    title: &str,
+    ending: RunEnding<'_>,
+) -> Result<Vec<PathBuf>, PlotError> {
     if rows.is_empty() {
         return Err(PlotError::EmptyRecord {
             dir: dir.to_path_buf(),
@@ -46,7 +62,11 @@ pub fn write_flight_figures(
     }
     let mut figures = FigureWriter::create(dir, title)?;
     for spec in &FIGURES {
-        figures.write(spec.name, spec.heading, &FlightFigure::new(spec, rows))?;
+        figures.write(
+            spec.name,
+            spec.heading,
+            &FlightFigure::new(spec, rows, ending),
+        )?;
     }
     Ok(figures.written)
 }
@@ -166,12 +186,13 @@ struct AxisData {
 
 /// One flight figure, ready to draw into any backend.
 struct FlightFigure {
-    x_range: (f64, f64),
+    time: TimeAxis,
+    end_mark: Option<EndMark>,
     axes: Vec<AxisData>,
 }
 
 impl FlightFigure {
-    fn new(spec: &FigureSpec, rows: &[TrajectoryRow]) -> Self {
+    fn new(spec: &FigureSpec, rows: &[TrajectoryRow], ending: RunEnding<'_>) -> Self {
         let axes = spec
             .labels
             .iter()
@@ -189,7 +210,8 @@ impl FlightFigure {
             })
             .collect();
         Self {
-            x_range: time_range(rows.iter().map(|r| r.t)),
+            time: time_axis(rows.iter().map(|r| r.t), ending.end_s),
+            end_mark: ending.end_mark(),
             axes,
         }
     }
@@ -235,7 +257,7 @@ impl FlightFigure {
         is_last: bool,
         output: Output,
     ) -> DrawResult<DB> {
-        let (x0, x1) = self.x_range;
+        let (x0, x1) = self.time.range;
         let (y0, y1) = axis.y_range;
         let width = panel.dim_in_pixel().0;
         let (plot_area, legend_area) = panel.split_horizontally(width.saturating_sub(LEGEND_WIDTH));
@@ -244,11 +266,12 @@ impl FlightFigure {
             margin_right: 12,
             x_label_area: if is_last { 60 } else { 32 },
         };
-        let mut chart = chart_builder(&plot_area, frame).build_cartesian_2d(x0..x1, y0..y1)?;
+        let x_spec = TickedAxis::time(&self.time);
+        let mut chart = chart_builder(&plot_area, frame).build_cartesian_2d(x_spec, y0..y1)?;
         let mut mesh = chart.configure_mesh();
         style_mesh(&mut mesh)
             .y_desc(axis.label)
-            .x_labels(12)
+            .x_label_formatter(&format_tick)
             .y_labels(6)
             .max_light_lines(1);
         if is_last {
@@ -270,6 +293,9 @@ impl FlightFigure {
         layers.sort_by_key(|layer| !layer.noisy);
         for layer in &layers {
             chart.draw_series(path_elements(&layer.runs, layer.style, output))?;
+        }
+        if let Some(mark) = &self.end_mark {
+            draw_end_mark(&mut chart, mark, (y0, y1), output)?;
         }
         draw_legend(&legend_area, &shown, output)
     }

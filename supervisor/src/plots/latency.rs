@@ -7,13 +7,15 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 
 use super::draw::{
-    chart_builder, draw_boxed_legend, draw_legend, draw_note, font, path_elements, stroke_runs,
-    style_mesh, style_secondary_axis, Area, ChartFrame, DrawResult, Figure, FigureWriter,
-    LegendEntry, Output, Stroke, CAPTION_FONT, LEGEND_WIDTH,
+    chart_builder, decade_label, draw_boxed_legend, draw_legend, draw_note, font, format_tick,
+    horizontal_line_runs, path_elements, style_mesh, style_secondary_axis, Area, ChartFrame,
+    DrawResult, Figure, FigureWriter, LegendEntry, Output, Stroke, TickedAxis, CAPTION_FONT,
+    LEGEND_WIDTH,
 };
 use super::series::{
     decimate_min_max, finite_extent, pixels_per_unit, simplify_in_pixels, simplify_segments,
-    time_range, usable_range, value_range, Segments, MAX_POINTS_PER_SERIES, SIMPLIFY_TOLERANCE_PX,
+    time_axis, usable_range, value_range, LogAxis, Segments, TimeAxis, MAX_POINTS_PER_SERIES,
+    SIMPLIFY_TOLERANCE_PX,
 };
 use super::PlotError;
 
@@ -60,7 +62,7 @@ pub fn write_latency_figures(
     figures.write(
         "latency_percentiles",
         "Latency percentiles",
-        &PercentileFigure::new(histograms),
+        &PercentileFigure::new(histograms, series.deadline_us),
     )?;
     figures.write(
         "latency_timeline",
@@ -134,26 +136,6 @@ fn fmt_us(v: f64) -> String {
     }
 }
 
-/// An axis tick label: whole numbers without a decimal point, others with up to six
-/// decimals and no trailing zeros.
-fn tick_label(v: f64) -> String {
-    let r = v.round();
-    if (v - r).abs() <= 1e-9 * v.abs().max(1.0) && r.abs() < 1e15 {
-        // `+ 0.0` turns -0 into 0.
-        format!("{:.0}", r + 0.0)
-    } else if v.abs() >= 1e15 || v.abs() < 1e-4 {
-        format!("{v:e}")
-    } else {
-        let text = format!("{v:.6}");
-        text.trim_end_matches('0').trim_end_matches('.').to_string()
-    }
-}
-
-/// [`tick_label`] in the form a mesh's label formatter takes.
-fn format_tick(v: &f64) -> String {
-    tick_label(*v)
-}
-
 /// The percentile-distribution curve of `h`: `(log10(1/(1-q)), value us)` per
 /// quantile step as HdrHistogram prints them, then the 100 % point (the maximum)
 /// at `log10(count)` or just right of the last step, whichever is further right.
@@ -224,11 +206,22 @@ struct PercentileFigure {
     curves: Vec<PercentileCurve>,
     /// The nines axis runs from 0 to this.
     nines: u32,
-    y_max: f64,
+    /// The latency axis, us: logarithmic, since a 10 ms tail would otherwise squash
+    /// everything below p99 into the bottom pixels.
+    y_axis: LogAxis,
+    /// The deadline, us (timed runs), drawn as a horizontal line.
+    deadline: Option<f64>,
+    /// Whether some latency is below the axis's floor (0 us), drawn on it.
+    clipped: bool,
 }
 
+/// At most this many labelled decades on the latency axis.
+const MAX_LATENCY_DECADES: usize = 10;
+
 impl PercentileFigure {
-    fn new(histograms: &[NamedHistogram<'_>]) -> Self {
+    /// The figure of the non-empty `histograms`, with the deadline `deadline_us`
+    /// (not finite or not positive: none).
+    fn new(histograms: &[NamedHistogram<'_>], deadline_us: f64) -> Self {
         let curves: Vec<PercentileCurve> = histograms
             .iter()
             .filter(|named| !named.histogram.is_empty())
@@ -240,16 +233,15 @@ impl PercentileFigure {
         // Without data, show the first few nines so that the axis reads as one.
         let min_nines = if curves.is_empty() { 3.0 } else { 1.0 };
         let nines = ((x_max - 1e-9).ceil().max(min_nines) as u32).min(MAX_NINES);
-        let y_max = points().map(|p| p.1).fold(0.0, f64::max) * 1.1;
-        let y_max = if y_max.is_finite() && y_max > 0.0 {
-            y_max
-        } else {
-            1.0
-        };
+        let deadline = Some(deadline_us).filter(|d| d.is_finite() && *d > 0.0);
+        let y_axis = LogAxis::of(points().map(|p| p.1).chain(deadline));
+        let clipped = points().any(|p| y_axis.is_clipped(p.1));
         Self {
             curves,
             nines,
-            y_max,
+            y_axis,
+            deadline,
+            clipped,
         }
     }
 }
@@ -257,30 +249,52 @@ impl PercentileFigure {
 impl Figure for PercentileFigure {
     fn draw_body<DB: DrawingBackend>(&self, body: &Area<DB>, output: Output) -> DrawResult<DB> {
         let x_max = f64::from(self.nines);
+        let (y0, y1) = self.y_axis.range();
         let frame = ChartFrame {
             margin_top: 8,
             margin_right: 40,
             x_label_area: 60,
         };
-        let mut chart =
-            chart_builder(body, frame).build_cartesian_2d(0.0..x_max, 0.0..self.y_max)?;
+        let y_ticks = self.y_axis.ticks(MAX_LATENCY_DECADES);
+        let y_spec = TickedAxis::new((y0, y1), y_ticks, Vec::new());
+        let mut chart = chart_builder(body, frame).build_cartesian_2d(0.0..x_max, y_spec)?;
         let x_labels = |x: &f64| nines_tick_label(*x);
+        let y_desc = if self.clipped {
+            format!(
+                "latency [us] (0 drawn at {})",
+                decade_label(&f64::from(self.y_axis.floor_decade))
+            )
+        } else {
+            "latency [us]".to_string()
+        };
         style_mesh(&mut chart.configure_mesh())
             .x_desc("percentile")
-            .y_desc("latency [us]")
+            .y_desc(y_desc)
             .x_labels(self.nines as usize + 1)
             .x_label_formatter(&x_labels)
-            .y_label_formatter(&format_tick)
+            .y_label_formatter(&decade_label)
             .x_max_light_lines(0)
-            .y_labels(10)
-            .y_max_light_lines(1)
             .draw()?;
 
-        let scale = pixels_per_unit(chart.plotting_area().dim_in_pixel(), (x_max, self.y_max));
+        let scale = pixels_per_unit(chart.plotting_area().dim_in_pixel(), (x_max, y1 - y0));
         for curve in &self.curves {
-            let points = simplify_in_pixels(&curve.points, scale, SIMPLIFY_TOLERANCE_PX);
+            let on_axis: Vec<(f64, f64)> = curve
+                .points
+                .iter()
+                .map(|&(x, us)| (x, self.y_axis.position(us)))
+                .collect();
+            let points = simplify_in_pixels(&on_axis, scale, SIMPLIFY_TOLERANCE_PX);
             let style = curve.color.stroke_width(3);
             chart.draw_series(path_elements(&[points], style, output))?;
+        }
+        if let Some(d) = self.deadline {
+            let runs = horizontal_line_runs(
+                (0.0, x_max),
+                self.y_axis.position(d),
+                DEADLINE_STROKE,
+                scale,
+            );
+            chart.draw_series(path_elements(&runs, DEADLINE_STYLE, output))?;
         }
 
         let area = chart.plotting_area().strip_coord_spec();
@@ -289,11 +303,18 @@ impl Figure for PercentileFigure {
         }
         // The legend, boxed, in the top left corner, where the curves (rising to
         // the right) leave room.
-        let entries: Vec<LegendEntry> = self
+        let mut entries: Vec<LegendEntry> = self
             .curves
             .iter()
             .map(|c| LegendEntry::line(c.label.clone(), c.color.stroke_width(3), Stroke::Solid))
             .collect();
+        if let Some(d) = self.deadline {
+            entries.push(LegendEntry::line(
+                format!("deadline {} us", fmt_us(d)),
+                DEADLINE_STYLE,
+                DEADLINE_STROKE,
+            ));
+        }
         draw_boxed_legend(&area, &entries, output)
     }
 }
@@ -351,7 +372,7 @@ struct MissRow {
 
 /// The timeline figure, ready to draw into any backend.
 struct TimelineFigure {
-    x_range: (f64, f64),
+    time: TimeAxis,
     latency: Segments,
     latency_caption: String,
     log_y: bool,
@@ -382,22 +403,23 @@ impl TimelineFigure {
         let mut all_times: Vec<f64> = rows.iter().flat_map(|r| r.times.iter().copied()).collect();
         all_times.sort_by(f64::total_cmp);
         let total_misses = all_times.len();
-        let x_range = time_range(
+        let time = time_axis(
             series
                 .end_to_end
                 .iter()
                 .filter(|(_, y)| y.is_finite())
                 .map(|&(t, _)| t)
                 .chain(all_times.iter().copied()),
+            None,
         );
         let cumulative = decimate_min_max(
-            &cumulative_steps(&all_times, x_range),
+            &cumulative_steps(&all_times, time.range),
             MAX_POINTS_PER_SERIES,
         );
         let misses_caption = misses_caption(&rows, total_misses, deadline.is_some());
 
         Self {
-            x_range,
+            time,
             latency,
             latency_caption,
             log_y,
@@ -506,7 +528,7 @@ impl TimelineFigure {
         Y: AsRangedCoord<Value = f64>,
         Y::CoordDescType: ValueFormatter<f64>,
     {
-        let (x0, x1) = self.x_range;
+        let (x0, x1) = self.time.range;
         let frame = ChartFrame {
             margin_top: 4,
             margin_right: 12 + RIGHT_AXIS_WIDTH,
@@ -514,12 +536,11 @@ impl TimelineFigure {
         };
         let mut chart = chart_builder(area, frame)
             .caption(&self.latency_caption, font(CAPTION_FONT))
-            .build_cartesian_2d(x0..x1, y_spec)?;
+            .build_cartesian_2d(self.x_spec(), y_spec)?;
         style_mesh(&mut chart.configure_mesh())
             .y_desc("end-to-end latency [us]")
             .x_label_formatter(&format_tick)
             .y_label_formatter(&format_tick)
-            .x_labels(12)
             .y_labels(8)
             .max_light_lines(1)
             .draw()?;
@@ -547,11 +568,7 @@ impl TimelineFigure {
             .collect();
         chart.draw_series(path_elements(&segments, LATENCY_STYLE, output))?;
         if let Some(d) = self.deadline {
-            let runs: Vec<Vec<(f64, f64)>> =
-                stroke_runs(&[(x0, 0.0), (x1, 0.0)], DEADLINE_STROKE, scale)
-                    .into_iter()
-                    .map(|run| run.into_iter().map(|(t, _)| (t, d)).collect())
-                    .collect();
+            let runs = horizontal_line_runs((x0, x1), d, DEADLINE_STROKE, scale);
             chart.draw_series(path_elements(&runs, DEADLINE_STYLE, output))?;
         }
         if self.latency.is_empty() {
@@ -563,7 +580,7 @@ impl TimelineFigure {
     /// Draws the miss subplot into `area`: a row of ticks per class and, on the
     /// right-hand axis, the cumulative count.
     fn draw_misses<DB: DrawingBackend>(&self, area: &Area<DB>, output: Output) -> DrawResult<DB> {
-        let (x0, x1) = self.x_range;
+        let (x0, x1) = self.time.range;
         let n_rows = self.rows.len().max(1);
         let cum_max = (self.total_misses as f64 * 1.08).max(1.0);
         let frame = ChartFrame {
@@ -574,7 +591,7 @@ impl TimelineFigure {
         let mut chart = chart_builder(area, frame)
             .caption(&self.misses_caption, font(CAPTION_FONT))
             .right_y_label_area_size(RIGHT_AXIS_WIDTH)
-            .build_cartesian_2d(x0..x1, -0.5..n_rows as f64 - 0.5)?
+            .build_cartesian_2d(self.x_spec(), -0.5..n_rows as f64 - 0.5)?
             .set_secondary_coord(x0..x1, 0.0..cum_max);
         let row_label = |y: &f64| self.row_label(*y);
         let count_label = |v: &f64| {
@@ -587,7 +604,6 @@ impl TimelineFigure {
         style_mesh(&mut chart.configure_mesh())
             .x_desc("t [s]")
             .x_label_formatter(&format_tick)
-            .x_labels(12)
             .y_labels(n_rows)
             .y_label_formatter(&row_label)
             .y_max_light_lines(0)
@@ -619,6 +635,11 @@ impl TimelineFigure {
             draw_note(&chart.plotting_area().strip_coord_spec(), note)?;
         }
         Ok(())
+    }
+
+    /// The time axis both subplots share, with its ticks.
+    fn x_spec(&self) -> TickedAxis {
+        TickedAxis::time(&self.time)
     }
 
     /// The miss subplot's y-axis label at `y`: row r from the top sits at
@@ -899,10 +920,6 @@ mod tests {
         assert_eq!(nines_tick_label(3.0), "99.9%");
         assert_eq!(nines_tick_label(2.5), "");
         assert!((nines_x(0.999) - 3.0).abs() < 1e-9);
-        assert_eq!(tick_label(3500.0), "3500");
-        assert_eq!(tick_label(-0.0), "0");
-        assert_eq!(tick_label(0.25), "0.25");
-        assert_eq!(tick_label(0.30000000000000004), "0.3");
         assert_eq!(nines_x(0.0), 0.0);
 
         assert!(percentile_points(&histogram()).is_empty());
@@ -919,9 +936,42 @@ mod tests {
             "100% point at log10(count) or beyond: {x_last}"
         );
         assert_eq!(y_last, h.max() as f64 / NS_PER_US);
-        let figure = PercentileFigure::new(&[named("h", &h)]);
+        let figure = PercentileFigure::new(&[named("h", &h)], f64::NAN);
         assert!(figure.nines >= 4 && figure.nines <= 5, "{}", figure.nines);
-        assert!((figure.y_max - 1.1 * y_last).abs() < 1e-9);
+        // The log axis holds every point, the smallest above its floor.
+        let (floor, top) = figure.y_axis.range();
+        assert!(y_last.log10() < top, "{top} {y_last}");
+        assert!(floor <= points[0].1.log10(), "{floor} {:?}", points[0]);
+        assert!(!figure.clipped && figure.deadline.is_none());
+    }
+
+    #[test]
+    fn the_percentile_axis_is_logarithmic_and_holds_the_deadline() {
+        let h = lognormal_histogram(4, 10_000, 20.0, 0.3);
+        let with_deadline = PercentileFigure::new(&[named("h", &h)], 50_000.0);
+        assert_eq!(with_deadline.deadline, Some(50_000.0));
+        let (_, top) = with_deadline.y_axis.range();
+        assert!(
+            top > 50_000f64.log10(),
+            "the deadline is on the axis: {top}"
+        );
+        let (floor, _) = with_deadline.y_axis.range();
+        assert!(
+            floor <= 1.0,
+            "a decade that small latencies read on: {floor}"
+        );
+        for no_deadline in [f64::NAN, 0.0, -1.0, f64::INFINITY] {
+            assert_eq!(
+                PercentileFigure::new(&[named("h", &h)], no_deadline).deadline,
+                None
+            );
+        }
+        let mut zeros = histogram();
+        zeros.record(0).expect("zero");
+        zeros.record(5_000).expect("5 us");
+        let figure = PercentileFigure::new(&[named("zeros", &zeros)], f64::NAN);
+        assert!(figure.clipped, "a 0 us latency is drawn on the floor");
+        assert!(10f64.powf(figure.y_axis.range().0) > 0.0);
     }
 
     #[test]

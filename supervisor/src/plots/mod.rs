@@ -16,7 +16,8 @@
 //! - `latency_percentiles`: the latency histograms as HdrHistogram's plotter shows
 //!   percentile distributions. The x axis is the "nines" axis,
 //!   `log10(1 / (1 - percentile))`, ticked "0%", "90%", "99%", "99.9%", ... up to the
-//!   tick the data needs. The y axis is linear, in us. Each curve follows the
+//!   tick the data needs. The y axis is logarithmic, in us (a 10 ms tail would squash
+//!   a linear one below p99), with the deadline dashed when there is one. Each curve follows the
 //!   histogram's quantile steps (5 per half distance to 100 %, as HdrHistogram
 //!   prints them) and ends with its maximum, the 100 % point, placed at
 //!   `log10(count)` (or just right of the last step). The legend gives p50, p99,
@@ -28,6 +29,18 @@
 //!   with misses) and, on the right-hand axis, the cumulative count of misses.
 //!
 //! With nothing to draw, they still come out, with a "no samples" note.
+//!
+//! # Error figure
+//!
+//! [`write_error_figures`] draws `errors`: the tracking error and the position and
+//! velocity estimation errors, |error| per axis on log axes of whole decades. Exact
+//! zeros (and values more than 20 decades below the largest) are drawn on the axis
+//! floor, and the subplot's caption counts them.
+//!
+//! # Time axes
+//!
+//! Every time axis ends on a labelled tick at or after the run's end
+//! ([`RunEnding`]), and an early end (failsafe, divergence) is a labelled vertical line.
 //!
 //! # Decimation
 //!
@@ -63,6 +76,7 @@
 use std::path::PathBuf;
 
 mod draw;
+mod errors;
 mod flight;
 mod latency;
 mod series;
@@ -71,10 +85,29 @@ pub mod synthetic;
 #[cfg(test)]
 mod test_support;
 
-pub use flight::write_flight_figures;
+pub use errors::write_error_figures;
+pub use flight::{write_flight_figures, write_run_flight_figures};
 pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
 pub use series::MAX_POINTS_PER_SERIES;
 pub use sweep_map::{write_sweep_maps, MapCell};
+
+/// How a run ended, as the time axes of its figures show it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunEnding<'a> {
+    /// When the run ended, s: its time axes reach at least this far (a record's last
+    /// sample is one period before the end). `None`: where the record ends.
+    pub end_s: Option<f64>,
+    /// Why the run stopped before its planned end ("failsafe", "diverged"): the end
+    /// is then marked on every time axis with a labelled vertical line.
+    pub early: Option<&'a str>,
+}
+
+impl RunEnding<'_> {
+    /// The mark of an early end, if the run ended early at a finite time.
+    fn end_mark(&self) -> Option<draw::EndMark> {
+        draw::EndMark::new(self.early?, self.end_s?)
+    }
+}
 
 /// Why the figures could not be written.
 #[derive(Debug, thiserror::Error)]

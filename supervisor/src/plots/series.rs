@@ -114,6 +114,162 @@ pub(super) fn time_range(times: impl Iterator<Item = f64>) -> (f64, f64) {
     }
 }
 
+/// At most this many labelled ticks on a time axis.
+pub(super) const MAX_TIME_TICKS: usize = 12;
+
+/// A time axis: its range and its labelled ticks, the last one at the range's end.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct TimeAxis {
+    pub(super) range: (f64, f64),
+    /// Ascending, inside `range`; whole multiples of one 1-2-5 step.
+    pub(super) ticks: Vec<f64>,
+    /// Half way between the ticks, for the light grid lines.
+    pub(super) light_ticks: Vec<f64>,
+}
+
+/// The time axis of a run's figures: the finite extent of `times` and of `end_s`
+/// (when the run ended: a record's last sample is one period before its end, so
+/// the samples alone stop short of it), widened outwards to whole steps of the
+/// 1-2-5 series that give at most [`MAX_TIME_TICKS`] ticks. The axis thus starts
+/// and ends on a labelled tick: a 10 s run at 1 kHz (last sample 9.999 s) reads
+/// 0 to 10, not 0 to 9.
+pub(super) fn time_axis(times: impl Iterator<Item = f64>, end_s: Option<f64>) -> TimeAxis {
+    let (lo, hi) = time_range(times.chain(end_s));
+    let span = hi - lo;
+    let plain = || TimeAxis {
+        range: (lo, hi),
+        ticks: vec![lo, hi],
+        light_ticks: Vec::new(),
+    };
+    if !(span.is_finite() && span > 0.0) {
+        return plain();
+    }
+    // Samples are stamped k * period: a last sample 1e-9 of a step past a tick is on it.
+    let slack = 1e-9;
+    let mut step = 10f64.powf((span / (MAX_TIME_TICKS - 1) as f64).log10().floor());
+    for _ in 0..8 {
+        for factor in [1.0, 2.0, 5.0] {
+            let s = step * factor;
+            let first = (lo / s + slack).floor();
+            let last = (hi / s - slack).ceil();
+            if last - first + 1.0 <= MAX_TIME_TICKS as f64 {
+                let range = (first * s, last * s);
+                if !(range.0.is_finite() && range.1.is_finite() && range.0 < range.1) {
+                    return plain();
+                }
+                // At most MAX_TIME_TICKS of them, so the conversion is exact.
+                let (first, last) = (first as i64, last as i64);
+                let ticks = (first..=last).map(|k| k as f64 * s).collect();
+                let light_ticks = (first..last).map(|k| (k as f64 + 0.5) * s).collect();
+                return TimeAxis {
+                    range,
+                    ticks,
+                    light_ticks,
+                };
+            }
+        }
+        step *= 10.0;
+    }
+    plain()
+}
+
+/// A logarithmic value axis, drawn as `log10(value)` on a linear axis between two
+/// whole decades. Values below the floor (exact zeros among them) are drawn on
+/// the floor, and values above the top on the top, so that none is lost or drawn
+/// outside the frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct LogAxis {
+    /// The axis starts at `10^floor_decade` ...
+    pub(super) floor_decade: i32,
+    /// ... and ends at `10^top_decade`, above every value drawn.
+    pub(super) top_decade: i32,
+}
+
+/// The widest a [`LogAxis`] gets, in decades; smaller values are drawn on its floor.
+pub(super) const MAX_LOG_DECADES: i32 = 20;
+
+/// Decades of an axis with no positive value at all (every value 0): 1e-16 to 1,
+/// machine precision to unity, with the zeros on the floor.
+const ALL_ZERO_DECADES: (i32, i32) = (-16, 0);
+
+/// f64's normal range, in decades: the axis stays inside it.
+const F64_DECADES: (i32, i32) = (-307, 308);
+
+impl LogAxis {
+    /// The axis for `values` (non-finite ones ignored): from the decade of the
+    /// smallest positive value (one decade lower when some values are 0 or negative,
+    /// so that the clipped ones stand apart from the data) to the decade above the
+    /// largest, at most [`MAX_LOG_DECADES`] wide, always at least one decade.
+    pub(super) fn of(values: impl Iterator<Item = f64>) -> Self {
+        let mut smallest = f64::INFINITY;
+        let mut largest: f64 = 0.0;
+        let mut clipped = false;
+        for v in values.filter(|v| v.is_finite()) {
+            if v > 0.0 {
+                smallest = smallest.min(v);
+                largest = largest.max(v);
+            } else {
+                clipped = true;
+            }
+        }
+        if largest <= 0.0 {
+            return Self {
+                floor_decade: ALL_ZERO_DECADES.0,
+                top_decade: ALL_ZERO_DECADES.1,
+            };
+        }
+        let decade = |v: f64| v.log10().floor().clamp(-400.0, 400.0) as i32;
+        let top = (decade(largest) + 1).clamp(F64_DECADES.0 + 1, F64_DECADES.1);
+        let floor = (decade(smallest) - i32::from(clipped))
+            .max(top - MAX_LOG_DECADES)
+            .clamp(F64_DECADES.0, top - 1);
+        Self {
+            floor_decade: floor,
+            top_decade: top,
+        }
+    }
+
+    /// The axis range in log10 units.
+    pub(super) fn range(&self) -> (f64, f64) {
+        (f64::from(self.floor_decade), f64::from(self.top_decade))
+    }
+
+    /// Whether `value` is drawn on the floor rather than where it is: 0, negative,
+    /// or below the floor. (In log10 units, so that a value exactly on the floor
+    /// decade is not taken for one below it by a rounding of `10^floor`.)
+    pub(super) fn is_clipped(&self, value: f64) -> bool {
+        value.is_finite() && (value <= 0.0 || value.log10() < f64::from(self.floor_decade))
+    }
+
+    /// Where `value` is drawn, in log10 units: clipped to the axis; NaN (a gap in
+    /// the line) if it is not finite.
+    pub(super) fn position(&self, value: f64) -> f64 {
+        if !value.is_finite() {
+            return f64::NAN;
+        }
+        let (floor, top) = self.range();
+        if value <= 0.0 {
+            return floor;
+        }
+        value.log10().clamp(floor, top)
+    }
+
+    /// The labelled ticks, log10 units: whole decades, every one when at most
+    /// `max_ticks` fit, else every second, fifth or tenth one.
+    pub(super) fn ticks(&self, max_ticks: usize) -> Vec<f64> {
+        let span = self.top_decade - self.floor_decade;
+        let max_ticks = max_ticks.max(2) as i32;
+        let step = [1, 2, 5, 10, 20, 50, 100]
+            .into_iter()
+            .find(|step| span / step < max_ticks)
+            .unwrap_or(span.max(1));
+        (self.floor_decade..=self.top_decade)
+            .filter(|d| d.rem_euclid(step) == 0)
+            .map(f64::from)
+            .collect()
+    }
+}
+
 /// Pixels per data unit on each axis of a plotting area `size` px large that
 /// spans `span` data units on each axis.
 pub(super) fn pixels_per_unit(size: (u32, u32), span: (f64, f64)) -> (f64, f64) {
@@ -266,5 +422,99 @@ mod tests {
         }
         let (a, b) = time_range([-f64::MAX, f64::MAX].into_iter());
         assert!(a.is_finite() && b.is_finite() && a < b);
+    }
+
+    #[test]
+    fn time_axes_end_on_a_tick_at_the_runs_end() {
+        // A 10 s run at 1 kHz: samples 0 to 9.999 s, the run ends at 10 s.
+        let samples = || (0..10_000).map(|k| k as f64 * 1e-3);
+        for end in [Some(10.0), None] {
+            let axis = time_axis(samples(), end);
+            assert_eq!(axis.range, (0.0, 10.0), "{end:?}");
+            assert_eq!(axis.ticks.first(), Some(&0.0));
+            assert_eq!(axis.ticks.last(), Some(&10.0), "{end:?}: {:?}", axis.ticks);
+            assert_eq!(axis.ticks.len(), 11);
+            assert_eq!(axis.light_ticks.len(), 10);
+        }
+        // A 10 ms run: the samples alone stop at 9 ms, on a 1 ms tick; the end says 10.
+        let short = || (0..10).map(|k| k as f64 * 1e-3);
+        let axis = time_axis(short(), Some(0.01));
+        let last = axis.ticks.last().copied().unwrap_or(f64::NAN);
+        assert!((last - 0.01).abs() < 1e-12, "{:?}", axis.ticks);
+        assert!(axis.range.1 >= 0.01 - 1e-12);
+        // An early end at 4.2 s: the axis ends on the first tick after it.
+        let axis = time_axis((0..4200).map(|k| k as f64 * 1e-3), Some(4.2));
+        assert!(
+            axis.range.1 >= 4.2 && axis.range.1 < 5.0,
+            "{:?}",
+            axis.range
+        );
+        assert!(axis.ticks.len() <= MAX_TIME_TICKS);
+        assert!(axis.ticks.windows(2).all(|w| w[0] < w[1]));
+        for times in [vec![], vec![f64::NAN], vec![3.0], vec![-f64::MAX, f64::MAX]] {
+            let axis = time_axis(times.iter().copied(), None);
+            let (a, b) = axis.range;
+            assert!(
+                a.is_finite() && b.is_finite() && a < b,
+                "{times:?}: {a} {b}"
+            );
+            assert!(axis.ticks.iter().all(|t| (a..=b).contains(t)), "{times:?}");
+        }
+    }
+
+    #[test]
+    fn log_axes_put_zeros_on_their_floor() {
+        // Estimation errors with exact zeros: one decade below the smallest positive.
+        let axis = LogAxis::of([0.0, 2e-16, 3e-3, f64::NAN].into_iter());
+        assert_eq!(
+            axis,
+            LogAxis {
+                floor_decade: -17,
+                top_decade: -2
+            }
+        );
+        assert_eq!(axis.position(0.0), -17.0);
+        assert!(axis.is_clipped(0.0) && !axis.is_clipped(2e-16));
+        assert!((axis.position(3e-3) - 3e-3f64.log10()).abs() < 1e-12);
+        assert!(axis.position(f64::NAN).is_nan(), "a gap, not a point");
+        // Without zeros the floor is the smallest value's decade.
+        let axis = LogAxis::of([2e-16, 3e-3].into_iter());
+        assert_eq!(axis.floor_decade, -16);
+        // All zero (or nothing): a fixed axis, the zeros on its floor.
+        for values in [vec![0.0; 5], vec![], vec![f64::NAN, -0.0]] {
+            let axis = LogAxis::of(values.into_iter());
+            assert_eq!((axis.floor_decade, axis.top_decade), ALL_ZERO_DECADES);
+            assert_eq!(axis.position(0.0), f64::from(ALL_ZERO_DECADES.0));
+        }
+        // At most MAX_LOG_DECADES wide; whatever is smaller is clipped.
+        let axis = LogAxis::of([1e-300, 1.0].into_iter());
+        assert_eq!(axis.top_decade - axis.floor_decade, MAX_LOG_DECADES);
+        assert!(axis.is_clipped(1e-300));
+        for values in [[f64::MAX, 1.0], [f64::MIN_POSITIVE / 1e10, 1e-310]] {
+            let axis = LogAxis::of(values.into_iter());
+            let (floor, top) = axis.range();
+            assert!(floor < top, "{values:?}");
+            assert!(
+                10f64.powf(floor) > 0.0 && 10f64.powf(top).is_finite(),
+                "{values:?}"
+            );
+            assert!(values
+                .iter()
+                .all(|&v| (floor..=top).contains(&axis.position(v))));
+        }
+        // Ticks: whole decades, thinned out to fit.
+        let axis = LogAxis {
+            floor_decade: -17,
+            top_decade: -2,
+        };
+        let ticks = axis.ticks(8);
+        assert!(ticks.len() <= 8 && ticks.len() >= 4, "{ticks:?}");
+        assert!(ticks
+            .iter()
+            .all(|t| t.fract() == 0.0 && (-17.0..=-2.0).contains(t)));
+        assert_eq!(
+            LogAxis::of([5.0, 500.0].into_iter()).ticks(8),
+            vec![0.0, 1.0, 2.0, 3.0]
+        );
     }
 }
