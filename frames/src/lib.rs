@@ -140,7 +140,7 @@ pub const COMMAND_OK: u32 = 0;
 /// last good command and the run must end.
 pub const COMMAND_INFEASIBLE: u32 = 1;
 
-/// controller -> plant (and estimator): what to apply from now on.
+/// controller -> plant: what to apply from now on.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("quadloop::CommandFrame/v3")]
 #[repr(C)]
