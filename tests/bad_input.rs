@@ -196,12 +196,24 @@ fn an_array_too_long_is_refused_like_one_too_short() {
 fn a_closed_stdout_does_not_end_the_run_and_its_files_are_written() {
     let scratch = Scratch::new("closed-stdout");
     let out = scratch.path("run");
+    with_closed_stdout(&["sim", "--duration", "1", "--no-plots", "--out", arg(&out)]);
+    assert_eq!(summary(&out)["status"], "completed");
+    assert!(out.join("trajectory.csv").exists());
+    // A sweep prints a line per cell and its files; `config list` a line per preset.
+    let grid = scratch.path("sweep");
+    with_closed_stdout(&["sweep", "--rates", "250,1000", "--out", arg(&grid)]);
+    assert!(grid.join("sweep.csv").exists());
+    with_closed_stdout(&["config", "list"]);
+}
+
+/// Runs the supervisor with `args`, its stdout a pipe whose reading end is closed
+/// before it writes a line (as `| head -1` leaves it once it has its line), and checks
+/// that it ended normally, without a panic.
+fn with_closed_stdout(args: &[&str]) {
     let (reader, writer) = std::io::pipe().expect("pipe");
-    // The reading end closed before the supervisor writes a line, as `| head -1` does
-    // once it has its line.
     drop(reader);
     let mut child = Command::new(SUPERVISOR)
-        .args(["sim", "--duration", "1", "--no-plots", "--out", arg(&out)])
+        .args(args)
         .stdout(writer)
         .stderr(Stdio::piped())
         .spawn()
@@ -210,8 +222,6 @@ fn a_closed_stdout_does_not_end_the_run_and_its_files_are_written() {
     let status = child.wait().expect("wait");
     let mut err = String::new();
     let _ = std::io::Read::read_to_string(&mut stderr, &mut err);
-    assert_eq!(status.code(), Some(0), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(summary(&out)["status"], "completed");
-    assert!(out.join("trajectory.csv").exists());
+    assert_eq!(status.code(), Some(0), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
 }

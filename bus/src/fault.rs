@@ -214,7 +214,7 @@ impl FaultPlan {
         let mut total = None;
         for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
             if let Fault::Delay { delay, every, .. } = f {
-                if k > 0 && k % every == 0 {
+                if k > 0 && k.is_multiple_of(*every) {
                     *n += 1;
                     total = Some(total.unwrap_or(Duration::ZERO) + *delay);
                 }
@@ -228,7 +228,7 @@ impl FaultPlan {
         let mut dropped = false;
         for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
             if let Fault::Drop { every, .. } = f {
-                if k > 0 && k % every == 0 {
+                if k > 0 && k.is_multiple_of(*every) {
                     *n += 1;
                     dropped = true;
                 }

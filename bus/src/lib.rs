@@ -47,7 +47,7 @@ pub use resources::{
 };
 pub use role::{Role, UnknownRole};
 pub use run_control::{RunControl, RunControlOutput, Turn, INPUT_WAIT};
-pub use scheduling::{apply_scheduling, sleep_until_ns, Scheduling};
+pub use scheduling::{apply_scheduling, core_exists, sleep_until_ns, Scheduling};
 pub use services::{Connections, ServiceSet, TAP_BUFFER};
 pub use stage::{Stage, StageLoop};
 

@@ -76,14 +76,6 @@ pub fn apply_scheduling(role: &str, core: Option<usize>, rt_priority: Option<i32
     }
 }
 
-impl Scheduling {
-    /// `core` must be one this machine has (what `--cores` and `--core` are checked
-    /// with): the error says which exist.
-    pub fn core_exists(core: usize) -> Result<(), String> {
-        core_exists(core)
-    }
-}
-
 /// How many cores this machine has (cores `0..n`): those the kernel was configured
 /// with, never more than a `cpu_set_t` holds (`CPU_SET` aborts beyond it).
 fn core_count() -> usize {
@@ -97,7 +89,9 @@ fn cores_text() -> String {
     format!("0..={}", core_count() - 1)
 }
 
-fn core_exists(core: usize) -> Result<(), String> {
+/// `core` must be one this machine has (what `--cores` and `--core` are checked with):
+/// the error says which exist.
+pub fn core_exists(core: usize) -> Result<(), String> {
     if core < core_count() {
         Ok(())
     } else {

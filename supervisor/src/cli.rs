@@ -8,7 +8,6 @@ use crate::config::{self, ScenarioConfig};
 use crate::exit;
 use crate::multiprocess::{self, RunOptions, MAX_REALTIME_RATE_HZ};
 use crate::output;
-use crate::progress;
 use crate::replay::RecordedTiming;
 use crate::sim;
 use crate::summary::Summary;
@@ -188,11 +187,11 @@ fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
         c.plant.noise.seed = seed;
     }
     if c.resolved.take().is_some() {
-        progress::err(format_args!("warning: the configuration's [resolved] section (a run's record) is ignored: a run resolves it again from the other sections"));
+        stderr_line!("warning: the configuration's [resolved] section (a run's record) is ignored: a run resolves it again from the other sections");
     }
     let scenario = validate::validate(c, args.allow_unstable).map_err(Failure::config)?;
     for warning in &scenario.warnings {
-        progress::err(format_args!("warning: {warning}"));
+        stderr_line!("warning: {warning}");
     }
     Ok(scenario)
 }
@@ -222,32 +221,32 @@ fn run_sweep(command: &sweep::SweepCommand) -> Result<u8, Failure> {
         Some(sweep::SweepStep::Plan(grid)) => {
             let (base, out) = sweep_base(grid)?;
             let plan = sweep::write_plan(&base, grid, &out).map_err(sweep_failure)?;
-            progress::out(format_args!(
+            stdout_line!(
                 "{} cells; wrote {}: run each with `supervisor sweep cell --plan {} --index N` (N = 0..{}), then `supervisor sweep merge {}`",
                 plan.cells.len(),
                 out.join("plan.json").display(),
                 out.join("plan.json").display(),
                 plan.cells.len().saturating_sub(1),
                 out.display()
-            ));
+            );
             return Ok(exit::COMPLETED);
         }
         Some(sweep::SweepStep::Cell { plan, index }) => {
             let result = sweep::run_one_cell(plan, *index).map_err(sweep_failure)?;
-            progress::out(format_args!("{}", result.line()));
+            stdout_line!("{}", result.line());
             return Ok(exit::COMPLETED);
         }
         Some(sweep::SweepStep::Merge { dir }) => {
             (sweep::merge(dir).map_err(sweep_failure)?, dir.clone())
         }
     };
-    progress::out(format_args!(
+    stdout_line!(
         "{} cells in {:.1} s; wrote {}, {} and the maps (map_*.png, .svg)",
         results.len(),
         started.elapsed().as_secs_f64(),
         out.join("sweep.csv").display(),
         out.join("sweep.json").display()
-    ));
+    );
     Ok(exit::COMPLETED)
 }
 
@@ -270,15 +269,13 @@ fn sweep_base(grid: &sweep::SweepArgs) -> Result<(ScenarioConfig, PathBuf), Fail
 fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
     let scenario = load_scenario(&args.scenario)?;
     for forced in &scenario.forced {
-        progress::err(format_args!(
-            "warning: --allow-unstable overrides: {forced}"
-        ));
+        stderr_line!("warning: --allow-unstable overrides: {forced}");
     }
     if !scenario.config.faults.is_empty() {
-        progress::err(format_args!(
+        stderr_line!(
             "warning: [faults] is for `supervisor run` (the processes apply them); the in-process simulation ignores {:?}",
             scenario.config.faults.inject
-        ));
+        );
     }
     let (result, summary) = match &args.replay_timing {
         None => {
@@ -306,9 +303,7 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         return Err(Failure::config(refuse_rate(scenario.rate_hz)));
     }
     for forced in &scenario.forced {
-        progress::err(format_args!(
-            "warning: --allow-unstable overrides: {forced}"
-        ));
+        stderr_line!("warning: --allow-unstable overrides: {forced}");
     }
     let mut options = RunOptions::defaults(args.mode);
     if let Some(cores) = &args.cores {
@@ -321,7 +316,7 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
             .iter()
             .zip(cores)
         {
-            bus::Scheduling::core_exists(*core).map_err(|e| {
+            bus::core_exists(*core).map_err(|e| {
                 Failure::config(format!(
                     "`--cores` = {}: the {process}'s {e}",
                     cores
@@ -368,9 +363,9 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
 /// Why a realtime rate above the limit is refused, measured now: the bare periodic
 /// ring (the transport alone, no mathematics) run for a second at that rate.
 fn refuse_rate(rate_hz: f64) -> String {
-    progress::err(format_args!(
+    stderr_line!(
         "measuring the bare ring at {rate_hz} Hz for 1 s, to say why this rate is refused ..."
-    ));
+    );
     let measured = match bench::probe_periodic_ring(rate_hz, 1.0) {
         // The ring is the floor: a loop can only do worse than its transport alone.
         Ok(probe) if probe.missed_fraction > 0.01 => format!(
@@ -393,28 +388,27 @@ fn refuse_rate(rate_hz: f64) -> String {
 fn print_loop(r: &multiprocess::LoopReport) {
     let t = &r.timing;
     let e = &t.end_to_end;
-    progress::out(format_args!(
+    stdout_line!(
         "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  ({} cycles)",
         e.p50_us, e.p99_us, e.p999_us, e.max_us, e.count
-    ));
+    );
     let c = &t.compute;
-    progress::out(format_args!(
+    stdout_line!(
         "  compute p50 / p99: plant {:.2} / {:.2} us, estimator {:.2} / {:.2} us, controller {:.2} / {:.2} us",
         c.plant.p50_us, c.plant.p99_us, c.estimator.p50_us, c.estimator.p99_us, c.controller.p50_us, c.controller.p99_us
-    ));
+    );
     if let Some(j) = &t.tick_jitter {
-        progress::out(format_args!(
+        stdout_line!(
             "  plant tick jitter: p50 {:.1} us  p99 {:.1} us  max {:.1} us",
-            j.p50_us, j.p99_us, j.max_us
-        ));
+            j.p50_us,
+            j.p99_us,
+            j.max_us
+        );
     }
     for (role, s) in r.processes.scheduling() {
-        progress::out(format_args!(
-            "  {role}: {} on cores {:?}",
-            s.policy, s.cores_allowed
-        ));
+        stdout_line!("  {role}: {} on cores {:?}", s.policy, s.cores_allowed);
         for f in &s.fallbacks {
-            progress::out(format_args!("  {role}: fell back: {f}"));
+            stdout_line!("  {role}: fell back: {f}");
         }
     }
     if let Some(g) = &r.growth_rate {
@@ -422,7 +416,7 @@ fn print_loop(r: &multiprocess::LoopReport) {
     }
     if let Some(d) = &r.deadlines {
         let c = &d.counts;
-        progress::out(format_args!(
+        stdout_line!(
             "  deadlines ({:.0} us): {} of {} cycles missed: stage late {:?} (plant->estimator, estimator->controller, controller->plant), host stall {} in {} episodes, tick late {}, lost {}",
             d.deadline_us,
             c.misses(),
@@ -432,24 +426,24 @@ fn print_loop(r: &multiprocess::LoopReport) {
             c.stall_episodes,
             c.tick_late,
             c.lost
-        ));
+        );
         if d.steal_monitored {
-            progress::out(format_args!(
+            stdout_line!(
                 "  the hypervisor took {:.0} ms from the loop's cores (vCPU steal, read {} times)",
                 c.stolen_ns as f64 / 1e6,
                 c.steal_events
-            ));
+            );
         }
     }
     let lost: u64 = r.observed.values().map(|i| i.missing + i.rejected).sum();
-    progress::out(format_args!(
+    stdout_line!(
         "  run {}: connected in {:.3} s, frames the supervisor missed or rejected: {lost}, iceoryx2 files left: {}",
         r.run_id, r.connect_time_s, r.resources_left
-    ));
+    );
 }
 
 fn print_summary(s: &Summary, dir: &Path) {
-    progress::out(format_args!(
+    stdout_line!(
         "{} {} at {} Hz: {} of {} cycles in {:.3} s ({:.0} cycles/s)",
         s.preset,
         s.status,
@@ -458,12 +452,12 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.cycles_planned,
         s.performance.wall_time_s,
         s.performance.cycles_per_second
-    ));
+    );
     match (&s.reason, s.t_s) {
         (Some(reason), Some(t)) => {
-            progress::out(format_args!("  {} at t = {t:.4} s: {reason}", s.status))
+            stdout_line!("  {} at t = {t:.4} s: {reason}", s.status)
         }
-        (Some(reason), None) => progress::out(format_args!("  {reason}")),
+        (Some(reason), None) => stdout_line!("  {reason}"),
         _ => {}
     }
     let mm = |v: [f64; 3]| {
@@ -474,32 +468,27 @@ fn print_summary(s: &Summary, dir: &Path) {
             v[2] * 1e3
         )
     };
-    progress::out(format_args!(
+    stdout_line!(
         "  tracking rms {}  max {}",
         mm(s.tracking.rms_m),
         mm(s.tracking.max_m)
-    ));
+    );
     let e = &s.estimation.max_abs_after_s;
     let chain = |v: [f64; 4]| format!("[{:.2e}, {:.2e}, {:.2e}, {:.2e}]", v[0], v[1], v[2], v[3]);
     if s.estimation.cycles_after_settle == 0 {
-        progress::out(format_args!(
+        stdout_line!(
             "  estimation error not measured: the run ended before evaluation.settle_s = {} s",
             s.estimation.settle_s
-        ));
+        );
     } else {
-        progress::out(format_args!(
+        stdout_line!(
             "  estimation max |error| after {} s (pos m, vel m/s, acc m/s^2, jerk m/s^3):",
             s.estimation.settle_s
-        ));
-        progress::out(format_args!(
-            "    x {}  y {}  z {}",
-            chain(e.x),
-            chain(e.y),
-            chain(e.z)
-        ));
+        );
+        stdout_line!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
     }
     if let Some(a) = &s.observer.adaptive_eps_result {
-        progress::out(format_args!(
+        stdout_line!(
             "  adaptive eps: {:.4} at the end (from {:.4} to {:.4}, {} changes), measured noise {}",
             a.eps_final,
             a.eps_smallest,
@@ -507,28 +496,28 @@ fn print_summary(s: &Summary, dir: &Path) {
             a.changes,
             a.noise_std_m
                 .map_or("not yet measured".to_owned(), |n| format!("{n:.2e} m"))
-        ));
+        );
     }
     if let Some(r) = &s.replayed_timing {
-        progress::out(format_args!(
+        stdout_line!(
             "  on the timing of {} ({} samples over {:.3} s{})",
             r.source.as_deref().unwrap_or("a recorded run"),
             r.recorded_samples,
             r.recorded_span_s,
             if r.repeated { ", repeated" } else { "" }
-        ));
+        );
         if let Some(g) = &r.growth_rate {
             print_growth_rate(g);
         }
     }
-    progress::out(format_args!("  wrote {}", dir.display()));
+    stdout_line!("  wrote {}", dir.display());
 }
 
 fn print_growth_rate(g: &crate::replay::GrowthRate) {
-    progress::out(format_args!(
+    stdout_line!(
         "  closed-loop growth rate under these {} intervals: {:.3} /s (observer on the nominal period instead: {:.3} /s; negative is stable)",
         g.intervals, g.configured_per_s, g.nominal_interval_per_s
-    ));
+    );
 }
 
 fn run(cli: Cli) -> Result<u8, Failure> {
@@ -541,25 +530,25 @@ fn run(cli: Cli) -> Result<u8, Failure> {
         Command::Config(ConfigCommand::Show { preset }) => {
             let c = config::load_preset(&preset).map_err(Failure::config)?;
             let text = config::to_toml(&c);
-            progress::out(format_args!("{}", text.trim_end_matches('\n')));
+            stdout_line!("{}", text.trim_end_matches('\n'));
             Ok(exit::COMPLETED)
         }
         Command::Config(ConfigCommand::List) => {
             for (name, what) in config::PRESETS {
-                progress::out(format_args!("{name:18} {what}"));
+                stdout_line!("{name:18} {what}");
             }
             Ok(exit::COMPLETED)
         }
         Command::Config(ConfigCommand::Check(args)) => {
             let s = load_scenario(&args)?;
-            progress::out(format_args!(
+            stdout_line!(
                 "{}: valid at {} Hz for {} s ({} cycles){}",
                 s.config.name,
                 s.rate_hz,
                 s.duration_s,
                 s.cycles,
                 if s.forced.is_empty() { "" } else { " (forced)" }
-            ));
+            );
             Ok(exit::COMPLETED)
         }
     }
@@ -571,7 +560,7 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(f) => {
-            progress::err(format_args!("error: {}", f.message));
+            stderr_line!("error: {}", f.message);
             ExitCode::from(f.code)
         }
     }

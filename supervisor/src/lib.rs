@@ -4,6 +4,10 @@
 //!
 //! The command line ([`cli`]) is a thin layer over these modules.
 
+// First, so that its console macros (`stdout_line!`, `stderr_line!`) reach every module.
+#[macro_use]
+pub mod progress;
+
 pub mod bench;
 pub mod children;
 pub mod cli;
@@ -16,7 +20,6 @@ pub mod mcap_log;
 pub mod multiprocess;
 pub mod output;
 pub mod plots;
-pub mod progress;
 pub mod record;
 pub mod replay;
 pub mod signals;

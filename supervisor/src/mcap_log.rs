@@ -257,7 +257,10 @@ fn reference_path(rows: &[TrajectoryRow]) -> Value {
         .step_by(step)
         .map(|r| Pose::of(r.position_ref, [0.0; 3]).json())
         .collect();
-    if let Some(last) = rows.last().filter(|_| (rows.len() - 1) % step != 0) {
+    if let Some(last) = rows
+        .last()
+        .filter(|_| !(rows.len() - 1).is_multiple_of(step))
+    {
         poses.push(Pose::of(last.position_ref, [0.0; 3]).json());
     }
     let t = rows.first().map_or(0.0, |r| r.t);

@@ -106,7 +106,7 @@ pub fn write_run(
         for figures in [flight, errors] {
             match figures {
                 Ok(paths) => written.extend(paths),
-                Err(e) => eprintln!("warning: figures: {e}"),
+                Err(e) => stderr_line!("warning: figures: {e}"),
             }
         }
     }

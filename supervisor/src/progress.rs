@@ -1,7 +1,22 @@
-//! The supervisor's console: every line it prints ([`out`], [`err`]) and the progress
+//! The supervisor's console: every line it prints (`stdout_line!`, `stderr_line!`,
+//! which every module uses instead of `println!` and `eprintln!`) and the progress
 //! during a run: a bar on a terminal (elapsed, remaining, cycles, misses so far,
 //! current p99), plain periodic lines otherwise (CI logs, pipes). Progress goes to
 //! stderr so that stdout keeps only the run's summary.
+
+/// `println!` that never panics: a line stdout cannot take is dropped ([`out`]).
+macro_rules! stdout_line {
+    ($($arg:tt)*) => {
+        $crate::progress::out(format_args!($($arg)*))
+    };
+}
+
+/// `eprintln!` that never panics: a line stderr cannot take is dropped ([`err`]).
+macro_rules! stderr_line {
+    ($($arg:tt)*) => {
+        $crate::progress::err(format_args!($($arg)*))
+    };
+}
 
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
@@ -66,11 +81,11 @@ impl Progress {
             None => {
                 if self.last_line.elapsed() >= LINE_EVERY {
                     self.last_line = Instant::now();
-                    err(format_args!(
+                    stderr_line!(
                         "run: {:.1} s, {cycles}/{} cycles, {misses} misses, p99 {p99_us:.0} us",
                         self.started.elapsed().as_secs_f64(),
                         self.total
-                    ));
+                    );
                 }
             }
         }

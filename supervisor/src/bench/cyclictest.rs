@@ -115,7 +115,7 @@ pub(super) fn measure(
         interval_us: ((1e6 / rate_hz).round() as u64).max(1),
         loops: quadloop_core::clock::cycles(plan.args.rate_seconds, rate_hz).max(1.0) as u64,
     };
-    eprintln!(
+    stderr_line!(
         "bench: cyclictest on core {}, {} us interval, {} loops ...",
         run.core.map_or_else(|| "any".to_owned(), |c| c.to_string()),
         run.interval_us,

@@ -217,7 +217,7 @@ fn write_json_report(path: &Path, value: &impl Serialize, what: &str) -> Result<
     let text = serde_json::to_string_pretty(value)
         .map_err(|e| BenchError::Failed(format!("cannot serialize {what}: {e}")))?;
     std::fs::write(path, text + "\n").map_err(WriteError::at(path))?;
-    println!("  wrote {}", path.display());
+    stdout_line!("  wrote {}", path.display());
     Ok(())
 }
 

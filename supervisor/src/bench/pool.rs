@@ -170,13 +170,16 @@ fn print(pooled: &Pool) {
     let interval_text = |i: Option<MedianInterval>| {
         i.map_or_else(|| "-".to_owned(), |i| format!("{:.3}-{:.3}", i.low, i.high))
     };
-    println!("quadloop bench pool: {} runs", pooled.runs.len());
-    println!(
+    stdout_line!("quadloop bench pool: {} runs", pooled.runs.len());
+    stdout_line!(
         "  {:<22} {:>6} {:>7} {:>22}  file",
-        "started", "rounds", "ratio", "interval of its rounds"
+        "started",
+        "rounds",
+        "ratio",
+        "interval of its rounds"
     );
     for run in &pooled.runs {
-        println!(
+        stdout_line!(
             "  {:<22} {:>6} {:>7} {:>22}  {}",
             run.started,
             run.rounds,
@@ -187,20 +190,20 @@ fn print(pooled: &Pool) {
     }
     let without = pooled.runs.len() - pooled.runs_judged;
     if without > 0 {
-        println!("  {without} run(s) without a ratio (every round failed): left out");
+        stdout_line!("  {without} run(s) without a ratio (every round failed): left out");
     }
     let Some(median) = pooled.median_ratio else {
-        println!("  no run has a ratio: nothing to judge");
+        stdout_line!("  no run has a ratio: nothing to judge");
         return;
     };
-    println!(
+    stdout_line!(
         "  median of the {} runs' ratios: {median:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; {} of {} runs at or above it",
         pooled.runs_judged,
         met_text(median),
         pooled.runs_at_or_above_goal,
         pooled.runs_judged,
     );
-    println!("{}", interval_line(pooled.interval, "runs", ""));
+    stdout_line!("{}", interval_line(pooled.interval, "runs", ""));
 }
 
 #[cfg(test)]

@@ -64,7 +64,7 @@ pub(super) fn measure(plan: &Plan, scratch: &Path, steal: &mut Option<StealClock
         .map(|(i, (rate_hz, scenario))| {
             let rate_hz = *rate_hz;
             let ring_phase = |steal: &mut Option<StealClock>| {
-                eprintln!(
+                stderr_line!(
                     "bench: rate {} of {count}: bare ring at {rate_hz} Hz, {seconds} s ...",
                     i + 1
                 );
@@ -76,7 +76,7 @@ pub(super) fn measure(plan: &Plan, scratch: &Path, steal: &mut Option<StealClock
             };
             let ring_first = i % 2 == 0;
             let early_ring = ring_first.then(|| ring_phase(steal));
-            eprintln!(
+            stderr_line!(
                 "bench: rate {} of {count}: realtime loop at {rate_hz} Hz, {seconds} s ...",
                 i + 1
             );

@@ -29,11 +29,11 @@ fn rate_line(cells: [&str; 13]) -> String {
 }
 
 fn print_rates(plan: &Plan, rates: &[AtRate]) {
-    println!(
+    stdout_line!(
         "  at rate: the bare ring on a clock and the realtime loop, {} s each: cycles judged and missed (the ratios: of the shares missed), latency and tick jitter in us",
         plan.args.rate_seconds
     );
-    println!(
+    stdout_line!(
         "{}",
         rate_line([
             "rate",
@@ -54,12 +54,12 @@ fn print_rates(plan: &Plan, rates: &[AtRate]) {
     for at in rates {
         let rate = format!("{} Hz", thousands(at.rate_hz));
         match &at.ring.outcome {
-            Ok(r) => println!("{}", ring_row(&rate, r)),
-            Err(e) => println!("{}", failed_row(&rate, "ring", e)),
+            Ok(r) => stdout_line!("{}", ring_row(&rate, r)),
+            Err(e) => stdout_line!("{}", failed_row(&rate, "ring", e)),
         }
         match &at.realtime.outcome {
-            Ok(l) => println!("{}", loop_row(l)),
-            Err(e) => println!("{}", failed_row("", "loop", e)),
+            Ok(l) => stdout_line!("{}", loop_row(l)),
+            Err(e) => stdout_line!("{}", failed_row("", "loop", e)),
         }
         if let Some(c) = at.comparison() {
             let m = &c.misses;
@@ -67,7 +67,7 @@ fn print_rates(plan: &Plan, rates: &[AtRate]) {
             let [l50, l99, lmax] = percentile_ratios(&c.latency_us);
             let [j50, j99, jmax] = percentile_ratios(&c.tick_jitter_us);
             let [all, late, tick, stall] = misses.each_ref().map(String::as_str);
-            println!(
+            stdout_line!(
                 "{}",
                 rate_line([
                     "",
@@ -159,8 +159,8 @@ fn loop_row(l: &LoopNumbers) -> String {
 fn print_cyclictest(c: &Cyclictest) {
     match c {
         Cyclictest::Skipped => {}
-        Cyclictest::Missing(reason) => println!("  cyclictest: {reason}"),
-        Cyclictest::Ran(Err(e)) => println!("  cyclictest FAILED: {e}"),
+        Cyclictest::Missing(reason) => stdout_line!("  cyclictest: {reason}"),
+        Cyclictest::Ran(Err(e)) => stdout_line!("  cyclictest FAILED: {e}"),
         Cyclictest::Ran(Ok(n)) => print_cyclictest_numbers(n),
     }
 }
@@ -170,7 +170,7 @@ fn print_cyclictest_numbers(n: &CyclictestNumbers) {
     let core = n
         .core
         .map_or_else(|| "any core".to_owned(), |c| format!("core {c}"));
-    println!(
+    stdout_line!(
         "  cyclictest on {core} every {} us ({} Hz), {} wake-ups: latency p50 {:.1} us  p99 {:.1} us  max {:.1} us{}",
         n.interval_us,
         thousands(n.rate_hz),
@@ -185,7 +185,7 @@ fn print_cyclictest_numbers(n: &CyclictestNumbers) {
         }
     );
     if let Some(j) = &n.ring_tick_jitter_us {
-        println!(
+        stdout_line!(
             "  the bare ring's tick jitter at {} Hz:          p50 {:.1} us  p99 {:.1} us  max {:.1} us",
             thousands(n.rate_hz),
             j.p50_us,

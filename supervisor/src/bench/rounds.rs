@@ -96,7 +96,7 @@ pub(super) fn measure(plan: &Plan) -> Measured {
         .map(|round| one_round(plan, round, &scratch.0, &mut steal))
         .collect();
     let realtime = plan.realtime.as_ref().map(|s| {
-        eprintln!(
+        stderr_line!(
             "bench: realtime loop, {} s ...",
             plan.args.realtime_duration
         );
@@ -129,7 +129,7 @@ fn ring_first(round: u32) -> bool {
 fn one_round(plan: &Plan, round: u32, scratch: &Path, steal: &mut Option<StealClock>) -> Round {
     let rounds = plan.args.rounds;
     let ring_phase = |steal: &mut Option<StealClock>| {
-        eprintln!(
+        stderr_line!(
             "bench: round {round} of {rounds}: bare ring, {} s ...",
             plan.args.ring_seconds
         );
@@ -145,7 +145,7 @@ fn one_round(plan: &Plan, round: u32, scratch: &Path, steal: &mut Option<StealCl
     };
     let ring_first = ring_first(round);
     let early_ring = ring_first.then(|| ring_phase(steal));
-    eprintln!(
+    stderr_line!(
         "bench: round {round} of {rounds}: lockstep loop, {} s simulated ...",
         plan.args.lockstep_duration
     );

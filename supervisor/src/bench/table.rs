@@ -94,7 +94,7 @@ fn print_setting(plan: &Plan) {
         None => "default scheduling (--no-rt)".to_owned(),
     };
     let core_text = |c: Option<usize>| c.map_or_else(|| "any".to_owned(), |c| c.to_string());
-    println!(
+    stdout_line!(
         "quadloop bench: {} cores; loop on core {}, supervisor on core {}; {rt_text}",
         plan.cores,
         core_text(plan.options.placement.roles[0]),
@@ -113,7 +113,7 @@ fn round_line(cells: [&str; 10]) -> String {
 
 /// A line a round, then each failed phase's error.
 fn print_rounds(measured: &Measured, ratios: &Ratios) {
-    println!(
+    stdout_line!(
         "{}",
         round_line([
             "round",
@@ -129,14 +129,14 @@ fn print_rounds(measured: &Measured, ratios: &Ratios) {
         ])
     );
     for (i, (round, r)) in measured.rounds.iter().zip(&ratios.rounds).enumerate() {
-        println!("{}", round_row(i + 1, round, r));
+        stdout_line!("{}", round_row(i + 1, round, r));
     }
     for round in &measured.rounds {
         if let Err(e) = &round.ring.outcome {
-            println!("{}", failed_row("bare ring", e));
+            stdout_line!("{}", failed_row("bare ring", e));
         }
         if let Err(e) = &round.lockstep.outcome {
-            println!("{}", failed_row("lockstep loop", e));
+            stdout_line!("{}", failed_row("lockstep loop", e));
         }
     }
 }
@@ -194,7 +194,7 @@ fn print_latency_row(label: &str, rate: f64, p: &Percentiles) {
             &thousands(p.count as f64),
         ],
     );
-    println!("{line}");
+    stdout_line!("{line}");
 }
 
 fn failed_row(label: &str, e: &BenchError) -> String {
@@ -203,10 +203,10 @@ fn failed_row(label: &str, e: &BenchError) -> String {
 
 /// The median round's ring and lockstep loop and the realtime run: rate and latency.
 fn print_latencies(plan: &Plan, measured: &Measured, ratios: &Ratios) {
-    println!(
+    stdout_line!(
         "  latency: ring = A's measurement published -> A's command received; loops = measurement published -> command at the plant"
     );
-    println!(
+    stdout_line!(
         "{}",
         latency_line(
             "",
@@ -224,8 +224,8 @@ fn print_latencies(plan: &Plan, measured: &Measured, ratios: &Ratios) {
             let label = format!("realtime loop, {} s @ 1 kHz", l.duration_s);
             print_latency_row(&label, l.cycles_per_s, &l.loop_latency_us);
         }
-        Some(Err(e)) => println!("{}", failed_row("realtime loop", e)),
-        None => println!("  {:<28} skipped", "realtime loop"),
+        Some(Err(e)) => stdout_line!("{}", failed_row("realtime loop", e)),
+        None => stdout_line!("  {:<28} skipped", "realtime loop"),
     }
 }
 
@@ -234,14 +234,14 @@ fn print_verdict(ratios: &Ratios) {
     let Some(ratio) = ratios.unstalled else {
         return;
     };
-    println!(
+    stdout_line!(
         "  lockstep cycles/s over ring round trips/s, unstalled cycles, median of {} rounds: {ratio:.3} (goal: within 10%, >= {GOAL_RATIO}): {}; medians of the raw ratio {}, per unstolen second {}",
         ratios.judged,
         met_text(ratio),
         ratio_text(ratios.raw),
         ratio_text(ratios.unstolen),
     );
-    println!(
+    stdout_line!(
         "{}",
         interval_line(
             ratios.interval,
@@ -255,7 +255,7 @@ fn print_verdict(ratios: &Ratios) {
 fn print_median_round(measured: &Measured, ratios: &Ratios) {
     let (ring, lockstep) = measured.round_numbers(ratios.median_round);
     if let Some(r) = ring {
-        println!(
+        stdout_line!(
             "  median ring: {} round trips in {:.3} s, {} of them over 1 ms ({:.1} ms together)",
             thousands(r.round_trips as f64),
             r.measured_s,
@@ -264,7 +264,7 @@ fn print_median_round(measured: &Measured, ratios: &Ratios) {
         );
     }
     if let Some(l) = lockstep {
-        println!(
+        stdout_line!(
             "  median lockstep: {} cycles, {:.3} s from the first measurement to the last ({:.3} s of wall time), {} of them over 1 ms ({:.1} ms together)",
             thousands(l.cycles_completed as f64),
             l.cycle_stalls.map_or(0.0, |s| s.window_s),
@@ -283,7 +283,7 @@ fn print_realtime(measured: &Measured) {
     let Some(j) = &l.tick_jitter_us else {
         return;
     };
-    println!(
+    stdout_line!(
         "  realtime tick jitter: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us; commands late: {} of {} cycles; steal {}",
         j.p50_us,
         j.p99_us,
@@ -304,7 +304,7 @@ fn print_incomplete(measured: &Measured) {
         .chain(measured.realtime_numbers())
         .filter(|l| l.end != "completed");
     for l in incomplete {
-        println!("  {} loop did not complete: {}", l.mode.as_str(), l.end);
+        stdout_line!("  {} loop did not complete: {}", l.mode.as_str(), l.end);
     }
 }
 

@@ -350,7 +350,7 @@ fn land(
 ) -> Result<RecordedTiming, RunError> {
     let watch = &mut flight.supervision.watch;
     if let Err(e) = topics.drain_into(watch) {
-        eprintln!("warning: the frames after the run's end could not be read: {e}");
+        stderr_line!("warning: the frames after the run's end could not be read: {e}");
     }
     watch.account_remaining();
     watch.close_intervals();
@@ -397,7 +397,7 @@ fn spawn_roles(
 /// file carries everything else, its `[resolved]` section included).
 fn announce_external(options: &RunOptions, run: &RunId, scenario_path: &Path) {
     for role in &options.external {
-        eprintln!(
+        stderr_line!(
             "waiting for external {role}: start it with --run-id {} --scenario {} --mode {}",
             run.as_str(),
             scenario_path.display(),

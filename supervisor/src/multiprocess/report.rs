@@ -148,7 +148,7 @@ fn read_process_report<S: DeserializeOwned>(
     match serde_json::from_str(&text) {
         Ok(report) => Some(report),
         Err(e) => {
-            eprintln!(
+            stderr_line!(
                 "warning: {} is not a {role} report ({e}); the run's report leaves it out",
                 path.display()
             );
@@ -229,6 +229,6 @@ pub(super) fn draw_latency_figures(out_dir: &Path, watch: &Watch<'_>, title: &st
         },
     };
     if let Err(e) = crate::plots::write_latency_figures(out_dir, &histograms, &series, title) {
-        eprintln!("warning: latency figures: {e}");
+        stderr_line!("warning: latency figures: {e}");
     }
 }

@@ -31,7 +31,7 @@ impl RunSilence {
             Mode::Realtime => match SilenceWatch::start(run, &[SILENCE_TOPIC], deadline, core) {
                 Ok(w) => Some(w),
                 Err(e) => {
-                    eprintln!("warning: no iceoryx2 silence watch ({e}); silence is judged from the frames' times alone");
+                    stderr_line!("warning: no iceoryx2 silence watch ({e}); silence is judged from the frames' times alone");
                     None
                 }
             },

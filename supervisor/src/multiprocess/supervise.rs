@@ -94,7 +94,7 @@ impl<'a> Supervision<'a> {
     ) -> Self {
         let steal = crate::steal::StealClock::new(loop_cores);
         if steal.is_none() {
-            eprintln!("warning: no vCPU steal time in /proc/stat: misses while the host takes only the loop's core away are not told apart");
+            stderr_line!("warning: no vCPU steal time in /proc/stat: misses while the host takes only the loop's core away are not told apart");
         }
         let tick_ns = 1_000_000u64.min(period_ns.max(100_000));
         let cycles = watch.slots.len() as u64;

@@ -394,7 +394,7 @@ fn run_cells(
                         }
                         let result = evaluate(index, cell, plan, timing, out);
                         if plan.mode == SweepMode::Real {
-                            eprintln!("{}", result.line());
+                            stderr_line!("{}", result.line());
                         }
                         mine.push(result);
                     }

@@ -20,7 +20,7 @@ pub fn write(out: &Path, results: &[CellResult]) -> Result<(), SweepError> {
         .map(map_cell)
         .collect();
     if let Err(e) = write_sweep_maps(&cells, out) {
-        eprintln!("warning: the sweep's maps were not drawn: {e}");
+        stderr_line!("warning: the sweep's maps were not drawn: {e}");
     }
     Ok(())
 }
