@@ -102,23 +102,16 @@ pub fn write_to<W: Write + Seek>(out: W, record: &McapRecord<'_>) -> Result<(), 
         let cycle = serde_json::to_value(row).map_err(|e| mcap_error(&e))?;
         put(&mut writer, channels.cycle, row.t, &cycle)?;
         let truth = Pose::of(row.position, row.attitude);
-        put(&mut writer, channels.vehicle, row.t, &truth.in_frame(row.t))?;
-        let [theta, phi] = row.attitude_hat;
-        let estimate = Pose::of(row.position_hat, [theta, phi, 0.0]);
-        put(
-            &mut writer,
-            channels.estimate,
-            row.t,
-            &estimate.in_frame(row.t),
-        )?;
-        let [theta, phi] = row.attitude_ref;
-        let reference = Pose::of(row.position_ref, [theta, phi, 0.0]);
-        put(
-            &mut writer,
-            channels.reference,
-            row.t,
-            &reference.in_frame(row.t),
-        )?;
+        // The estimate and the reference come out of the flatness map: no yaw.
+        let flat = |position, [theta, phi]: [f64; 2]| Pose::of(position, [theta, phi, 0.0]);
+        let poses = [
+            (channels.vehicle, truth),
+            (channels.estimate, flat(row.position_hat, row.attitude_hat)),
+            (channels.reference, flat(row.position_ref, row.attitude_ref)),
+        ];
+        for (channel, pose) in poses {
+            put(&mut writer, channel, row.t, &pose.in_frame(row.t))?;
+        }
         put(
             &mut writer,
             channels.transform,

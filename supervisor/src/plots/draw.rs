@@ -70,6 +70,21 @@ pub(super) trait Figure {
     fn draw_body<DB: DrawingBackend>(&self, body: &Area<DB>, output: Output) -> DrawResult<DB>;
 }
 
+/// Draws `panels` stacked in `body`, one row each, top first; `draw` gets each panel's
+/// area, the panel, and whether it is the bottom one (which names the time axis).
+pub(super) fn draw_stacked<DB: DrawingBackend, P>(
+    body: &Area<DB>,
+    panels: &[P],
+    mut draw: impl FnMut(&Area<DB>, &P, bool) -> DrawResult<DB>,
+) -> DrawResult<DB> {
+    let areas = body.split_evenly((panels.len(), 1));
+    let last = areas.len().saturating_sub(1);
+    for (i, (area, panel)) in areas.iter().zip(panels).enumerate() {
+        draw(area, panel, i == last)?;
+    }
+    Ok(())
+}
+
 /// Writes figures, each as PNG and SVG, into one folder and keeps the paths written.
 pub(super) struct FigureWriter<'a> {
     dir: &'a Path,

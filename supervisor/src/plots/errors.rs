@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::draw::{
-    chart_builder, decade_label, draw_end_mark, draw_legend, format_tick, path_elements,
-    style_mesh, Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter, LegendEntry, Output,
-    Stroke, TickedAxis, CAPTION_FONT, LEGEND_WIDTH,
+    chart_builder, decade_label, draw_end_mark, draw_legend, draw_stacked, format_tick,
+    path_elements, style_mesh, Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter,
+    LegendEntry, Output, Stroke, TickedAxis, CAPTION_FONT, LEGEND_WIDTH,
 };
 use super::series::{
     decimate_min_max, pixels_per_unit, simplify_segments, time_axis, LogAxis, Segments, TimeAxis,
@@ -210,12 +210,9 @@ impl ErrorFigure {
 
 impl Figure for ErrorFigure {
     fn draw_body<DB: DrawingBackend>(&self, body: &Area<DB>, output: Output) -> DrawResult<DB> {
-        let areas = body.split_evenly((self.panels.len(), 1));
-        let last = areas.len().saturating_sub(1);
-        for (i, (area, panel)) in areas.iter().zip(&self.panels).enumerate() {
-            self.draw_panel(area, panel, i == last, output)?;
-        }
-        Ok(())
+        draw_stacked(body, &self.panels, |area, panel, is_last| {
+            self.draw_panel(area, panel, is_last, output)
+        })
     }
 }
 

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::draw::{
-    chart_builder, draw_end_mark, draw_legend, format_tick, path_elements, stroke_runs, style_mesh,
-    Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter, LegendEntry, Output, Stroke,
-    TickedAxis, LEGEND_WIDTH,
+    chart_builder, draw_end_mark, draw_legend, draw_stacked, format_tick, path_elements,
+    stroke_runs, style_mesh, Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter,
+    LegendEntry, Output, Stroke, TickedAxis, LEGEND_WIDTH,
 };
 use super::series::{
     decimate_min_max, path_length_px, pixels_per_unit, simplify_segments, time_axis, value_range,
@@ -238,12 +238,9 @@ fn component_series(
 
 impl Figure for FlightFigure {
     fn draw_body<DB: DrawingBackend>(&self, body: &Area<DB>, output: Output) -> DrawResult<DB> {
-        let panels = body.split_evenly((self.axes.len(), 1));
-        let last = panels.len().saturating_sub(1);
-        for (i, (panel, axis)) in panels.iter().zip(&self.axes).enumerate() {
-            self.draw_panel(panel, axis, i == last, output)?;
-        }
-        Ok(())
+        draw_stacked(body, &self.axes, |panel, axis, is_last| {
+            self.draw_panel(panel, axis, is_last, output)
+        })
     }
 }
 
