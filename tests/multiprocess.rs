@@ -156,6 +156,11 @@ fn lockstep_run_matches_the_in_process_simulation_byte_for_byte() {
     assert_eq!(s["status"], "completed");
     assert_eq!(s["mode"], "lockstep");
     assert_eq!(s["cycles"], 10_000);
+    assert_eq!(s["verdict"]["kind"], "good");
+    assert_eq!(
+        s["verdict"]["says"],
+        "good: completed in lockstep, no deadlines to meet"
+    );
     assert_clean_frames(&s);
     assert_no_per_cycle_allocations(&s, 10_000.0);
     assert_timing_accounted(&s, 10_000.0, true);
@@ -190,6 +195,32 @@ fn realtime_run_of_the_default_preset_tracks_like_the_simulation() {
     assert_eq!(rt["status"], "completed");
     assert_eq!(rt["mode"], "realtime");
     assert_eq!(rt["cycles"], 10_000);
+    // The verdict rests on the counts the report has, and says them.
+    let c = &rt["loop"]["deadlines"]["counts"];
+    let count = |k: &str| c[k].as_u64().expect("count");
+    let stage: u64 = (0..3)
+        .map(|i| c["stage_late"][i].as_u64().expect("count"))
+        .sum();
+    let (host, own) = (
+        count("host_stall") + count("tick_late"),
+        stage + count("lost"),
+    );
+    let (kind, says) = (&rt["verdict"]["kind"], rt["verdict"]["says"].as_str());
+    match (host + own, host >= own) {
+        (0, _) => assert_eq!(kind, "good"),
+        (missed, mostly_host) => {
+            let expected = if mostly_host {
+                "degraded-by-host"
+            } else {
+                "loop-fault"
+            };
+            assert_eq!(kind, expected);
+            let judged = count("cycles_checked");
+            let of = format!("{missed} of {judged} judged cycles missed");
+            assert!(says.is_some_and(|t| t.contains(&of)), "{says:?}");
+        }
+    }
+    assert_eq!(reference["verdict"]["kind"], "good");
     // Real time adds jitter and the odd late command (`loop.timing`, `loop.deadlines`);
     // with the measured interval in the observer they cost the tracking little.
     for axis in 0..3 {

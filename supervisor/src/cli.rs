@@ -453,13 +453,7 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.performance.wall_time_s,
         s.performance.cycles_per_second
     );
-    match (&s.reason, s.t_s) {
-        (Some(reason), Some(t)) => {
-            stdout_line!("  {} at t = {t:.4} s: {reason}", s.status)
-        }
-        (Some(reason), None) => stdout_line!("  {reason}"),
-        _ => {}
-    }
+    stdout_line!("  verdict: {}", s.verdict.says);
     let mm = |v: [f64; 3]| {
         format!(
             "[{:.3}, {:.3}, {:.3}] mm",

@@ -40,8 +40,9 @@ const LOG_INFO: u8 = 2;
 const LOG_WARNING: u8 = 3;
 const LOG_ERROR: u8 = 4;
 
-/// What a run's log is made of: the record, the deadline misses (time s, class) and
-/// the summary, whose status, reason and end time become the last log message.
+/// What a run's log is made of: the record, the deadline misses (time s, class; the
+/// supervisor keeps the first 1,000) and the summary, whose status, reason and end
+/// time become the last log message.
 pub struct McapRecord<'a> {
     pub rows: &'a [TrajectoryRow],
     pub misses: &'a [(f64, &'static str)],

@@ -15,6 +15,8 @@ pub struct Summary {
     /// Sample time at which the run diverged, s.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub t_s: Option<f64>,
+    /// Whether the run was good, in one word and one sentence with its counts.
+    pub verdict: RunVerdict,
     pub preset: String,
     /// "in-process" for `supervisor sim`, "lockstep" or "realtime" for `supervisor run`.
     pub mode: &'static str,
@@ -102,6 +104,68 @@ pub struct Performance {
     pub cycles_per_second: f64,
 }
 
+/// The run judged in one word (`kind`) and one sentence (`says`, the counts it rests
+/// on), from its status and the deadline classification:
+///
+/// - `good`: completed, every judged cycle on time (or no clock to miss: in process,
+///   lockstep);
+/// - `degraded-by-host`: completed, and most misses are the host's (host stalls, late
+///   ticks: the machine's, which the bare ring on the same machine also shows);
+/// - `loop-fault`: completed, and most misses are the loop's own (a stage over its
+///   budget with no stall seen, a command lost);
+/// - otherwise the status itself: `failsafe`, `diverged`, `interrupted`, `failed`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunVerdict {
+    pub kind: &'static str,
+    pub says: String,
+}
+
+impl RunVerdict {
+    /// For a completed run: `counts` of a timed run (`None`: nothing had a deadline, as
+    /// in process and in lockstep, which the `untimed` phrase names).
+    pub fn of_completed(counts: Option<&crate::deadline::MissCounts>, untimed: &str) -> Self {
+        let Some(c) = counts else {
+            return Self {
+                kind: "good",
+                says: format!("good: completed {untimed}, no deadlines to meet"),
+            };
+        };
+        let host = c.host_stall + c.tick_late;
+        let stage: u64 = c.stage_late.iter().sum();
+        let own = stage + c.lost;
+        let missed = host + own;
+        let of = format!("{missed} of {} judged cycles missed", c.cycles_checked);
+        let split = format!(
+            "{host} the host's (host stall {}, tick late {}), {own} the loop's (stage late {stage}, lost {})",
+            c.host_stall, c.tick_late, c.lost
+        );
+        let (kind, lead) = match (missed, host >= own) {
+            (0, _) => ("good", "good"),
+            (_, true) => ("degraded-by-host", "degraded by the host"),
+            (_, false) => ("loop-fault", "the loop's fault"),
+        };
+        let says = if missed == 0 {
+            format!(
+                "good: every one of {} judged cycles on time",
+                c.cycles_checked
+            )
+        } else {
+            format!("{lead}: {of}: {split}")
+        };
+        Self { kind, says }
+    }
+
+    /// For a run that did not complete: its status and why.
+    fn of_end(status: &'static str, reason: Option<&str>, t_s: Option<f64>) -> Self {
+        let says = match (reason, t_s) {
+            (Some(r), Some(t)) => format!("{status} at t = {t:.4} s: {r}"),
+            (Some(r), None) => format!("{status}: {r}"),
+            _ => status.to_owned(),
+        };
+        Self { kind: status, says }
+    }
+}
+
 impl Summary {
     /// The summary of a finished run; `loop_report` of a multi-process run, whose mode
     /// it gives (an in-process run has none).
@@ -120,10 +184,22 @@ impl Summary {
             ),
         };
         let [x, y, z] = s.max_estimation();
+        let verdict = match (status, loop_report) {
+            ("completed", None) => RunVerdict::of_completed(None, "in process"),
+            ("completed", Some(r)) if r.mode == bus::Mode::Lockstep => {
+                RunVerdict::of_completed(None, "in lockstep")
+            }
+            ("completed", Some(r)) => RunVerdict::of_completed(
+                r.deadlines.as_ref().map(|d| &d.counts),
+                "without a deadline report",
+            ),
+            _ => RunVerdict::of_end(status, reason.as_deref(), t_s),
+        };
         Self {
             status,
             reason,
             t_s,
+            verdict,
             preset: c.name.clone(),
             mode: loop_report.map_or("in-process", |r| r.mode.as_str()),
             rate_hz: scenario.rate_hz,
@@ -173,5 +249,55 @@ impl Summary {
             replayed_timing: Some(replay.timing.clone()),
             ..Self::of(scenario, &replay.outcome, None)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::deadline::MissCounts;
+
+    fn counts(stage_late: [u64; 3], host_stall: u64, tick_late: u64, lost: u64) -> MissCounts {
+        MissCounts {
+            cycles_checked: 9989,
+            stage_late,
+            host_stall,
+            tick_late,
+            lost,
+            ..MissCounts::default()
+        }
+    }
+
+    #[test]
+    fn the_verdict_names_whose_misses_are_the_most_with_every_count() {
+        let good = RunVerdict::of_completed(Some(&counts([0; 3], 0, 0, 0)), "");
+        assert_eq!(good.kind, "good");
+        assert_eq!(good.says, "good: every one of 9989 judged cycles on time");
+        // This machine's 1 kHz run of 2026-12-17: mostly the host's.
+        let host = RunVerdict::of_completed(Some(&counts([8, 9, 8], 438, 462, 0)), "");
+        assert_eq!(host.kind, "degraded-by-host");
+        assert_eq!(
+            host.says,
+            "degraded by the host: 925 of 9989 judged cycles missed: 900 the host's \
+             (host stall 438, tick late 462), 25 the loop's (stage late 25, lost 0)"
+        );
+        let own = RunVerdict::of_completed(Some(&counts([300, 0, 0], 10, 10, 5)), "");
+        assert_eq!(own.kind, "loop-fault");
+        assert!(
+            own.says.starts_with("the loop's fault: 325 of 9989"),
+            "{}",
+            own.says
+        );
+        // A tie is the host's: the loop is not blamed on an even split.
+        let tie = RunVerdict::of_completed(Some(&counts([1, 0, 0], 1, 0, 0)), "");
+        assert_eq!(tie.kind, "degraded-by-host");
+        let untimed = RunVerdict::of_completed(None, "in lockstep");
+        assert_eq!(
+            untimed.says,
+            "good: completed in lockstep, no deadlines to meet"
+        );
+        let failsafe = RunVerdict::of_end("failsafe", Some("controller silent"), Some(2.5));
+        assert_eq!(failsafe.kind, "failsafe");
+        assert_eq!(failsafe.says, "failsafe at t = 2.5000 s: controller silent");
     }
 }

@@ -58,7 +58,8 @@ pub struct RunOutcome {
     /// What the observer's adaptive eps did (`None`: eps is fixed, or the estimator's
     /// report did not come).
     pub adaptive_eps: Option<estimator::adaptive::AdaptiveEpsTrace>,
-    /// Each deadline miss: sample time s and class ("stage-late", "host-stall",
-    /// "tick-late", "lost"); none in process, where nothing has a deadline.
+    /// The deadline misses the supervisor kept (the first 1,000): sample time s and
+    /// class ("stage-late", "host-stall", "tick-late", "lost"); none in process, where
+    /// nothing has a deadline.
     pub deadline_misses: Vec<(f64, &'static str)>,
 }
