@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 
 use supervisor::plots::{
     synthetic, write_flight_figures, write_latency_figures, LatencySeries, NamedHistogram,
+    RunEnding,
 };
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -25,6 +26,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         &dir,
         &synthetic::flight(10_000, 0.001),
         "preset paper, 1000 Hz",
+        RunEnding::default(),
     )?;
     written.extend(write_latency_runs(&dir)?);
     for path in written {

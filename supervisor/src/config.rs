@@ -133,6 +133,14 @@ pub fn preset(name: &str) -> Option<ScenarioConfig> {
     Some(c)
 }
 
+/// The presets that fly: all but `paper-as-printed`, which exists to be refused.
+pub fn flyable_presets() -> impl Iterator<Item = &'static str> {
+    PRESETS
+        .iter()
+        .map(|(name, _)| *name)
+        .filter(|name| *name != "paper-as-printed")
+}
+
 /// The list of preset names, for error messages.
 pub fn preset_names() -> String {
     PRESETS

@@ -101,7 +101,7 @@ pub fn write_run(
             summary.preset, summary.rate_hz, summary.mode, summary.status
         );
         let ending = run_ending(summary);
-        let flight = crate::plots::write_run_flight_figures(dir, rows, &title, ending);
+        let flight = crate::plots::write_flight_figures(dir, rows, &title, ending);
         let errors = crate::plots::write_error_figures(dir, rows, &title, ending);
         for figures in [flight, errors] {
             match figures {
@@ -134,29 +134,8 @@ fn run_ending(summary: &Summary) -> crate::plots::RunEnding<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plots::test_support::TempDir;
     use crate::record::{RunEnd, RunStatistics};
-
-    /// A fresh folder under the system's temp folder, removed when dropped.
-    struct TempDir(PathBuf);
-
-    impl TempDir {
-        fn new(tag: &str) -> Self {
-            let nanos = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos())
-                .unwrap_or(0);
-            Self(std::env::temp_dir().join(format!(
-                "quadloop-output-{tag}-{}-{nanos}",
-                std::process::id()
-            )))
-        }
-    }
-
-    impl Drop for TempDir {
-        fn drop(&mut self) {
-            let _ = fs::remove_dir_all(&self.0);
-        }
-    }
 
     fn synthetic_outcome(end: RunEnd) -> RunOutcome {
         RunOutcome {

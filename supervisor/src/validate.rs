@@ -435,13 +435,7 @@ mod tests {
 
     #[test]
     fn shipped_presets_pass_except_the_printed_one() {
-        for name in [
-            "paper",
-            "paper-minus-30",
-            "nominal",
-            "noisy",
-            "noisy-adaptive",
-        ] {
+        for name in crate::config::flyable_presets() {
             let config = preset(name).expect("preset");
             if let Err(e) = validate(config, false) {
                 panic!("{name}: {e}");

@@ -18,13 +18,7 @@ fn positions(name: &str, substeps_scale: u32) -> Vec<[f64; 3]> {
 
 #[test]
 fn the_default_sub_steps_match_sixteen_times_as_many() {
-    for name in [
-        "paper",
-        "paper-minus-30",
-        "nominal",
-        "noisy",
-        "noisy-adaptive",
-    ] {
+    for name in supervisor::config::flyable_presets() {
         let coarse = positions(name, 1);
         let fine = positions(name, 16);
         assert_eq!(coarse.len(), fine.len(), "{name}");

@@ -35,21 +35,10 @@ const DASHED_MAX_PATH_PX: f64 = 8000.0;
 /// [`PlotError::EmptyRecord`] if `rows` is empty, [`PlotError::CreateDir`] if `dir`
 /// cannot be created, and [`PlotError::Font`] or [`PlotError::Draw`] naming the
 /// file that could not be drawn or written.
+///
+/// The time axes reach the run's end as `ending` gives it (`RunEnding::default()`:
+/// where the record ends), and an early end is marked on each of them.
 pub fn write_flight_figures(
-    dir: &Path,
-    rows: &[TrajectoryRow],
-    title: &str,
-) -> Result<Vec<PathBuf>, PlotError> {
-    write_run_flight_figures(dir, rows, title, RunEnding::default())
-}
-
-/// [`write_flight_figures`] for a run that ended as `ending` says: the time axes
-/// reach its end, and an early end is marked on each of them.
-///
-/// # Errors
-///
-/// As [`write_flight_figures`].
-pub fn write_run_flight_figures(
     dir: &Path,
     rows: &[TrajectoryRow],
     title: &str,
@@ -351,14 +340,15 @@ mod tests {
         let tmp = TempDir::new("all");
         let rows = synthetic::flight(3000, 0.005);
         let title = "preset test, 200 Hz";
-        let written = write_flight_figures(&tmp.0, &rows, title).expect("figures");
+        let written =
+            write_flight_figures(&tmp.0, &rows, title, RunEnding::default()).expect("figures");
         check_outputs(&tmp.0, &written, title);
     }
 
     #[test]
     fn empty_record_is_an_error() {
         let tmp = TempDir::new("empty");
-        let result = write_flight_figures(&tmp.0, &[], "empty");
+        let result = write_flight_figures(&tmp.0, &[], "empty", RunEnding::default());
         assert!(
             matches!(result, Err(PlotError::EmptyRecord { .. })),
             "{result:?}"
@@ -415,8 +405,8 @@ mod tests {
             ("huge", huge),
         ] {
             let tmp = TempDir::new(tag);
-            let written =
-                write_flight_figures(&tmp.0, &rows, title).unwrap_or_else(|e| panic!("{tag}: {e}"));
+            let written = write_flight_figures(&tmp.0, &rows, title, RunEnding::default())
+                .unwrap_or_else(|e| panic!("{tag}: {e}"));
             check_outputs(&tmp.0, &written, title);
         }
     }

@@ -83,10 +83,10 @@ mod series;
 mod sweep_map;
 pub mod synthetic;
 #[cfg(test)]
-mod test_support;
+pub(crate) mod test_support;
 
 pub use errors::write_error_figures;
-pub use flight::{write_flight_figures, write_run_flight_figures};
+pub use flight::write_flight_figures;
 pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
 pub use series::MAX_POINTS_PER_SERIES;
 pub use sweep_map::{write_sweep_maps, MapCell};
