@@ -399,3 +399,155 @@ extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, signal: i32) -> i32;
 }
+
+/// A lockstep run of `paper` with `faults`, `duration` s long, into `out`: its exit
+/// code and summary.
+fn run_lockstep(out: &Path, duration: &str, faults: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let mut args = vec![
+        "run",
+        "--mode",
+        "lockstep",
+        "--no-plots",
+        "--duration",
+        duration,
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
+    for f in faults {
+        args.extend(["--fault", f]);
+    }
+    let o = supervisor(&args);
+    (o.status.code(), summary(out))
+}
+
+#[test]
+fn lockstep_kills_and_freezes_fire_in_simulated_time() {
+    let _serial = serial();
+    let scratch = Scratch::new("lockstep-kill");
+    // A 3 s lockstep run takes a fraction of a second here: by the wall clock a fault
+    // at t = 1 s would never come. In simulated time it comes at cycle 1000, once the
+    // supervisor has seen that cycle's frames (tap batches of 128), and the summary's
+    // time is the cycle's.
+    for (role, fault, ends) in [
+        (
+            "controller",
+            "kill:controller:t=1",
+            "controller died (signal 9)",
+        ),
+        ("estimator", "freeze:estimator:t=1", "estimator silent"),
+    ] {
+        let out = scratch.path(role);
+        let (code, s) = run_lockstep(&out, "3", &[fault]);
+        assert_eq!(code, Some(4), "{fault}: {s}");
+        let reason = s["reason"].as_str().expect("reason");
+        assert!(reason.contains(ends), "{fault}: {reason}");
+        let injected = num(&s, "/loop/faults_injected_by_supervisor/0/at_s");
+        let t_s = num(&s, "/t_s");
+        eprintln!("{fault}: applied at t = {injected} s, the run ended at t = {t_s} s");
+        // Never before its time, and long before the run's end.
+        assert!(
+            (1.0..2.0).contains(&injected),
+            "{fault}: applied at {injected}"
+        );
+        assert!((injected..2.0).contains(&t_s), "{fault}: ended at {t_s}");
+        // The summary's time is the loop's, not the wall clock's: no earlier than the
+        // cycles it recorded.
+        let recorded_s = num(&s, "/cycles") / 1000.0;
+        assert!(
+            t_s + 0.001 >= recorded_s,
+            "{fault}: t_s {t_s}, recorded {recorded_s} s"
+        );
+        assert_no_resources_left(&s);
+    }
+}
+
+#[test]
+fn a_lockstep_drop_is_recovered_alike_every_run_and_a_hang_is_blamed_on_its_stage() {
+    let _serial = serial();
+    let scratch = Scratch::new("lockstep-drop");
+    // The plant waits 1 s for a command that will not come (its measurement, or the
+    // command, was dropped), then holds the last one and goes on: the run completes,
+    // the same way every time, and the dropped measurements are counted.
+    let mut records = Vec::new();
+    for i in 0..2 {
+        let out = scratch.path(&format!("plant-{i}"));
+        let (code, s) = run_lockstep(&out, "1", &["drop:plant:every=250"]);
+        assert_eq!(code, Some(0), "run {i}: {s}");
+        assert_eq!(s["status"], "completed");
+        assert_eq!(s["cycles"], 997, "{s}"); // 1000 less 250, 500, 750
+        assert_eq!(s["unmeasured"]["cycles"], 3, "{s}");
+        assert_eq!(s["unmeasured"]["dropped_by_fault"], 3, "{s}");
+        let says = s["verdict"]["says"].as_str().expect("says");
+        assert!(says.contains("3 cycles without a measurement"), "{says}");
+        records.push(std::fs::read(out.join("trajectory.csv")).expect("csv"));
+        assert_no_resources_left(&s);
+    }
+    assert!(records[0] == records[1], "two identical runs differ");
+    // A dropped command is not the plant's: the run goes on just the same.
+    let (code, s) = run_lockstep(
+        &scratch.path("controller"),
+        "1",
+        &["drop:controller:every=250"],
+    );
+    assert_eq!(code, Some(0), "{s}");
+    assert_eq!(s["loop"]["cycles_without_record"], 3, "{s}");
+    // A stage that hangs stops the whole chain; the one the chain waits on is blamed.
+    for role in ["controller", "plant"] {
+        let fault = format!("freeze:{role}:t=0.5");
+        let (code, s) = run_lockstep(&scratch.path(&format!("freeze-{role}")), "1", &[&fault]);
+        assert_eq!(code, Some(4), "{fault}: {s}");
+        let reason = s["reason"].as_str().expect("reason");
+        assert!(
+            reason.starts_with(&format!("{role} silent")),
+            "{fault}: {reason}"
+        );
+        assert_no_resources_left(&s);
+    }
+}
+
+#[test]
+fn realtime_measurements_dropped_are_counted_apart_from_misses() {
+    let _serial = serial();
+    let scratch = Scratch::new("drop-plant");
+    let out = scratch.path("run");
+    let parent = out.parent().expect("scratch dir");
+    let scenario = scenario_without_miss_failsafe(parent);
+    let o = supervisor(&[
+        "run",
+        "--config",
+        scenario.to_str().expect("utf8"),
+        "--no-plots",
+        "--duration",
+        "4",
+        "--out",
+        out.to_str().expect("utf8"),
+        "--fault",
+        "drop:plant:every=250",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let s = summary(&out);
+    let dropped = 15; // cycles 250, 500, ..., 3750
+    let l = &s["loop"];
+    // What the plant did, what the loop and the supervisor saw, and the summary agree.
+    assert_eq!(l["processes"]["plant"]["faults_applied"][0][1], dropped);
+    assert_eq!(
+        s["unmeasured"],
+        serde_json::json!({"cycles": dropped, "dropped_by_fault": dropped, "missing_for_supervisor": dropped}),
+        "{s}"
+    );
+    assert_eq!(l["cycles_without_record"], dropped);
+    assert_eq!(
+        num(&s, "/cycles") + dropped as f64,
+        num(&s, "/cycles_planned")
+    );
+    // Not misses: every cycle is either judged, unmeasured, in the warm-up (10 ms) or
+    // the last (whose command's arrival no frame reports).
+    let checked = num(&s, "/loop/deadlines/counts/cycles_checked");
+    assert_eq!(checked + dropped as f64 + 10.0 + 1.0, 4000.0, "{s}");
+    // Where a user looks: the verdict, in summary.json and on the console.
+    let says = s["verdict"]["says"].as_str().expect("says");
+    let phrase = "15 cycles without a measurement (not judged: nothing to answer, each dropped by an injected fault)";
+    assert!(says.contains(phrase), "{says}");
+    assert!(text(&o.stdout).contains(phrase), "{}", text(&o.stdout));
+    assert_no_resources_left(&s);
+}

@@ -268,17 +268,7 @@ fn a_process_started_by_hand_takes_the_place_of_the_supervisors_own() {
         .expect("supervisor starts");
     let stderr = child.stderr.take().expect("stderr");
     // The supervisor says how to start the missing process; do exactly that.
-    let line = BufReader::new(stderr)
-        .lines()
-        .map_while(Result::ok)
-        .find(|l| l.contains("start it with"))
-        .expect("the supervisor names the flags");
-    let flags: Vec<&str> = line
-        .split("start it with ")
-        .nth(1)
-        .expect("flags")
-        .split_whitespace()
-        .collect();
+    let flags = external_command_flags(&mut BufReader::new(stderr).lines().map_while(Result::ok));
     let controller = Command::new(CONTROLLER)
         .args(&flags)
         .status()

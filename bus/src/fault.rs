@@ -9,7 +9,10 @@
 //!   publishes a corrupt copy (a NaN field, a wrong layout version, or a stale
 //!   sequence), then the good frame;
 //! - `kill:<role>:t=<s>` / `freeze:<role>:t=<s>`: the supervisor sends SIGKILL /
-//!   SIGSTOP to the role `<s>` seconds into the run.
+//!   SIGSTOP to the role `<s>` seconds into the run, in the run's own time: in real
+//!   time the wall clock's since the go; in lockstep simulated time, once the loop has
+//!   reached the cycle sampled at `<s>` (cycle k at k periods), however fast the
+//!   machine runs it.
 
 use std::time::Duration;
 

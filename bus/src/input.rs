@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use frames::{ControlFrame, Frame, FrameCounters, RunCommand, TapBatch, Tappable};
+use frames::{ControlFrame, Frame, FrameCounters, RejectionStreak, RunCommand, TapBatch, Tappable};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -228,6 +228,19 @@ impl<F: Tappable> Observer<F> {
             }
         }
         Ok(())
+    }
+
+    /// The frames of the topic rejected since its last accepted one, if its latest
+    /// was rejected (through a tap: whole batches refused, or else frames inside
+    /// them): why a producer that publishes looks silent, and what it sent.
+    pub fn rejection_streak(&self) -> Option<&RejectionStreak> {
+        match self {
+            Observer::Direct(input) => input.counters.rejection_streak(),
+            Observer::Tapped { batches, frames } => batches
+                .counters
+                .rejection_streak()
+                .or(frames.rejection_streak()),
+        }
     }
 
     /// The topic's frame counts (for a tap: of the frames inside its batches).

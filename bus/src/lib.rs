@@ -1,9 +1,11 @@
 //! The one place that touches iceoryx2, and the loop processes' runtime.
 //!
 //! - Every run has its own iceoryx2 configuration: the prefix `ql_<run-id>_` for its
-//!   shared-memory files and the root `/tmp/quadloop-iox2/<run-id>/` for the rest, so two
+//!   shared-memory files and the root `<state folder>/<run-id>/` for the rest, so two
 //!   runs on one machine never see each other and one run's resources can be removed
-//!   whole ([`remove_run_resources`]).
+//!   whole ([`remove_run_resources`]). The state folder is the user's own,
+//!   `/tmp/quadloop-<euid>/` (0700; [`state_dir`]); a run exists once a supervisor has
+//!   claimed it ([`claim_run`]), and [`Bus::join`] joins no other.
 //! - Service names live under `quadloop/<run-id>/`; each data service is a
 //!   publish-subscribe service paired with an event service of the same name, so a
 //!   consumer sleeps until its input arrives.
@@ -13,7 +15,8 @@
 //!
 //! Where things are: this file has the run's id, topics and node ([`Bus`]);
 //! `services` the supervisor's creation of them, `output` and `input` the ports
-//! (taps included), `event` the event ids, `resources` the cleanup of a run's files.
+//! (taps included), `event` the event ids, `resources` the state folder, the claim
+//! and the cleanup of a run's files.
 //! The loop processes' runtime: `role`, `process` (flags, mode, report, entry point),
 //! `scheduling` (core, SCHED_FIFO, absolute sleep), `allocation` (the counting
 //! allocator), `run_control` (both sides of the run control), `stage` (the loop of an
@@ -39,19 +42,27 @@ pub use event::Event;
 pub use input::{Input, Observer, Wake};
 pub use output::{Output, TAP_MAX_AGE_NS};
 pub use process::{
-    process_main, write_process_report, write_report, InputReport, Mode, ProcessArgs, ProcessReport,
+    process_main, write_process_report, write_report, InputReport, Mode, ProcessArgs,
+    ProcessReport, LOCKSTEP_COMMAND_WAIT_NS,
 };
 pub use resources::{
-    cleanup_dead_nodes, remove_run_resources, run_resources, stale_runs, DeadNode, OWNER_FILE,
-    RUNS_ROOT,
+    claim_run, cleanup_dead_nodes, existing_state_dir, live_node_names, open_state_dir,
+    remove_run_resources, run_resources, stale_runs, state_dir, DeadNode, MAX_SOCKET_PATH,
+    OWNER_FILE, STATE_DIR_ENV, STATE_DIR_PREFIX,
 };
 pub use role::{Role, UnknownRole};
-pub use run_control::{RunControl, RunControlOutput, Turn, INPUT_WAIT};
+pub use run_control::{
+    RunControl, RunControlOutput, SupervisorWatch, Turn, INPUT_WAIT, SUPERVISOR_CHECK_NS,
+    SUPERVISOR_GONE,
+};
 pub use scheduling::{apply_scheduling, core_exists, sleep_until_ns, Scheduling};
-pub use services::{Connections, ServiceSet, TAP_BUFFER};
+pub use services::{
+    record_refusal, refusals, Connections, ServiceSet, FINGERPRINT_ATTRIBUTE,
+    LAYOUT_ATTRIBUTE_PREFIX, MAX_PUBLISHERS, REFUSALS_DIR, TAP_BUFFER,
+};
 pub use stage::{Stage, StageLoop};
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
@@ -68,8 +79,9 @@ pub const CONTROL_WAKES: [Topic; 3] = [Topic::Measurement, Topic::Estimate, Topi
 /// frame passively, needs room to fall behind for a while without losing any.
 pub const MAX_SUBSCRIBER_BUFFER: usize = 8192;
 /// Gone publishers whose unread frames a subscriber keeps (iceoryx2's
-/// `subscriber_expired_connection_buffer`, 128 by default). A topic has at most two
-/// publishers (the stage and a replacement), so a few suffice; and every receive that
+/// `subscriber_expired_connection_buffer`, 128 by default). A topic has one publisher
+/// at a time ([`MAX_PUBLISHERS`]), and a replacement's predecessor leaves its unread
+/// frames here, so a few suffice; and every receive that
 /// finds nothing scans all of these slots: with 128 that scan was about 500 of the
 /// ~700 instructions of an empty receive, which every stage makes once a cycle
 /// (callgrind, per cycle of a lockstep run). Not below the subscribers' 2 borrowed
@@ -86,6 +98,31 @@ pub enum BusError {
     Cleanup {
         path: String,
         source: std::io::Error,
+    },
+    #[error("refusing the iceoryx2 {what} {path}: found {found}; expected {expected}")]
+    UnsafeStateDir {
+        what: &'static str,
+        path: String,
+        found: String,
+        expected: String,
+    },
+    #[error("cannot create or inspect the iceoryx2 state folder {path}: {source}")]
+    StateDir {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot claim the run's folder {path}: {reason}")]
+    Claim { path: String, reason: String },
+    #[error(
+        "run `{run}` was never claimed: no owner file {owner} ({found}); a supervisor claims \
+         a run before its processes start: check --run-id, and that this process runs as the \
+         supervisor's user with the same {env}",
+        env = resources::STATE_DIR_ENV
+    )]
+    NotClaimed {
+        run: String,
+        owner: String,
+        found: String,
     },
 }
 
@@ -136,16 +173,21 @@ impl RunId {
         format!("ql_{}_", self.0)
     }
 
-    /// This run's iceoryx2 root directory.
+    /// This run's iceoryx2 root directory, in the state folder ([`state_dir`]).
     pub fn root_dir(&self) -> PathBuf {
-        PathBuf::from(RUNS_ROOT).join(&self.0)
+        state_dir().join(&self.0)
     }
 
     /// The iceoryx2 configuration every process of this run must build identically.
     pub fn iceoryx_config(&self) -> Result<Config, BusError> {
+        self.iceoryx_config_at(&self.root_dir())
+    }
+
+    /// This run's configuration with its root at `root`.
+    fn iceoryx_config_at(&self, root: &Path) -> Result<Config, BusError> {
         let mut config = Config::default();
         config.global.prefix = FileName::new(self.prefix().as_bytes()).map_err(iox("prefix"))?;
-        let root = format!("{}/", self.root_dir().display());
+        let root = format!("{}/", root.display());
         config.global.set_root_path(
             &iceoryx2::prelude::Path::new(root.as_bytes()).map_err(iox("root path"))?,
         );
@@ -197,8 +239,10 @@ pub struct Bus {
 }
 
 impl Bus {
-    /// Joins the run's bus as node `name`.
+    /// Joins the run's bus as node `name`; refuses a run no supervisor of this user's
+    /// has claimed ([`claim_run`]) before iceoryx2 creates any file for it.
     pub fn join(run: &RunId, name: &str) -> Result<Self, BusError> {
+        resources::check_claimed(run)?;
         set_log_level_from_env_or(LogLevel::Error);
         let config = run.iceoryx_config()?;
         let node = NodeBuilder::new()
@@ -216,38 +260,25 @@ impl Bus {
         &self.run
     }
 
-    /// A publisher on the service `name` (a topic's or its tap's).
-    fn publisher<P: core::fmt::Debug + ZeroCopySend>(
+    /// A publisher on the service `name` (a topic's or its tap's); refused, with the
+    /// cause, for another layout or frame type, or when the role already has one.
+    fn publisher<P: frames::Frame>(
         &self,
         name: &ServiceName,
         what: &str,
     ) -> Result<Publisher<ipc::Service, P, ()>, BusError> {
-        self.node
-            .service_builder(name)
-            .publish_subscribe::<P>()
-            .open()
-            .map_err(iox(what))?
-            .publisher_builder()
-            .create()
-            .map_err(iox(what))
+        self.checked_publisher(name, what)
     }
 
-    /// A subscriber on the service `name` (a topic's or its tap's).
-    fn subscriber<P: core::fmt::Debug + ZeroCopySend>(
+    /// A subscriber on the service `name` (a topic's or its tap's); refused, with the
+    /// cause, for another layout or frame type.
+    fn subscriber<P: frames::Frame>(
         &self,
         name: &ServiceName,
         buffer: usize,
         what: &str,
     ) -> Result<Subscriber<ipc::Service, P, ()>, BusError> {
-        self.node
-            .service_builder(name)
-            .publish_subscribe::<P>()
-            .open()
-            .map_err(iox(what))?
-            .subscriber_builder()
-            .buffer_size(buffer)
-            .create()
-            .map_err(iox(what))
+        self.checked_subscriber(name, buffer, what)
     }
 
     fn notifier(

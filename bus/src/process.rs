@@ -11,6 +11,11 @@ use crate::Scheduling;
 
 use crate::{Bus, BusError, Output, Role, Topic};
 
+/// In lockstep, the longest the plant waits for the command answering its measurement
+/// before it holds the last one and samples again, so that a dropped frame stops the
+/// loop this long and no longer. The supervisor's lockstep silence limit is longer.
+pub const LOCKSTEP_COMMAND_WAIT_NS: u64 = 1_000_000_000;
+
 /// How a process paces its loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -7,7 +7,10 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 
 use crate::output::notify;
-use crate::{AllocationWindow, Bus, BusError, Event, Input, Output, Topic, Wake, CONTROL_WAKES};
+use crate::{
+    now_ns, AllocationWindow, Bus, BusError, Event, Input, Output, RunId, Topic, Wake,
+    CONTROL_WAKES,
+};
 
 /// How long an event-driven process sleeps on its input before it looks again (at
 /// whether its producer is gone): short enough to stop promptly, long enough to cost
@@ -21,20 +24,106 @@ pub enum Turn {
     Waiting,
     /// Running: read the input (it may have nothing, on a timeout).
     Input(Wake),
-    /// The run control says stop: "stopped" or "failsafe".
+    /// The run control says stop ("stopped" or "failsafe"), or the supervisor is
+    /// gone ([`SUPERVISOR_GONE`]).
     End(&'static str),
 }
 
+/// How a loop process's run ends when its supervisor is gone: it has no one to stop
+/// it, so it stops itself (the plant with its failsafe).
+pub const SUPERVISOR_GONE: &str = "supervisor-gone";
+
+/// How often a loop process looks whether its supervisor is still there: the bound,
+/// beyond one turn of its loop, on how long it runs on without one.
+pub const SUPERVISOR_CHECK_NS: u64 = 10_000_000;
+
+/// Whether the run's supervisor is still alive, looked at no more often than every
+/// [`SUPERVISOR_CHECK_NS`] (each look is one system call).
+///
+/// A supervisor that is killed outright (SIGKILL, or a crash) cannot stop its loop,
+/// and a loop process must not fly on unsupervised. The supervisor's pid is in the
+/// run's owner file. A child of the supervisor looks at its own parent: the kernel
+/// hands an orphan to another parent the moment its parent dies, before anyone reaps
+/// it. A process started by hand (an external role) asks whether the pid still
+/// exists, which a dead supervisor's parent answers only once it has reaped it (a
+/// shell does so at once).
+#[derive(Debug, Clone)]
+pub struct SupervisorWatch {
+    /// `None`: no owner file (a run without a supervisor); never gone.
+    supervisor: Option<libc::pid_t>,
+    /// The supervisor is this process's parent.
+    is_parent: bool,
+    next_look_ns: u64,
+    /// Once gone, gone.
+    found_gone: bool,
+}
+
+impl SupervisorWatch {
+    /// The watch of `run`'s supervisor, as its owner file names it.
+    pub fn of(run: &RunId) -> Self {
+        Self::of_pid(crate::resources::owner_pid(&run.root_dir()))
+    }
+
+    /// The watch of the supervisor `pid` (`None`, or not a pid: no watch).
+    pub fn of_pid(pid: Option<libc::pid_t>) -> Self {
+        let supervisor = pid.filter(|&pid| pid > 0);
+        // SAFETY: getppid has no preconditions.
+        let parent = unsafe { libc::getppid() };
+        Self {
+            supervisor,
+            is_parent: supervisor == Some(parent),
+            next_look_ns: 0,
+            found_gone: false,
+        }
+    }
+
+    /// The pid watched, if any.
+    pub fn supervisor_pid(&self) -> Option<libc::pid_t> {
+        self.supervisor
+    }
+
+    /// Whether the supervisor is gone, as of a look made at most
+    /// [`SUPERVISOR_CHECK_NS`] before `now_ns`.
+    pub fn gone(&mut self, now_ns: u64) -> bool {
+        if !self.found_gone && now_ns >= self.next_look_ns {
+            self.next_look_ns = now_ns.saturating_add(SUPERVISOR_CHECK_NS);
+            self.found_gone = self.gone_now();
+        }
+        self.found_gone
+    }
+
+    /// Whether the supervisor is gone, looked at now (to tell which of two ends came
+    /// first: a producer gone because its supervisor is).
+    pub fn gone_now(&self) -> bool {
+        let Some(pid) = self.supervisor else {
+            return false;
+        };
+        if self.is_parent {
+            // SAFETY: getppid has no preconditions.
+            return unsafe { libc::getppid() } != pid;
+        }
+        !crate::resources::process_exists(pid)
+    }
+}
+
 /// The supervisor's run control as an event-driven process (estimator, controller)
-/// follows it: waits for `run`, stops on `stop` or `failsafe`, and counts the loop's
-/// allocations from the go.
-#[derive(Default)]
+/// follows it: waits for `run`, stops on `stop` or `failsafe` or when the supervisor
+/// is gone, and counts the loop's allocations from the go.
 pub struct RunControl {
     running: bool,
     window: Option<AllocationWindow>,
+    supervisor: SupervisorWatch,
 }
 
 impl RunControl {
+    pub fn new(supervisor: SupervisorWatch) -> Self {
+        Self {
+            running: false,
+            window: None,
+            supervisor,
+        }
+    }
+
     /// Reads the control frames received so far; `Some(end)` ("stopped" or "failsafe")
     /// when the process must stop.
     pub fn update(
@@ -56,12 +145,15 @@ impl RunControl {
     /// One turn of an event-driven process's loop: sleeps until `input` is notified
     /// (or [`INPUT_WAIT`] passes) and reads the run control (a polled input) when the
     /// wake-up says a run command came ([`Event::Control`]), or on every turn
-    /// before the go.
+    /// before the go; ends the run when the supervisor is gone.
     pub fn wait_for_input<F: Frame>(
         &mut self,
         input: &mut Input<F>,
         control: &mut Input<ControlFrame>,
     ) -> Result<Turn, BusError> {
+        if self.supervisor.gone(now_ns()) {
+            return Ok(Turn::End(SUPERVISOR_GONE));
+        }
         if !self.running {
             // The go may have come before this process connected: the control keeps it.
             if let Some(end) = self.update(control)? {
@@ -84,6 +176,11 @@ impl RunControl {
     /// Allocations since the go (`None` before it, or when not counted).
     pub fn loop_allocations(&self) -> Option<u64> {
         self.window.as_ref().and_then(AllocationWindow::close)
+    }
+
+    /// Whether the supervisor is gone, looked at now.
+    pub fn supervisor_gone_now(&self) -> bool {
+        self.supervisor.gone_now()
     }
 }
 
@@ -123,5 +220,52 @@ impl Bus {
                 .collect::<Result<_, _>>()?,
             sequence: std::cell::Cell::new(0),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pid of a process that has ended and been reaped.
+    fn dead_pid() -> libc::pid_t {
+        let mut child = std::process::Command::new("true")
+            .spawn()
+            .expect("`true` starts");
+        let pid = child.id() as libc::pid_t;
+        child.wait().expect("reaped");
+        pid
+    }
+
+    #[test]
+    fn a_run_without_a_supervisor_pid_is_never_gone() {
+        for pid in [None, Some(0), Some(-5)] {
+            let mut watch = SupervisorWatch::of_pid(pid);
+            assert!(!watch.gone(0) && !watch.gone(u64::MAX) && !watch.gone_now());
+        }
+    }
+
+    #[test]
+    fn a_live_supervisor_is_not_gone_and_a_dead_one_is() {
+        let mut alive = SupervisorWatch::of_pid(Some(std::process::id() as libc::pid_t));
+        assert!(!alive.gone(0) && !alive.gone_now());
+        // SAFETY: getppid has no preconditions.
+        let mut parent = SupervisorWatch::of_pid(Some(unsafe { libc::getppid() }));
+        assert!(parent.is_parent && !parent.gone(0));
+        let mut dead = SupervisorWatch::of_pid(Some(dead_pid()));
+        assert!(!dead.is_parent && dead.gone_now() && dead.gone(0));
+    }
+
+    #[test]
+    fn the_supervisor_is_looked_at_once_a_period_and_once_gone_stays_gone() {
+        let mut watch = SupervisorWatch::of_pid(Some(std::process::id() as libc::pid_t));
+        assert!(!watch.gone(1_000));
+        assert_eq!(watch.next_look_ns, 1_000 + SUPERVISOR_CHECK_NS);
+        // Within the period no look is made: a pid that has died is not seen yet.
+        watch.supervisor = Some(dead_pid());
+        assert!(!watch.gone(1_000 + SUPERVISOR_CHECK_NS - 1));
+        assert!(watch.gone(1_000 + SUPERVISOR_CHECK_NS));
+        watch.supervisor = Some(std::process::id() as libc::pid_t);
+        assert!(watch.gone(u64::MAX), "once gone, gone");
     }
 }

@@ -7,7 +7,7 @@ use frames::{ControlFrame, Frame, Tappable};
 
 use crate::{
     Bus, BusError, Input, InputReport, Mode, Output, ProcessReport, Role, RunControl, Scheduling,
-    Topic, Turn,
+    SupervisorWatch, Topic, Turn,
 };
 
 /// What a stage makes of its input frames (`I`) and publishes (`O`);
@@ -50,23 +50,35 @@ impl<I: Frame, O: Tappable> StageLoop<I, O> {
         // Polled: a run command wakes this process through its input.
         let control = bus.polled_input::<ControlFrame>(Topic::Control, 8)?;
         let output = mode.stage_output::<O>(bus, to)?;
-        Ok(Self::new(input, output, control))
+        Ok(Self::new(
+            input,
+            output,
+            control,
+            SupervisorWatch::of(bus.run()),
+        ))
     }
 }
 
 impl<I: Frame, O: Frame> StageLoop<I, O> {
-    /// A loop on ports opened elsewhere (`control`: a polled input of the control).
-    pub fn new(input: Input<I>, output: Output<O>, control: Input<ControlFrame>) -> Self {
+    /// A loop on ports opened elsewhere (`control`: a polled input of the control),
+    /// ending when `supervisor` is gone.
+    pub fn new(
+        input: Input<I>,
+        output: Output<O>,
+        control: Input<ControlFrame>,
+        supervisor: SupervisorWatch,
+    ) -> Self {
         Self {
             input,
             output,
             control,
-            run_control: RunControl::default(),
+            run_control: RunControl::new(supervisor),
         }
     }
 
     /// Runs `stage` from the go to the end: "stopped" or "failsafe" (the run control),
-    /// [`Stage::PRODUCER_GONE`], or what [`Stage::step`] ended with. A stage's tap
+    /// [`crate::SUPERVISOR_GONE`], [`Stage::PRODUCER_GONE`], or what [`Stage::step`]
+    /// ended with. A stage's tap
     /// sends what it holds whenever a wake-up brings no data.
     pub fn run<S: Stage<I, O>>(&mut self, stage: &mut S) -> Result<&'static str, S::Error> {
         loop {
@@ -94,7 +106,12 @@ impl<I: Frame, O: Frame> StageLoop<I, O> {
                 self.output.flush_tap()?;
             }
             if wake.producer_gone && self.input.producer_gone() {
-                return Ok(S::PRODUCER_GONE);
+                // Gone because the supervisor is, when it is: its children all end.
+                return Ok(if self.run_control.supervisor_gone_now() {
+                    crate::SUPERVISOR_GONE
+                } else {
+                    S::PRODUCER_GONE
+                });
             }
             if !answered {
                 stage.idle(true)?;

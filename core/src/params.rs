@@ -82,6 +82,41 @@ impl VehicleParams {
             high,
             "m/s^2",
         );
+        self.validate_inertia(prefix, errors);
+    }
+
+    /// The principal moments of any rigid body satisfy the triangle inequalities
+    /// (each at most the sum of the other two): a vehicle that breaks one exists
+    /// nowhere, and its simulation leaves the numbers within cycles (found by fuzzing,
+    /// supervisor/tests/config_fuzz.rs: `ix_kgm2 = 3000` with the AR-Drone's others).
+    /// Checked only once each moment is within its range.
+    pub fn validate_inertia(&self, prefix: &str, errors: &mut FieldErrors) {
+        let (low, high) = Self::INERTIA_KGM2;
+        let moments = [
+            ("ix_kgm2", self.ix_kgm2),
+            ("iy_kgm2", self.iy_kgm2),
+            ("iz_kgm2", self.iz_kgm2),
+        ];
+        if !moments.iter().all(|(_, i)| (low..=high).contains(i)) {
+            return;
+        }
+        for k in 0..3 {
+            let (name, moment) = moments[k];
+            let (a, ia) = moments[(k + 1) % 3];
+            let (b, ib) = moments[(k + 2) % 3];
+            // A relative margin for rounding: the AR-Drone's iz is exactly ix + iy.
+            if moment > (ia + ib) * (1.0 + 1e-9) {
+                errors.push(crate::FieldError::new(
+                    format!("{prefix}.{name}"),
+                    moment,
+                    format!(
+                        "a rigid body's principal moments satisfy {name} <= {a} + {b} \
+                         = {}: no vehicle has this inertia",
+                        ia + ib
+                    ),
+                ));
+            }
+        }
     }
 }
 
@@ -127,6 +162,27 @@ mod tests {
         }
         let mut errors = FieldErrors::default();
         VehicleParams::AR_DRONE.validate("vehicle", &mut errors);
+        assert!(errors.is_empty(), "{errors}");
+    }
+
+    #[test]
+    fn an_inertia_no_rigid_body_has_is_refused_naming_the_moment() {
+        let mut p = VehicleParams::AR_DRONE;
+        p.ix_kgm2 = 3000.0;
+        let mut errors = FieldErrors::default();
+        p.validate("vehicle", &mut errors);
+        let text = errors.to_string();
+        assert_eq!(errors.0.len(), 1, "{text}");
+        assert!(
+            text.contains("`vehicle.ix_kgm2` = 3000.0")
+                && text.contains("ix_kgm2 <= iy_kgm2 + iz_kgm2 = 0.009"),
+            "{text}"
+        );
+        // At the bound (the AR-Drone's iz is ix + iy) and a flat plate: accepted.
+        let mut plate = VehicleParams::AR_DRONE;
+        plate.iz_kgm2 = plate.ix_kgm2 + plate.iy_kgm2;
+        let mut errors = FieldErrors::default();
+        plate.validate("vehicle", &mut errors);
         assert!(errors.is_empty(), "{errors}");
     }
 

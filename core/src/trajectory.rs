@@ -38,6 +38,25 @@ pub enum TrajectorySpec {
     Hover { point: [f64; 3], duration_s: f64 },
 }
 
+/// The largest coordinate of a reference, m: a thousand kilometres, where a double
+/// still resolves 1e-10 m. Far beyond it the tracking error is lost to rounding, and at
+/// 1e300 m the controller's numbers leave the floats in the first cycle (found by
+/// fuzzing, supervisor/tests/config_fuzz.rs).
+pub const MAX_COORDINATE_M: f64 = 1e6;
+
+/// Every coordinate of `values` finite and at most [`MAX_COORDINATE_M`] from the origin.
+fn coordinates(errors: &mut FieldErrors, field: &str, values: &[f64]) {
+    for (i, v) in values.iter().enumerate() {
+        errors.within(
+            &format!("{field}[{i}]"),
+            *v,
+            -MAX_COORDINATE_M,
+            MAX_COORDINATE_M,
+            "m",
+        );
+    }
+}
+
 impl TrajectorySpec {
     /// The paper's scenario: (0, 0, 0) to (6, 5, 0) in 10 s.
     pub fn paper() -> Self {
@@ -58,8 +77,8 @@ impl TrajectorySpec {
                 to,
                 duration_s,
             } => {
-                errors.finite_all(&field("from"), from);
-                errors.finite_all(&field("to"), to);
+                coordinates(&mut errors, &field("from"), from);
+                coordinates(&mut errors, &field("to"), to);
                 errors.positive(&field("duration_s"), *duration_s);
                 Trajectory::RestToRest(RestToRest::new(*from, *to, 0.0, *duration_s))
             }
@@ -86,7 +105,7 @@ impl TrajectorySpec {
                     ));
                 }
                 for (i, p) in points.iter().enumerate() {
-                    errors.finite_all(&format!("{prefix}.points[{i}]"), p);
+                    coordinates(&mut errors, &format!("{prefix}.points[{i}]"), p);
                 }
                 for (i, d) in durations_s.iter().enumerate() {
                     errors.positive(&format!("{prefix}.durations_s[{i}]"), *d);
@@ -111,10 +130,22 @@ impl TrajectorySpec {
                 spin_up_s,
                 duration_s,
             } => {
-                errors.finite_all(&field("center"), center);
-                errors.positive(&field("radius_m"), *radius_m);
+                coordinates(&mut errors, &field("center"), center);
+                errors.within(
+                    &field("radius_m"),
+                    *radius_m,
+                    f64::MIN_POSITIVE,
+                    MAX_COORDINATE_M,
+                    "m",
+                );
                 errors.positive(&field("frequency_hz"), *frequency_hz);
-                errors.finite(&field("altitude_m"), *altitude_m);
+                errors.within(
+                    &field("altitude_m"),
+                    *altitude_m,
+                    -MAX_COORDINATE_M,
+                    MAX_COORDINATE_M,
+                    "m",
+                );
                 errors.positive(&field("spin_up_s"), *spin_up_s);
                 errors.positive(&field("duration_s"), *duration_s);
                 Trajectory::Circle(Circle {
@@ -127,7 +158,7 @@ impl TrajectorySpec {
                 })
             }
             Self::Hover { point, duration_s } => {
-                errors.finite_all(&field("point"), point);
+                coordinates(&mut errors, &field("point"), point);
                 errors.positive(&field("duration_s"), *duration_s);
                 Trajectory::Hover {
                     point: *point,
@@ -390,6 +421,27 @@ mod tests {
                 duration_s: 5.0,
             },
         ]
+    }
+
+    /// Found by fuzzing: a hover at x = 1e300 m passed, then the controller's numbers
+    /// left the floats in the first cycle.
+    #[test]
+    fn a_reference_beyond_a_thousand_kilometres_is_refused_naming_the_coordinate() {
+        let spec = TrajectorySpec::Hover {
+            point: [1e300, 0.0, 1.0],
+            duration_s: 2.0,
+        };
+        let text = spec.build("trajectory").expect_err("refused").to_string();
+        assert!(
+            text.contains("`trajectory.point[0]` = 1e300")
+                && text.contains("must be a finite number in [-1e6, 1e6] m"),
+            "{text}"
+        );
+        let at_the_bound = TrajectorySpec::Hover {
+            point: [MAX_COORDINATE_M, -MAX_COORDINATE_M, 1.0],
+            duration_s: 2.0,
+        };
+        assert!(at_the_bound.build("trajectory").is_ok());
     }
 
     #[test]

@@ -1,10 +1,11 @@
 //! The frame contract between quadloop's processes (docs/frames.md, byte by byte).
 //!
 //! Every frame is `#[repr(C)]`, holds only fixed-size numbers, starts with a
-//! [`FrameHeader`] and carries an explicit, versioned iceoryx2 type name, so a process
-//! written in another language can match it. Sizes and field offsets are fixed by
-//! compile-time assertions below: changing a layout without changing
-//! [`LAYOUT_VERSION`] and the type names does not compile.
+//! [`FrameHeader`] and carries an explicit iceoryx2 type name, versioned and ending in
+//! its layout's fingerprint ([`layout`]), so a process written in another language
+//! can match it and one with another layout cannot connect. Sizes and field offsets
+//! are fixed by compile-time assertions below: changing a layout without changing
+//! [`LAYOUT_VERSION`] does not compile.
 //!
 //! Times: `sample_time_ns` is the plant's physical time of the measurement a frame
 //! derives from (what the observer integrates over); `publish_time_ns` is
@@ -14,13 +15,21 @@ use core::mem::{offset_of, size_of};
 
 use iceoryx2::prelude::*;
 
+#[macro_use]
+pub mod layout;
 mod validate;
 
-pub use validate::{FrameCounters, Rejection, SequenceCheck};
+pub use layout::{FieldType, FrameLayout, Layout};
+pub use validate::{FrameCounters, RejectedFrame, Rejection, RejectionStreak, SequenceCheck};
+
+/// For the macros ([`fingerprinted_type_name!`]) used outside this crate.
+#[doc(hidden)]
+pub use iceoryx2;
 
 /// `"QLPF"` little-endian: marks a quadloop frame.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"QLPF");
-/// Bumped on any layout change; part of every type name.
+/// Bumped on any layout change; part of every type name (before the layout's
+/// fingerprint, which changes by itself).
 pub const LAYOUT_VERSION: u16 = 3;
 /// "No frame": the sequence a field holds when it refers to nothing yet.
 pub const NO_SEQUENCE: u64 = u64::MAX;
@@ -96,8 +105,7 @@ pub const VALID_ATTITUDE: u32 = 1 << 1;
 pub const VALID_RATES: u32 = 1 << 2;
 
 /// plant -> estimator: what the vehicle's sensors measured at `sample_time_ns`.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::MeasurementFrame/v3")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct MeasurementFrame {
     pub header: FrameHeader,
@@ -121,8 +129,7 @@ pub struct MeasurementFrame {
 }
 
 /// estimator -> controller: the three chain estimates at `sample_time_ns`.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::EstimateFrame/v3")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct EstimateFrame {
     pub header: FrameHeader,
@@ -141,8 +148,7 @@ pub const COMMAND_OK: u32 = 0;
 pub const COMMAND_INFEASIBLE: u32 = 1;
 
 /// controller -> plant: what to apply from now on.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::CommandFrame/v3")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct CommandFrame {
     pub header: FrameHeader,
@@ -170,8 +176,7 @@ pub struct CommandFrame {
 
 /// simulated plant -> supervisor: the true state, for evaluation only. Never read by
 /// the estimator or the controller.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::TruthFrame/v3")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct TruthFrame {
     pub header: FrameHeader,
@@ -209,8 +214,7 @@ impl RunCommand {
 }
 
 /// supervisor -> all: arm, run, stop, failsafe.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("quadloop::ControlFrame/v3")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct ControlFrame {
     pub header: FrameHeader,
@@ -231,8 +235,8 @@ pub const TAP_BATCH_CAPACITY: usize = 128;
 /// topic's tap service, so the supervisor, on another core, reads one sample per
 /// batch instead of subscribing to the data topic itself.
 pub trait Tappable: Frame {
-    /// The iceoryx2 type name of `TapBatch<Self>`.
-    const TAP_TYPE_NAME: &'static str;
+    /// The iceoryx2 type name of `TapBatch<Self>` (with its layout's fingerprint).
+    fn tap_type_name() -> &'static str;
     /// An all-zero frame, to fill a batch's unused slots.
     fn blank() -> Self;
 }
@@ -255,10 +259,54 @@ pub struct TapBatch<F> {
 }
 
 // SAFETY: `#[repr(C)]` of fixed-size numbers and frames that are themselves
-// `ZeroCopySend`; the type name names the frame type and the layout version.
+// `ZeroCopySend`; the type name names the frame type, the layout version and the
+// batch's layout fingerprint.
 unsafe impl<F: Tappable> ZeroCopySend for TapBatch<F> {
     unsafe fn type_name() -> &'static str {
-        F::TAP_TYPE_NAME
+        F::tap_type_name()
+    }
+}
+
+impl<F: Tappable> FieldType for TapBatch<F> {
+    fn base_name() -> String {
+        format!("TapBatch<{}>", F::base_name())
+    }
+    fn structs(out: &mut Vec<layout::StructLayout>) {
+        layout::push_structs::<Self>(out)
+    }
+}
+
+impl<F: Tappable> Layout for TapBatch<F> {
+    fn struct_layout() -> layout::StructLayout {
+        let _every_field_is_listed = |b: Self| {
+            let TapBatch {
+                header: _,
+                count: _,
+                frame_kind: _,
+                reserved: _,
+                frames: _,
+            } = b;
+        };
+        layout::StructLayout::new(
+            Self::base_name(),
+            size_of::<Self>(),
+            core::mem::align_of::<Self>(),
+            vec![
+                layout::field("header", offset_of!(Self, header), |b: &Self| &b.header),
+                layout::field("count", offset_of!(Self, count), |b: &Self| &b.count),
+                layout::field("frame_kind", offset_of!(Self, frame_kind), |b: &Self| {
+                    &b.frame_kind
+                }),
+                layout::field("reserved", offset_of!(Self, reserved), |b: &Self| {
+                    &b.reserved
+                }),
+                layout::field("frames", offset_of!(Self, frames), |b: &Self| &b.frames),
+            ],
+        )
+    }
+    fn nested(out: &mut Vec<layout::StructLayout>) {
+        layout::nested_in(|b: &Self| &b.header, out);
+        layout::nested_in(|b: &Self| &b.frames, out);
     }
 }
 
@@ -361,8 +409,87 @@ const _: () = {
     assert!(size_of::<TapBatch<TruthFrame>>() == 48 + 128 * 160);
 };
 
-/// A frame type of the contract: its kind and the numbers validation checks.
-pub trait Frame: Copy + core::fmt::Debug + ZeroCopySend + 'static {
+// The field tables, from the types themselves (`layout!`): the layout text and the
+// fingerprint in each type name are derived from these.
+layout!(
+    FrameHeader as "FrameHeader",
+    FrameHeader {
+        magic,
+        layout_version,
+        kind,
+        flags,
+        compute_ns,
+        sequence,
+        sample_time_ns,
+        publish_time_ns,
+    }
+);
+layout!(
+    MeasurementFrame as "MeasurementFrame",
+    MeasurementFrame {
+        header,
+        position,
+        attitude,
+        attitude_rate,
+        valid,
+        reserved,
+        applied_command_sequence,
+        applied_snap_command,
+    }
+);
+layout!(
+    EstimateFrame as "EstimateFrame",
+    EstimateFrame {
+        header,
+        chains,
+        measurement_sequence,
+        interval_s,
+    }
+);
+layout!(
+    CommandFrame as "CommandFrame",
+    CommandFrame {
+        header,
+        tau1,
+        tau1_dot,
+        tau1_ddot,
+        tau2,
+        tau3,
+        snap_command,
+        attitude_estimate,
+        estimate_sequence,
+        saturation,
+        status,
+    }
+);
+layout!(
+    TruthFrame as "TruthFrame",
+    TruthFrame {
+        header,
+        state,
+        tau4,
+        tick_lateness_ns,
+        previous_command_received_ns,
+    }
+);
+layout!(
+    ControlFrame as "ControlFrame",
+    ControlFrame {
+        header,
+        command,
+        reason,
+    }
+);
+
+fingerprinted_type_name!(MeasurementFrame, "quadloop::MeasurementFrame");
+fingerprinted_type_name!(EstimateFrame, "quadloop::EstimateFrame");
+fingerprinted_type_name!(CommandFrame, "quadloop::CommandFrame");
+fingerprinted_type_name!(TruthFrame, "quadloop::TruthFrame");
+fingerprinted_type_name!(ControlFrame, "quadloop::ControlFrame");
+
+/// A frame type of the contract: its kind, its layout and the numbers validation
+/// checks.
+pub trait Frame: Copy + core::fmt::Debug + ZeroCopySend + Layout + 'static {
     const KIND: FrameKind;
     fn header(&self) -> &FrameHeader;
     fn header_mut(&mut self) -> &mut FrameHeader;
@@ -433,9 +560,12 @@ impl<F: Tappable> Frame for TapBatch<F> {
 }
 
 macro_rules! tappable {
-    ($t:ty, $name:literal) => {
+    ($t:ty, $prefix:literal) => {
         impl Tappable for $t {
-            const TAP_TYPE_NAME: &'static str = $name;
+            fn tap_type_name() -> &'static str {
+                static NAME: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+                NAME.get_or_init(|| layout::type_name_of::<TapBatch<$t>>($prefix))
+            }
             fn blank() -> Self {
                 // SAFETY: the frame is `#[repr(C)]` of integers and floats only, for
                 // which all-zero bytes are a valid value.
@@ -445,10 +575,10 @@ macro_rules! tappable {
     };
 }
 
-tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>/v3");
-tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>/v3");
-tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>/v3");
-tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>/v3");
+tappable!(MeasurementFrame, "quadloop::TapBatch<MeasurementFrame>");
+tappable!(EstimateFrame, "quadloop::TapBatch<EstimateFrame>");
+tappable!(CommandFrame, "quadloop::TapBatch<CommandFrame>");
+tappable!(TruthFrame, "quadloop::TapBatch<TruthFrame>");
 
 impl MeasurementFrame {
     /// A position measurement; the applied command's snap is zero until the caller
@@ -593,5 +723,144 @@ mod tap_batch_tests {
         bad.frame_kind = FrameKind::Command as u16;
         assert_eq!(counters.check(&bad), Err(Rejection::BadShape));
         assert_eq!(counters.rejected_total(), 3);
+    }
+}
+
+#[cfg(test)]
+mod layout_tests {
+    use super::*;
+    use iceoryx2::constants::{MAX_ATTRIBUTE_VALUE_LENGTH, MAX_TYPE_NAME_LENGTH};
+
+    fn iceoryx_type_name<T: ZeroCopySend>() -> &'static str {
+        // SAFETY: only reads the static name.
+        unsafe { <T as ZeroCopySend>::type_name() }
+    }
+
+    /// Every frame's layout, its iceoryx2 type name and its tap batch's.
+    fn all() -> Vec<(FrameLayout, &'static str)> {
+        fn of<F: Frame>() -> (FrameLayout, &'static str) {
+            (FrameLayout::of::<F>(), iceoryx_type_name::<F>())
+        }
+        vec![
+            of::<MeasurementFrame>(),
+            of::<EstimateFrame>(),
+            of::<CommandFrame>(),
+            of::<TruthFrame>(),
+            of::<ControlFrame>(),
+            of::<TapBatch<MeasurementFrame>>(),
+            of::<TapBatch<EstimateFrame>>(),
+            of::<TapBatch<CommandFrame>>(),
+            of::<TapBatch<TruthFrame>>(),
+        ]
+    }
+
+    #[test]
+    fn the_field_tables_are_the_types_byte_for_byte() {
+        for (layout, _) in all() {
+            for s in &layout.structs {
+                // Each field starts where the one before ends and the last ends at the
+                // struct's size: no byte of a frame is outside its table.
+                let mut end = 0;
+                for f in &s.fields {
+                    assert_eq!(f.offset, end, "{}.{} after padding", s.name, f.name);
+                    end = f.offset + f.size;
+                }
+                assert_eq!(end, s.size, "{}", s.name);
+            }
+        }
+        let m = FrameLayout::of::<MeasurementFrame>();
+        assert_eq!(
+            m.structs
+                .iter()
+                .map(|s| s.name.as_str())
+                .collect::<Vec<_>>(),
+            ["MeasurementFrame", "FrameHeader"]
+        );
+        let b = FrameLayout::of::<TapBatch<TruthFrame>>();
+        assert_eq!(
+            b.structs
+                .iter()
+                .map(|s| s.name.as_str())
+                .collect::<Vec<_>>(),
+            ["TapBatch<TruthFrame>", "FrameHeader", "TruthFrame"]
+        );
+        assert_eq!(
+            b.frame().map(|s| s.line()),
+            Some(
+                "TapBatch<TruthFrame>=20528/8:header:FrameHeader@0;count:u32@40;\
+                 frame_kind:u16@44;reserved:u16@46;frames:TruthFrame[128]@48;"
+                    .to_owned()
+            )
+        );
+    }
+
+    #[test]
+    fn every_type_name_ends_in_its_fingerprint_and_fits_iceoryx2() {
+        let mut fingerprints = Vec::new();
+        for (layout, name) in all() {
+            let frame = layout.frame().expect("a frame");
+            let expected = format!(
+                "quadloop::{}/v{LAYOUT_VERSION}/{:016x}",
+                frame.name,
+                layout.fingerprint()
+            );
+            assert_eq!(name, expected);
+            assert!(name.len() <= MAX_TYPE_NAME_LENGTH);
+            // Each line is one service attribute value.
+            for line in layout.lines() {
+                assert!(line.len() <= MAX_ATTRIBUTE_VALUE_LENGTH, "{line}");
+            }
+            fingerprints.push(layout.fingerprint());
+        }
+        fingerprints.sort_unstable();
+        fingerprints.dedup();
+        assert_eq!(
+            fingerprints.len(),
+            all().len(),
+            "two layouts share a fingerprint"
+        );
+    }
+
+    #[test]
+    fn a_reordered_field_changes_the_fingerprint_and_is_named() {
+        /// The measurement with `position` and `attitude` swapped: the same size.
+        #[derive(Debug, Clone, Copy)]
+        #[repr(C)]
+        struct Swapped {
+            header: FrameHeader,
+            attitude: [f64; 3],
+            position: [f64; 3],
+            attitude_rate: [f64; 3],
+            valid: u32,
+            reserved: u32,
+            applied_command_sequence: u64,
+            applied_snap_command: [f64; 3],
+        }
+        layout!(
+            Swapped as "MeasurementFrame",
+            Swapped {
+                header,
+                attitude,
+                position,
+                attitude_rate,
+                valid,
+                reserved,
+                applied_command_sequence,
+                applied_snap_command,
+            }
+        );
+        let ours = FrameLayout::of::<Swapped>();
+        let theirs = FrameLayout::of::<MeasurementFrame>();
+        assert_eq!(size_of::<Swapped>(), size_of::<MeasurementFrame>());
+        assert_ne!(ours.fingerprint(), theirs.fingerprint());
+        let parsed = FrameLayout::parse(theirs.text().lines()).expect("parses");
+        assert_eq!(
+            ours.differences(&parsed, "this process's", "the run's"),
+            [
+                "this process's MeasurementFrame has attitude at offset 40 (f64[3]), the run's has it at 64 (f64[3])",
+                "this process's MeasurementFrame has position at offset 64 (f64[3]), the run's has it at 40 (f64[3])",
+            ]
+        );
+        assert!(theirs.differences(&theirs, "a", "b").is_empty());
     }
 }

@@ -45,6 +45,68 @@ impl Rejection {
     }
 }
 
+/// What a rejected frame said, enough to name why it was rejected ("layout version 2,
+/// expected 3").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RejectedFrame {
+    pub reason: Rejection,
+    pub sequence: u64,
+    pub magic: u32,
+    pub layout_version: u16,
+    pub kind: u16,
+    /// The kind the input expects.
+    pub expected_kind: u16,
+    /// The last sequence accepted before it, if any (what a stale one was not after).
+    pub last_accepted: Option<u64>,
+}
+
+impl core::fmt::Display for RejectedFrame {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.reason {
+            Rejection::BadMagic => write!(
+                f,
+                "magic 0x{:08X}, expected 0x{MAGIC:08X} (\"QLPF\")",
+                self.magic
+            ),
+            Rejection::BadVersion => write!(
+                f,
+                "layout version {}, expected {LAYOUT_VERSION}",
+                self.layout_version
+            ),
+            Rejection::WrongKind => write!(
+                f,
+                "frame kind {}, expected {}",
+                self.kind, self.expected_kind
+            ),
+            Rejection::NonFinite => write!(f, "a non-finite value in frame {}", self.sequence),
+            Rejection::StaleSequence => match self.last_accepted {
+                Some(last) => write!(f, "sequence {} not after {last}", self.sequence),
+                None => write!(f, "sequence {} not after the previous one", self.sequence),
+            },
+            Rejection::BadShape => write!(
+                f,
+                "count or kind inside frame {} inconsistent",
+                self.sequence
+            ),
+        }
+    }
+}
+
+/// Frames rejected one after another since the last accepted one (or since the
+/// start): how many, and the first of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RejectionStreak {
+    pub count: u64,
+    pub first: RejectedFrame,
+}
+
+impl core::fmt::Display for RejectionStreak {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let s = if self.count == 1 { "" } else { "s" };
+        write!(f, "{} ({} frame{s} in a row)", self.first, self.count)
+    }
+}
+
 /// How an accepted frame's sequence relates to the one before it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SequenceCheck {
@@ -67,6 +129,10 @@ pub struct FrameCounters {
     /// Gaps (each of one or more missing frames).
     pub gaps: u64,
     last_sequence: Option<u64>,
+    /// The first frame rejected, whenever it came.
+    first_rejection: Option<RejectedFrame>,
+    /// The frames rejected since the last accepted one.
+    streak: Option<RejectionStreak>,
 }
 
 impl FrameCounters {
@@ -91,14 +157,53 @@ impl FrameCounters {
             Ok(check) => {
                 self.accepted += 1;
                 self.last_sequence = Some(frame.header().sequence);
+                self.streak = None;
                 if let SequenceCheck::Gap { missing } = check {
                     self.missing += missing;
                     self.gaps += 1;
                 }
             }
-            Err(r) => self.rejected[r.index()] += 1,
+            Err(r) => self.count_rejection(frame, r),
         }
         verdict
+    }
+
+    /// Counts a rejection by reason and keeps what the frame said (cold: the loop's
+    /// frames are accepted).
+    #[cold]
+    fn count_rejection<F: Frame>(&mut self, frame: &F, reason: Rejection) {
+        self.rejected[reason.index()] += 1;
+        let h = frame.header();
+        let rejected = RejectedFrame {
+            reason,
+            sequence: h.sequence,
+            magic: h.magic,
+            layout_version: h.layout_version,
+            kind: h.kind,
+            expected_kind: F::KIND as u16,
+            last_accepted: self.last_sequence,
+        };
+        self.first_rejection.get_or_insert(rejected);
+        match &mut self.streak {
+            Some(streak) => streak.count += 1,
+            None => {
+                self.streak = Some(RejectionStreak {
+                    count: 1,
+                    first: rejected,
+                })
+            }
+        }
+    }
+
+    /// The first frame rejected, if any.
+    pub fn first_rejection(&self) -> Option<&RejectedFrame> {
+        self.first_rejection.as_ref()
+    }
+
+    /// The frames rejected since the last accepted one, if the latest frame was
+    /// rejected: why a producer that publishes looks silent.
+    pub fn rejection_streak(&self) -> Option<&RejectionStreak> {
+        self.streak.as_ref()
     }
 
     fn verdict<F: Frame>(frame: &F) -> Result<(), Rejection> {
@@ -178,6 +283,71 @@ mod tests {
         assert_eq!(c.rejected_total(), 6);
         // The rejected frames did not move the sequence: 6 is still next.
         assert_eq!(c.check(&measurement(6)), Ok(SequenceCheck::Next));
+    }
+
+    #[test]
+    fn rejections_keep_the_first_frame_and_the_streak_since_the_last_accepted() {
+        let mut c = FrameCounters::default();
+        assert!(c.first_rejection().is_none() && c.rejection_streak().is_none());
+        let wrong_version = |seq| {
+            let mut f = measurement(seq);
+            f.header.layout_version = 2;
+            f
+        };
+        for seq in 0..3 {
+            assert_eq!(c.check(&wrong_version(seq)), Err(Rejection::BadVersion));
+        }
+        let streak = *c.rejection_streak().expect("a streak");
+        assert_eq!(streak.count, 3);
+        assert_eq!(
+            streak.to_string(),
+            format!(
+                "layout version 2, expected {} (3 frames in a row)",
+                crate::LAYOUT_VERSION
+            )
+        );
+        assert_eq!(
+            c.rejected_by_reason().find(|(r, _)| *r == "bad_version"),
+            Some(("bad_version", 3))
+        );
+        // An accepted frame ends the streak; the first rejection stays.
+        assert_eq!(
+            c.check(&measurement(3)),
+            Ok(SequenceCheck::Gap { missing: 3 })
+        );
+        assert!(c.rejection_streak().is_none());
+        assert_eq!(c.first_rejection().map(|r| r.sequence), Some(0));
+        let mut f = measurement(4);
+        f.header.magic = 7;
+        assert_eq!(c.check(&f), Err(Rejection::BadMagic));
+        assert_eq!(
+            c.rejection_streak().map(|s| s.to_string()),
+            Some("magic 0x00000007, expected 0x46504C51 (\"QLPF\") (1 frame in a row)".to_owned())
+        );
+        assert_eq!(
+            c.check(&measurement(2))
+                .map_err(|_| c.rejection_streak().map(|s| s.first.to_string())),
+            Err(Some(
+                "magic 0x00000007, expected 0x46504C51 (\"QLPF\")".to_owned()
+            ))
+        );
+        let mut f = measurement(5);
+        f.header.kind = FrameKind::Command as u16;
+        let mut fresh = FrameCounters::default();
+        assert_eq!(fresh.check(&f), Err(Rejection::WrongKind));
+        assert_eq!(
+            fresh.first_rejection().map(|r| r.to_string()),
+            Some("frame kind 3, expected 1".to_owned())
+        );
+        assert_eq!(
+            fresh.check(&measurement(9)),
+            Ok(SequenceCheck::Gap { missing: 9 })
+        );
+        assert_eq!(fresh.check(&measurement(8)), Err(Rejection::StaleSequence));
+        assert_eq!(
+            fresh.rejection_streak().map(|s| s.first.to_string()),
+            Some("sequence 8 not after 9".to_owned())
+        );
     }
 
     #[test]

@@ -1,22 +1,26 @@
 //! docs/frames.md is the byte-level contract a process in another language is written
 //! from: this test reads every frame's table out of it (field names, offsets, sizes and
 //! types, the frame sizes in the headings, the iceoryx2 type names, the tap batch
-//! sizes, the layout version and the magic) and compares them with the Rust types of
-//! `frames/src/lib.rs`. A wrong, missing or extra row fails it.
+//! sizes, the layout version and the magic, the layout fingerprints and the canonical
+//! text) and compares them with the Rust types of `frames/src/lib.rs`. A wrong,
+//! missing or extra row fails it. The Rust side's field lists are the ones the
+//! fingerprints are computed from (`frames::layout`, derived from the structs), so
+//! the doc, the fingerprint and the types have one source.
 
-use core::mem::{offset_of, size_of};
+use core::mem::size_of;
 use std::collections::BTreeMap;
 
+use frames::layout::{split_type_name, FieldType};
 use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, MeasurementFrame, TapBatch, Tappable,
-    TruthFrame, LAYOUT_VERSION, MAGIC, TAP_BATCH_CAPACITY,
+    CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameLayout, Layout, MeasurementFrame,
+    TapBatch, Tappable, TruthFrame, LAYOUT_VERSION, MAGIC, TAP_BATCH_CAPACITY,
 };
 use iceoryx2::prelude::ZeroCopySend;
 
 /// One field of a frame as the Rust type lays it out.
 #[derive(Debug, Clone, PartialEq)]
 struct Field {
-    name: &'static str,
+    name: String,
     offset: usize,
     size: usize,
     /// In the doc's notation: `u32`, `f64[3]`, `f64[3][4]`, `FrameHeader`, `frame[128]`.
@@ -33,50 +37,18 @@ struct Frame {
     fields: Vec<Field>,
 }
 
-fn size_of_field<T, F>(_: fn(&T) -> &F) -> usize {
-    size_of::<F>()
-}
-
-fn type_of_field<T, F>(_: fn(&T) -> &F) -> String {
-    doc_type(std::any::type_name::<F>())
-}
-
-/// A Rust type name in the doc's notation: the path dropped, arrays in C order
-/// (`[[f64; 4]; 3]` is `f64[3][4]`).
-fn doc_type(rust: &str) -> String {
-    let (base, dims) = split_array(rust);
-    format!("{}{dims}", base.rsplit("::").next().unwrap_or(base))
-}
-
-/// `[X; n]` as (X's base type, `[n]` followed by X's own dimensions).
-fn split_array(rust: &str) -> (&str, String) {
-    match rust
-        .strip_prefix('[')
-        .and_then(|r| r.strip_suffix(']'))
-        .and_then(|r| r.rsplit_once("; "))
-    {
-        Some((inner, n)) => {
-            let (base, dims) = split_array(inner);
-            (base, format!("[{n}]{dims}"))
-        }
-        None => (rust, String::new()),
-    }
-}
-
-/// Every field of `$t` (a struct `$name`), in order. The pattern lists every field
-/// without `..`, so a field added to the type and not here does not compile.
-macro_rules! fields {
-    ($t:ty, $name:ident { $($f:ident),* $(,)? }) => {{
-        let _every_field_is_listed = |v: $t| {
-            let $name { $($f: _),* } = v;
-        };
-        vec![$(Field {
-            name: stringify!($f),
-            offset: offset_of!($t, $f),
-            size: size_of_field(|s: &$t| &s.$f),
-            ty: type_of_field(|s: &$t| &s.$f),
-        }),*]
-    }};
+/// The fields of `T` in offset order, from its layout (the fingerprint's own table).
+fn fields_of<T: Layout>() -> Vec<Field> {
+    T::struct_layout()
+        .fields
+        .into_iter()
+        .map(|f| Field {
+            name: f.name,
+            offset: f.offset,
+            size: f.size,
+            ty: f.ty,
+        })
+        .collect()
 }
 
 /// The iceoryx2 type name of `T`, as iceoryx2 reads it.
@@ -87,18 +59,9 @@ fn iceoryx_type_name<T: ZeroCopySend>() -> &'static str {
 }
 
 fn tap_batch_fields<F: Tappable>() -> Vec<Field> {
-    let mut fields = fields!(
-        TapBatch<F>,
-        TapBatch {
-            header,
-            count,
-            frame_kind,
-            reserved,
-            frames
-        }
-    );
+    let mut fields = fields_of::<TapBatch<F>>();
     // The doc writes the frames of every batch as one row, `frame[128]`.
-    let frame = doc_type(std::any::type_name::<F>());
+    let frame = F::base_name();
     if let Some(f) = fields.iter_mut().find(|f| f.name == "frames") {
         f.ty = f.ty.replacen(&frame, "frame", 1);
     }
@@ -111,100 +74,37 @@ fn rust_frames() -> Vec<Frame> {
             section: "FrameHeader",
             size: size_of::<FrameHeader>(),
             type_name: None,
-            fields: fields!(
-                FrameHeader,
-                FrameHeader {
-                    magic,
-                    layout_version,
-                    kind,
-                    flags,
-                    compute_ns,
-                    sequence,
-                    sample_time_ns,
-                    publish_time_ns,
-                }
-            ),
+            fields: fields_of::<FrameHeader>(),
         },
         Frame {
             section: "MeasurementFrame",
             size: size_of::<MeasurementFrame>(),
             type_name: Some(iceoryx_type_name::<MeasurementFrame>()),
-            fields: fields!(
-                MeasurementFrame,
-                MeasurementFrame {
-                    header,
-                    position,
-                    attitude,
-                    attitude_rate,
-                    valid,
-                    reserved,
-                    applied_command_sequence,
-                    applied_snap_command,
-                }
-            ),
+            fields: fields_of::<MeasurementFrame>(),
         },
         Frame {
             section: "EstimateFrame",
             size: size_of::<EstimateFrame>(),
             type_name: Some(iceoryx_type_name::<EstimateFrame>()),
-            fields: fields!(
-                EstimateFrame,
-                EstimateFrame {
-                    header,
-                    chains,
-                    measurement_sequence,
-                    interval_s,
-                }
-            ),
+            fields: fields_of::<EstimateFrame>(),
         },
         Frame {
             section: "CommandFrame",
             size: size_of::<CommandFrame>(),
             type_name: Some(iceoryx_type_name::<CommandFrame>()),
-            fields: fields!(
-                CommandFrame,
-                CommandFrame {
-                    header,
-                    tau1,
-                    tau1_dot,
-                    tau1_ddot,
-                    tau2,
-                    tau3,
-                    snap_command,
-                    attitude_estimate,
-                    estimate_sequence,
-                    saturation,
-                    status,
-                }
-            ),
+            fields: fields_of::<CommandFrame>(),
         },
         Frame {
             section: "TruthFrame",
             size: size_of::<TruthFrame>(),
             type_name: Some(iceoryx_type_name::<TruthFrame>()),
-            fields: fields!(
-                TruthFrame,
-                TruthFrame {
-                    header,
-                    state,
-                    tau4,
-                    tick_lateness_ns,
-                    previous_command_received_ns,
-                }
-            ),
+            fields: fields_of::<TruthFrame>(),
         },
         Frame {
             section: "ControlFrame",
             size: size_of::<ControlFrame>(),
             type_name: Some(iceoryx_type_name::<ControlFrame>()),
-            fields: fields!(
-                ControlFrame,
-                ControlFrame {
-                    header,
-                    command,
-                    reason
-                }
-            ),
+            fields: fields_of::<ControlFrame>(),
         },
     ]
 }
@@ -319,14 +219,15 @@ fn heading_size(heading: &str) -> Option<usize> {
     number(inside.split_once(" bytes")?.0)
 }
 
-/// The iceoryx2 type names a heading quotes, `...<X>/v3` read as the previous name's
-/// prefix followed by `<X>/v3`.
+/// The iceoryx2 type names a heading quotes without their fingerprints (written
+/// `/...`), `...<X>/v3/...` read as the previous name's prefix followed by `<X>/v3`.
 fn heading_type_names(heading: &str) -> Vec<String> {
     let mut names: Vec<String> = Vec::new();
     for (i, quoted) in heading.split('`').enumerate() {
         if i % 2 == 0 {
             continue;
         }
+        let quoted = quoted.strip_suffix("/...").unwrap_or(quoted);
         if let Some(rest) = quoted.strip_prefix("...") {
             let prefix = names
                 .last()
@@ -351,7 +252,7 @@ fn compare_rows(
     errors: &mut Vec<String>,
 ) {
     let doc_names: Vec<&str> = rows.iter().map(|r| r.name.as_str()).collect();
-    let rust_names: Vec<&str> = fields.iter().map(|f| f.name).collect();
+    let rust_names: Vec<&str> = fields.iter().map(|f| f.name.as_str()).collect();
     if doc_names != rust_names {
         errors.push(format!(
             "{what}: the doc's fields are {doc_names:?}, the type's {rust_names:?}"
@@ -386,10 +287,83 @@ fn compare_rows(
     }
 }
 
+/// Every frame type's iceoryx2 type name and layout: the five frames and the four
+/// tap batches.
+fn rust_fingerprints() -> Vec<(&'static str, FrameLayout)> {
+    fn of<F: frames::Frame>() -> (&'static str, FrameLayout) {
+        (iceoryx_type_name::<F>(), FrameLayout::of::<F>())
+    }
+    vec![
+        of::<MeasurementFrame>(),
+        of::<EstimateFrame>(),
+        of::<CommandFrame>(),
+        of::<TruthFrame>(),
+        of::<ControlFrame>(),
+        of::<TapBatch<MeasurementFrame>>(),
+        of::<TapBatch<EstimateFrame>>(),
+        of::<TapBatch<CommandFrame>>(),
+        of::<TapBatch<TruthFrame>>(),
+    ]
+}
+
+/// The `Layout fingerprints` section: its table (`| frame | `type name` |
+/// `fingerprint` |` rows) and the measurement's canonical text in its `text` block.
+fn fingerprint_disagreements(doc: &str, errors: &mut Vec<String>) {
+    let Some(section) = doc.split("\n## Layout fingerprints\n").nth(1) else {
+        errors.push("no section `## Layout fingerprints`".to_owned());
+        return;
+    };
+    let section = section.split("\n## ").next().unwrap_or(section);
+    let rows: Vec<(String, String)> = section
+        .lines()
+        .filter_map(|l| {
+            let cells: Vec<&str> = l
+                .trim()
+                .trim_matches('|')
+                .split('|')
+                .map(str::trim)
+                .collect();
+            let name = unquote(cells.get(1)?);
+            name.starts_with("quadloop::")
+                .then(|| (name, cells.get(2).map_or(String::new(), |c| unquote(c))))
+        })
+        .collect();
+    let expected = rust_fingerprints();
+    let doc_names: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
+    let rust_names: Vec<&str> = expected.iter().map(|e| e.0).collect();
+    if doc_names != rust_names {
+        errors.push(format!(
+            "Layout fingerprints: the doc's type names are {doc_names:?}, iceoryx2 is given {rust_names:?}"
+        ));
+    }
+    for (name, layout) in &expected {
+        let fingerprint = format!("{:016x}", layout.fingerprint());
+        if let Some((_, doc)) = rows.iter().find(|r| r.0 == *name) {
+            if *doc != fingerprint {
+                errors.push(format!(
+                    "Layout fingerprints: {name}: the doc says fingerprint {doc}, the layout's is {fingerprint}"
+                ));
+            }
+        }
+    }
+    let text = section
+        .split("```text\n")
+        .nth(1)
+        .and_then(|t| t.split("```").next())
+        .unwrap_or("");
+    let measurement = FrameLayout::of::<MeasurementFrame>().text();
+    if text != measurement {
+        errors.push(format!(
+            "Layout fingerprints: the measurement's canonical text in the doc is\n{text}but the layout's is\n{measurement}"
+        ));
+    }
+}
+
 /// Everything in `doc` that disagrees with the Rust types, one line each.
 fn disagreements(doc: &str) -> Vec<String> {
     let mut errors = Vec::new();
     let sections = sections(doc);
+    fingerprint_disagreements(doc, &mut errors);
 
     let version = format!("Layout version: **{LAYOUT_VERSION}**");
     if !doc.contains(&version) {
@@ -416,7 +390,11 @@ fn disagreements(doc: &str) -> Vec<String> {
             ));
         }
         let names = heading_type_names(&section.heading);
-        let expected: Vec<String> = frame.type_name.iter().map(|n| n.to_string()).collect();
+        let expected: Vec<String> = frame
+            .type_name
+            .iter()
+            .map(|n| split_type_name(n).0.to_owned())
+            .collect();
         if names != expected {
             errors.push(format!(
                 "{}: the heading names the type {names:?}, iceoryx2 is given {expected:?}",
@@ -439,7 +417,10 @@ fn disagreements(doc: &str) -> Vec<String> {
     };
     let names = heading_type_names(&taps.heading);
     let batches = rust_tap_batches();
-    let expected: Vec<String> = batches.iter().map(|b| b.2.to_owned()).collect();
+    let expected: Vec<String> = batches
+        .iter()
+        .map(|b| split_type_name(b.2).0.to_owned())
+        .collect();
     if names != expected {
         errors.push(format!(
             "TapBatch: the heading names the types {names:?}, iceoryx2 is given {expected:?}"
@@ -553,8 +534,8 @@ fn a_wrong_row_is_found() {
             "heading",
         ),
         (
-            "`quadloop::TruthFrame/v3`",
-            "`quadloop::TruthFrame/v2`",
+            "`quadloop::TruthFrame/v3/...`",
+            "`quadloop::TruthFrame/v2/...`",
             "iceoryx2",
         ),
         (
@@ -563,6 +544,21 @@ fn a_wrong_row_is_found() {
             "type",
         ),
         ("20,528 (truth)", "20,520 (truth)", "Sizes:"),
+        (
+            "| `quadloop::CommandFrame/v3/588f6b9e827375c5` | `588f6b9e827375c5` |",
+            "| `quadloop::CommandFrame/v3/588f6b9e827375c5` | `588f6b9e827375c6` |",
+            "fingerprint 588f6b9e827375c6",
+        ),
+        (
+            "| `quadloop::TruthFrame/v3/2a0280250fc4ff31` |",
+            "| `quadloop::TruthFrame/v3/2a0280250fc4ff30` |",
+            "type names",
+        ),
+        (
+            "position:f64[3]@40;attitude:f64[3]@64;",
+            "attitude:f64[3]@40;position:f64[3]@64;",
+            "canonical text",
+        ),
     ];
     for (from, to, says) in cases {
         assert!(doc.contains(from), "`{from}` is gone from the doc");
@@ -579,12 +575,12 @@ fn a_wrong_row_is_found() {
 
 #[test]
 fn rust_types_read_in_the_docs_notation() {
-    assert_eq!(doc_type("u32"), "u32");
-    assert_eq!(doc_type("[f64; 3]"), "f64[3]");
-    assert_eq!(doc_type("[[f64; 4]; 3]"), "f64[3][4]");
-    assert_eq!(doc_type("frames::FrameHeader"), "FrameHeader");
+    assert_eq!(u32::type_text(), "u32");
+    assert_eq!(<[f64; 3]>::type_text(), "f64[3]");
+    assert_eq!(<[[f64; 4]; 3]>::type_text(), "f64[3][4]");
+    assert_eq!(FrameHeader::type_text(), "FrameHeader");
     assert_eq!(
-        doc_type("[frames::MeasurementFrame; 128]"),
+        <[MeasurementFrame; 128]>::type_text(),
         "MeasurementFrame[128]"
     );
 }

@@ -7,7 +7,8 @@
 //! integrates exactly the time that really passed, so a host stall reaches the physics
 //! as it would reach a real vehicle. On `failsafe`, or when its controller goes away,
 //! it levels itself at hover thrust ([`crate::failsafe::LevelHold`]) for
-//! `--failsafe-hold-s` and ends.
+//! `--failsafe-hold-s` and ends. So it does when the supervisor is gone
+//! ([`bus::SupervisorWatch`]): nobody is left to stop the run.
 
 use std::process::ExitCode;
 use std::time::Duration;
@@ -15,7 +16,7 @@ use std::time::Duration;
 use bus::fault::FaultPlan;
 use bus::{
     apply_scheduling, now_ns, AllocationWindow, Bus, Input, InputReport, Mode, Output, ProcessArgs,
-    ProcessReport, Role, RunId, Topic,
+    ProcessReport, Role, RunId, SupervisorWatch, Topic,
 };
 use clap::Parser;
 use frames::{
@@ -51,6 +52,7 @@ enum End {
     Failsafe,
     ControllerInfeasible,
     ControllerGone,
+    SupervisorGone,
 }
 
 impl End {
@@ -62,6 +64,7 @@ impl End {
             End::Failsafe => "failsafe",
             End::ControllerInfeasible => "controller-infeasible",
             End::ControllerGone => "controller-gone",
+            End::SupervisorGone => bus::SUPERVISOR_GONE,
         }
     }
 }
@@ -104,13 +107,10 @@ struct Ports {
     control: Input<ControlFrame>,
 }
 
-/// In lockstep, the longest the plant waits for a command before holding the last one
-/// (so that a dropped frame does not stop the run).
-const LOCKSTEP_COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
-
 struct Loop {
     plant: Plant,
     ports: Ports,
+    supervisor: SupervisorWatch,
     faults: FaultPlan,
     cycles: u64,
     period_ns: u64,
@@ -130,6 +130,23 @@ impl Loop {
     fn applied(&mut self, c: &CommandFrame) {
         self.last_command_sequence = c.header.sequence;
         self.last_command_snap = c.snap_command;
+    }
+
+    /// Whether the loop must end because its supervisor is gone.
+    fn supervisor_gone(&mut self) -> Option<End> {
+        self.supervisor
+            .gone(now_ns())
+            .then_some(End::SupervisorGone)
+    }
+
+    /// How the loop ends with its controller gone: because the supervisor is, when
+    /// it is (whose children all end at once).
+    fn controller_gone(&self) -> End {
+        if self.supervisor.gone_now() {
+            End::SupervisorGone
+        } else {
+            End::ControllerGone
+        }
     }
 
     /// How the loop must end by the run control received, if it must.
@@ -215,9 +232,12 @@ impl Loop {
                     }
                 }
                 if self.ports.command.producer_gone() {
-                    return Ok(End::ControllerGone);
+                    return Ok(self.controller_gone());
                 }
-                if now_ns().saturating_sub(published) > LOCKSTEP_COMMAND_TIMEOUT.as_nanos() as u64 {
+                if let Some(end) = self.supervisor_gone() {
+                    return Ok(end);
+                }
+                if now_ns().saturating_sub(published) > bus::LOCKSTEP_COMMAND_WAIT_NS {
                     break None;
                 }
             };
@@ -303,13 +323,16 @@ impl Loop {
                     break;
                 }
                 if self.ports.command.producer_gone() {
-                    return Ok(End::ControllerGone);
+                    return Ok(self.controller_gone());
                 }
             }
             if !answered {
                 self.commands_late += 1;
             }
             self.completed = k + 1;
+            if let Some(end) = self.supervisor_gone() {
+                return Ok(end);
+            }
         }
         Ok(End::Completed)
     }
@@ -329,6 +352,7 @@ impl Loop {
                 }
                 Some(RunCommand::Stop) => return Ok((End::Stopped, None)),
                 Some(RunCommand::Failsafe) => return Ok((End::Failsafe, None)),
+                _ if self.supervisor_gone().is_some() => return Ok((End::SupervisorGone, None)),
                 _ => {
                     // The go wakes the command input (`Event::Control`).
                     self.ports.command.wait(bus::INPUT_WAIT)?;
@@ -414,6 +438,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut lp = Loop {
         plant: setup.plant,
         ports,
+        supervisor: SupervisorWatch::of(&run),
         faults: setup.faults,
         cycles: setup.cycles,
         period_ns: setup.period_ns,
@@ -429,10 +454,13 @@ fn run() -> anyhow::Result<ExitCode> {
         previous_command_received_ns: 0,
     };
     let (end, loop_allocations) = lp.run_from_go(process.mode)?;
-    // The supervisor's failsafe, or a controller that went away: either way the
+    // The supervisor's failsafe, a controller or a supervisor that went away: the
     // vehicle levels itself rather than fly on with the last command.
-    let failsafe = matches!(end, End::Failsafe | End::ControllerGone)
-        .then(|| lp.hold_level(args.failsafe_hold_s));
+    let failsafe = matches!(
+        end,
+        End::Failsafe | End::ControllerGone | End::SupervisorGone
+    )
+    .then(|| lp.hold_level(args.failsafe_hold_s));
     let report = ProcessReport {
         role,
         mode: process.mode,

@@ -85,12 +85,16 @@ struct ScenarioArgs {
 struct SimArgs {
     #[command(flatten)]
     scenario: ScenarioArgs,
-    /// Output directory (default: a new folder under runs/).
+    /// Output directory (default: a new folder under runs/); refused if it already
+    /// holds a run.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Skip the figures (faster for sweeps).
     #[arg(long)]
     no_plots: bool,
+    /// Run even if its files would exceed 2 GB (docs/outputs.md).
+    #[arg(long)]
+    allow_large_output: bool,
     /// Time the cycles on a real run's recorded timing (its folder, or its
     /// sample_times.csv) instead of the nominal period: its jitter, stalls and command
     /// delays, at this scenario's rate and length (docs/stability.md).
@@ -121,18 +125,45 @@ struct RunArgs {
     /// must be started with.
     #[arg(long)]
     external: Vec<bus::Role>,
-    /// Output directory (default: a new folder under runs/).
+    /// Start ROLE as COMMAND instead of the built-in process, e.g.
+    /// `--role-cmd plant='python3 my_plant.py'` (repeatable): a shell command line whose
+    /// first word is the program (`env VAR=1 prog` for variables), run by `sh -c` as
+    /// `exec COMMAND "$@"` with the run's flags appended (`--run-id`, `--scenario`, `--mode`, `--report`, `--core`,
+    /// `--rt-priority`, faults), and placed, reaped and stopped like the built-in
+    /// processes (docs/bridge.md).
+    #[arg(long, value_name = "ROLE=COMMAND", value_parser = parse_role_command)]
+    role_cmd: Vec<(bus::Role, String)>,
+    /// How long every process has to connect before the run is given up (exit 6), s.
+    /// Default: 10, or 300 when a role is --external (started by hand).
+    #[arg(long, value_name = "SECONDS", value_parser = parse_handshake_timeout)]
+    handshake_timeout: Option<std::time::Duration>,
+    /// Output directory (default: a new folder under runs/); refused if it already
+    /// holds a run.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Skip the figures.
     #[arg(long)]
     no_plots: bool,
+    /// Run even if its files would exceed 2 GB (docs/outputs.md).
+    #[arg(long)]
+    allow_large_output: bool,
     /// Inject a fault (repeatable): delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>,
     /// corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>,
     /// freeze:<role>:t=<s>; <role> is plant, estimator or controller. Added to the
     /// configuration's own `[faults] inject = [...]`.
     #[arg(long)]
     fault: Vec<String>,
+    /// Serve the run as it is recorded over Foxglove's WebSocket protocol, at ADDR
+    /// (default 127.0.0.1:8765): in Foxglove, Open connection -> Foxglove WebSocket ->
+    /// ws://ADDR. Each channel at 50 Hz of sample time; the loop is not touched.
+    #[arg(
+        long,
+        value_name = "ADDR",
+        num_args = 0..=1,
+        default_missing_value = crate::live::DEFAULT_ADDRESS,
+        value_parser = crate::live::parse_address,
+    )]
+    live: Option<std::net::SocketAddr>,
 }
 
 #[derive(Subcommand)]
@@ -146,6 +177,35 @@ enum ConfigCommand {
     List,
     /// Validate a scenario without running it.
     Check(ScenarioArgs),
+}
+
+/// `--role-cmd ROLE=COMMAND`.
+fn parse_role_command(text: &str) -> Result<(bus::Role, String), String> {
+    let (role, command) = text
+        .split_once('=')
+        .ok_or_else(|| format!("{text:?}: give ROLE=COMMAND, e.g. plant='python3 my_plant.py'"))?;
+    let role = role
+        .trim()
+        .parse::<bus::Role>()
+        .map_err(|e| format!("{text:?}: {e}"))?;
+    if command.trim().is_empty() {
+        return Err(format!("{text:?}: the command for {role} is empty"));
+    }
+    Ok((role, command.to_owned()))
+}
+
+/// `--handshake-timeout SECONDS`: a positive, finite number of seconds, at most a day.
+fn parse_handshake_timeout(text: &str) -> Result<std::time::Duration, String> {
+    let seconds: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?}: give a number of seconds, e.g. 60"))?;
+    if !(seconds > 0.0 && seconds <= 86_400.0) {
+        return Err(format!(
+            "{text}: give more than 0 and at most 86400 seconds"
+        ));
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
 }
 
 /// A failure with the exit code it maps to.
@@ -196,14 +256,26 @@ fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
     Ok(scenario)
 }
 
-/// `--out`, or a new folder under runs/ named for the time and the scenario.
-fn run_dir(out: Option<&PathBuf>, scenario: &Scenario) -> Result<PathBuf, Failure> {
-    match out {
-        Some(dir) => Ok(dir.clone()),
-        None => {
-            output::new_run_dir(Path::new("runs"), &scenario.config.name).map_err(Failure::internal)
-        }
+/// Takes `--out`, or a new folder under runs/ named for the time and the scenario
+/// (refused if it holds a run, or if the run's files would be too large without
+/// `--allow-large-output`), before anything runs.
+fn run_dir(
+    out: Option<&PathBuf>,
+    scenario: &Scenario,
+    multiprocess: bool,
+    allow_large: bool,
+) -> Result<PathBuf, Failure> {
+    let refused = |e: output::OutputError| Failure::new(e.exit_code(), e);
+    let size = output::ExpectedSize::of(scenario.cycles, multiprocess);
+    if let Some(warning) = size.check(allow_large).map_err(refused)? {
+        stderr_line!("warning: {warning}");
     }
+    output::claim_run_dir(
+        out.map(PathBuf::as_path),
+        Path::new("runs"),
+        &scenario.config.name,
+    )
+    .map_err(refused)
 }
 
 fn run_sweep(command: &sweep::SweepCommand) -> Result<u8, Failure> {
@@ -267,6 +339,7 @@ fn sweep_base(grid: &sweep::SweepArgs) -> Result<(ScenarioConfig, PathBuf), Fail
 }
 
 fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
+    crate::signals::install();
     let scenario = load_scenario(&args.scenario)?;
     for forced in &scenario.forced {
         stderr_line!("warning: --allow-unstable overrides: {forced}");
@@ -277,6 +350,7 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
             scenario.config.faults.inject
         );
     }
+    let dir = run_dir(args.out.as_ref(), &scenario, false, args.allow_large_output)?;
     let (result, summary) = match &args.replay_timing {
         None => {
             let result = sim::simulate(&scenario).map_err(Failure::config)?;
@@ -291,7 +365,6 @@ fn run_sim(args: &SimArgs) -> Result<u8, Failure> {
             (replay.outcome, summary)
         }
     };
-    let dir = run_dir(args.out.as_ref(), &scenario)?;
     output::write_run(&dir, &summary, &result, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
     Ok(exit::of(&result.end))
@@ -339,6 +412,29 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         options.bin_dir = dir.clone();
     }
     options.external = args.external.clone();
+    for (role, command) in &args.role_cmd {
+        if options.external.contains(role) {
+            return Err(Failure::config(format!(
+                "`--role-cmd` {role}: {role} is also --external; give it one of the two"
+            )));
+        }
+        if options
+            .role_commands
+            .insert(*role, command.clone())
+            .is_some()
+        {
+            return Err(Failure::config(format!(
+                "`--role-cmd` {role}: given twice; give each role one command"
+            )));
+        }
+    }
+    options.ready_timeout = args
+        .handshake_timeout
+        .unwrap_or(if options.external.is_empty() {
+            multiprocess::HANDSHAKE_TIMEOUT
+        } else {
+            multiprocess::EXTERNAL_HANDSHAKE_TIMEOUT
+        });
     // The configuration's faults (validated with it), then the command line's.
     options.faults = scenario
         .config
@@ -350,14 +446,82 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         .collect::<Result<_, _>>()
         .map_err(Failure::config)?;
     options.plots = !args.no_plots;
+    // Listening before anything of the run starts: a port in use refuses the run.
+    let live = match args.live {
+        Some(address) => {
+            let name = format!(
+                "quadloop supervisor: {} at {} Hz, {}",
+                scenario.config.name,
+                scenario.rate_hz,
+                args.mode.as_str()
+            );
+            let server =
+                crate::live::LiveServer::start(address, options.placement.supervisor, &name)
+                    .map_err(Failure::config)?;
+            stderr_line!(
+                "live view on ws://{} (Foxglove: Open connection -> Foxglove WebSocket), each channel at {} Hz",
+                server.address(),
+                crate::live::LIVE_RATE_HZ
+            );
+            options.live = Some(server.feed());
+            Some(server)
+        }
+        None => None,
+    };
     crate::signals::install();
-    let dir = run_dir(args.out.as_ref(), &scenario)?;
-    let run = multiprocess::run(&scenario, &options, &dir).map_err(Failure::internal)?;
-    let summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
+    let dir = run_dir(args.out.as_ref(), &scenario, true, args.allow_large_output)?;
+    let run =
+        multiprocess::run(&scenario, &options, &dir).map_err(|e| Failure::new(e.exit_code(), e))?;
+    let mut summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
+    summary.files_not_written = run.files_not_written;
+    // The viewer hears the end as soon as it is known, before the files are written.
+    let live = live.map(|server| finish_live(server, &summary, &run.outcome));
     output::write_run(&dir, &summary, &run.outcome, !args.no_plots).map_err(Failure::internal)?;
     print_summary(&summary, &dir);
     print_loop(&run.report);
+    if let Some(report) = &live {
+        print_live(report);
+    }
     Ok(exit::of(&run.outcome.end))
+}
+
+/// Ends the live view with the run's end, logged when run.mcap logs it.
+fn finish_live(
+    server: crate::live::LiveServer,
+    summary: &Summary,
+    outcome: &crate::record::RunOutcome,
+) -> crate::live::LiveReport {
+    let last_row_t = outcome.rows.last().map_or(0.0, |r| r.t);
+    let end = crate::viewer::RunEndNote {
+        status: summary.status,
+        reason: summary.reason.as_deref(),
+        cycles: summary.cycles,
+        cycles_planned: summary.cycles_planned,
+    };
+    server.finish(&end, summary.t_s.unwrap_or(last_row_t).max(last_row_t))
+}
+
+fn print_live(r: &crate::live::LiveReport) {
+    let clients = match r.clients {
+        1 => "1 client".to_owned(),
+        n => format!("{n} clients"),
+    };
+    stdout_line!(
+        "  live view on {}: {clients}, {} messages sent (each channel at {} Hz); dropped for the live view only (the record is whole): {} records the server was behind on, {} messages a client read too slowly{}",
+        r.address,
+        r.messages_sent,
+        r.rate_hz,
+        r.records_dropped,
+        r.messages_dropped,
+        if r.connections_refused > 0 {
+            format!("; {} connections refused (not the Foxglove protocol)", r.connections_refused)
+        } else {
+            String::new()
+        }
+    );
+    if let Some(e) = &r.error {
+        stdout_line!("  live view: {e}");
+    }
 }
 
 /// Why a realtime rate above the limit is refused, measured now: the bare periodic

@@ -251,9 +251,12 @@ impl MissCounts {
     }
 }
 
-/// The silence that ends a lockstep run: a hung stage, not a slow host (the plant's own
-/// lockstep wait for a command is as long).
-pub const LOCKSTEP_SILENCE_NS: u64 = 1_000_000_000;
+/// The silence that ends a lockstep run: a hung stage, not a slow host. Twice the
+/// plant's command wait ([`bus::LOCKSTEP_COMMAND_WAIT_NS`]), so that the plant's
+/// recovery from a dropped frame always comes first, whatever the supervisor's tick
+/// and a host stall of up to a second (a limit equal to the wait made identical runs
+/// end either way); a hung stage stays silent past it.
+pub const LOCKSTEP_SILENCE_NS: u64 = 2 * bus::LOCKSTEP_COMMAND_WAIT_NS;
 
 /// Tracks deadlines cycle by cycle. Allocation-free after construction.
 #[derive(Debug, Clone)]

@@ -23,12 +23,17 @@ impl WriteError {
     }
 }
 
+/// The current time as a path's stamp: RFC 3339 to the second, `:` as `-`.
+fn path_stamp() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace(':', "-")
+}
+
 /// A path stamped with the current time, `make(stamp, "")`, or where that exists the
 /// first of `make(stamp, "-2")`, `make(stamp, "-3")`, ... that does not.
 pub fn unused_stamped_path(make: impl Fn(&str, &str) -> PathBuf) -> PathBuf {
-    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-        .to_string()
-        .replace(':', "-");
+    let stamp = path_stamp();
     let mut path = make(&stamp, "");
     let mut n = 1;
     while path.exists() {
@@ -36,4 +41,28 @@ pub fn unused_stamped_path(make: impl Fn(&str, &str) -> PathBuf) -> PathBuf {
         path = make(&stamp, &format!("-{n}"));
     }
     path
+}
+
+/// Creates the directory `make(stamp, "")` (its parent must exist), or where that
+/// exists the first of `make(stamp, "-2")`, ... that this call creates itself
+/// (`mkdir`, which fails on one that exists): two processes never get the same one.
+/// The error names the path it failed on.
+pub fn create_stamped_dir(
+    make: impl Fn(&str, &str) -> PathBuf,
+) -> Result<PathBuf, (PathBuf, std::io::Error)> {
+    let stamp = path_stamp();
+    let mut n = 1;
+    loop {
+        let suffix = if n == 1 {
+            String::new()
+        } else {
+            format!("-{n}")
+        };
+        let path = make(&stamp, &suffix);
+        match std::fs::create_dir(&path) {
+            Ok(()) => return Ok(path),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => n += 1,
+            Err(e) => return Err((path, e)),
+        }
+    }
 }

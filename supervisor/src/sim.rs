@@ -267,7 +267,9 @@ pub fn replay(
 }
 
 /// Runs `cycles` cycles of `step` (which gives each cycle's sample time with its
-/// record), to the end or to the first divergence.
+/// record), to the end, to the first divergence, or to a signal
+/// ([`crate::signals::received`], once its handler is installed): then the run ends
+/// interrupted with the cycles so far, whose report is written as any other's.
 fn run_cycles(
     scenario: &Scenario,
     cycles: u64,
@@ -279,6 +281,11 @@ fn run_cycles(
     let started = Instant::now();
     let mut end = RunEnd::Completed;
     for k in 0..cycles {
+        // One atomic load per cycle.
+        if let Some(signal) = crate::signals::received() {
+            end = RunEnd::Interrupted { signal };
+            break;
+        }
         match step(k) {
             (_, Ok(record)) => {
                 statistics.add(&record);

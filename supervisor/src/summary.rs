@@ -12,7 +12,8 @@ pub struct Summary {
     pub status: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
-    /// Sample time at which the run diverged, s.
+    /// When the run diverged (the failing cycle's sample time) or the failsafe ended
+    /// it (the run's time: in lockstep the sample time of the furthest cycle seen), s.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub t_s: Option<f64>,
     /// Whether the run was good, in one word and one sentence with its counts.
@@ -26,6 +27,9 @@ pub struct Summary {
     pub cycles: u64,
     /// Cycles planned.
     pub cycles_planned: u64,
+    /// The cycles the loop never saw a measurement for (`supervisor run` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unmeasured: Option<UnmeasuredCycles>,
     pub seed: u64,
     pub noise_std_m: f64,
     pub observer: ObserverSummary,
@@ -44,6 +48,70 @@ pub struct Summary {
     /// --replay-timing` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replayed_timing: Option<crate::sim::ReplayedTiming>,
+    /// The run's files that could not be written (a full disk, ...), each removed
+    /// rather than left cut short; absent when every file was written.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub files_not_written: Vec<crate::output::NotWritten>,
+}
+
+/// The cycles of a multi-process run that the loop never saw a measurement for: the
+/// plant sampled them, but no measurement reached the estimator (dropped, or never
+/// published). They have no estimate, no command and no row in trajectory.csv, and
+/// they are not deadline misses: nothing was late, there was nothing to answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct UnmeasuredCycles {
+    /// Measurements the estimator never received: its report's
+    /// `measurement_input.missing` (where it left no report, the supervisor's count).
+    pub cycles: u64,
+    /// Measurements the plant dropped because a `drop:plant` fault said so (its
+    /// report's `faults_applied`).
+    pub dropped_by_fault: u64,
+    /// Measurements missing from the supervisor's own subscription
+    /// (`loop.observed.measurement.missing`): more than `cycles` if the supervisor
+    /// missed frames the estimator got.
+    pub missing_for_supervisor: u64,
+}
+
+impl UnmeasuredCycles {
+    /// From the loop's report: what the estimator, the plant and the supervisor each
+    /// counted.
+    pub fn of(report: &LoopReport) -> Self {
+        let missing_for_supervisor = report.observed.get("measurement").map_or(0, |m| m.missing);
+        let cycles = report
+            .processes
+            .estimator
+            .as_ref()
+            .map_or(missing_for_supervisor, |e| {
+                e.stage.measurement_input.missing
+            });
+        // The report's text of a fault is its debug form: `Drop { role: "plant", .. }`.
+        let dropped_by_fault = report.processes.plant.as_ref().map_or(0, |p| {
+            p.faults_applied
+                .iter()
+                .filter(|(fault, _)| fault.starts_with("Drop "))
+                .map(|(_, n)| n)
+                .sum()
+        });
+        Self {
+            cycles,
+            dropped_by_fault,
+            missing_for_supervisor,
+        }
+    }
+
+    /// What the verdict adds: the count, and how many an injected fault explains.
+    fn phrase(&self) -> String {
+        let plural = if self.cycles == 1 { "" } else { "s" };
+        let cause = match self.dropped_by_fault {
+            0 => String::new(),
+            n if n == self.cycles => ", each dropped by an injected fault".to_owned(),
+            n => format!(", {n} of them dropped by an injected fault"),
+        };
+        format!(
+            "{} cycle{plural} without a measurement (not judged: nothing to answer{cause})",
+            self.cycles
+        )
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -121,6 +189,35 @@ pub struct RunVerdict {
 }
 
 impl RunVerdict {
+    /// A completed run's verdict with its cycles that had no measurement: a lost
+    /// frame is the loop's, as a lost command is, so they count with the loop's
+    /// misses in the kind (a run with nothing else would be good: it is the loop's
+    /// fault), and the sentence gives them apart from the misses.
+    fn with_unmeasured(
+        self,
+        counts: Option<&crate::deadline::MissCounts>,
+        unmeasured: Option<&UnmeasuredCycles>,
+    ) -> Self {
+        let Some(u) = unmeasured.filter(|u| u.cycles > 0) else {
+            return self;
+        };
+        let host = counts.map_or(0, |c| c.host_stall + c.tick_late);
+        let own = counts.map_or(0, |c| c.stage_late.iter().sum::<u64>() + c.lost);
+        let kind = if own + u.cycles > host {
+            "loop-fault"
+        } else {
+            self.kind
+        };
+        let says = match self.says.split_once(": ") {
+            // The lead word follows the kind.
+            Some((_, rest)) if kind != self.kind => {
+                format!("the loop's fault: {rest}; {}", u.phrase())
+            }
+            _ => format!("{}; {}", self.says, u.phrase()),
+        };
+        Self { kind, says }
+    }
+
     /// For a completed run: `counts` of a timed run (`None`: nothing had a deadline, as
     /// in process and in lockstep, which the `untimed` phrase names).
     pub fn of_completed(counts: Option<&crate::deadline::MissCounts>, untimed: &str) -> Self {
@@ -184,15 +281,18 @@ impl Summary {
             ),
         };
         let [x, y, z] = s.max_estimation();
+        let unmeasured = loop_report.map(UnmeasuredCycles::of);
         let verdict = match (status, loop_report) {
             ("completed", None) => RunVerdict::of_completed(None, "in process"),
             ("completed", Some(r)) if r.mode == bus::Mode::Lockstep => {
                 RunVerdict::of_completed(None, "in lockstep")
+                    .with_unmeasured(None, unmeasured.as_ref())
             }
-            ("completed", Some(r)) => RunVerdict::of_completed(
-                r.deadlines.as_ref().map(|d| &d.counts),
-                "without a deadline report",
-            ),
+            ("completed", Some(r)) => {
+                let counts = r.deadlines.as_ref().map(|d| &d.counts);
+                RunVerdict::of_completed(counts, "without a deadline report")
+                    .with_unmeasured(counts, unmeasured.as_ref())
+            }
             _ => RunVerdict::of_end(status, reason.as_deref(), t_s),
         };
         Self {
@@ -206,6 +306,7 @@ impl Summary {
             duration_s: scenario.duration_s,
             cycles: s.cycles(),
             cycles_planned: scenario.cycles,
+            unmeasured,
             seed: c.plant.noise.seed,
             noise_std_m: c.plant.noise.std_m,
             observer: ObserverSummary {
@@ -239,6 +340,7 @@ impl Summary {
             },
             loop_report: loop_report.and_then(|r| serde_json::to_value(r).ok()),
             replayed_timing: None,
+            files_not_written: Vec::new(),
         }
     }
 
@@ -299,5 +401,61 @@ mod tests {
         let failsafe = RunVerdict::of_end("failsafe", Some("controller silent"), Some(2.5));
         assert_eq!(failsafe.kind, "failsafe");
         assert_eq!(failsafe.says, "failsafe at t = 2.5000 s: controller silent");
+    }
+
+    #[test]
+    fn cycles_without_a_measurement_are_told_apart_from_misses_and_are_the_loops() {
+        let dropped = UnmeasuredCycles {
+            cycles: 15,
+            dropped_by_fault: 15,
+            missing_for_supervisor: 15,
+        };
+        // Two host misses and 15 lost measurements: the loop's, said apart.
+        let c = counts([0; 3], 0, 2, 0);
+        let v = RunVerdict::of_completed(Some(&c), "").with_unmeasured(Some(&c), Some(&dropped));
+        assert_eq!(v.kind, "loop-fault");
+        assert_eq!(
+            v.says,
+            "the loop's fault: 2 of 9989 judged cycles missed: 2 the host's (host stall 0, \
+             tick late 2), 0 the loop's (stage late 0, lost 0); 15 cycles without a \
+             measurement (not judged: nothing to answer, each dropped by an injected fault)"
+        );
+        // With no miss at all the run is not "good".
+        let c = counts([0; 3], 0, 0, 0);
+        let v = RunVerdict::of_completed(Some(&c), "").with_unmeasured(Some(&c), Some(&dropped));
+        assert_eq!(v.kind, "loop-fault");
+        assert!(
+            v.says.starts_with(
+                "the loop's fault: every one of 9989 judged cycles on time; 15 cycles"
+            ),
+            "{}",
+            v.says
+        );
+        // Lockstep: no deadlines, the count still said.
+        let one = UnmeasuredCycles {
+            cycles: 1,
+            dropped_by_fault: 0,
+            missing_for_supervisor: 1,
+        };
+        let v = RunVerdict::of_completed(None, "in lockstep").with_unmeasured(None, Some(&one));
+        assert_eq!(
+            v.says,
+            "the loop's fault: completed in lockstep, no deadlines to meet; 1 cycle without a \
+             measurement (not judged: nothing to answer)"
+        );
+        // None: the verdict is unchanged.
+        let none = UnmeasuredCycles { cycles: 0, ..one };
+        let good = RunVerdict::of_completed(None, "in lockstep");
+        assert_eq!(good.clone().with_unmeasured(None, Some(&none)), good);
+        // Host misses outnumbering the lost measurements: still the host's.
+        let c = counts([0; 3], 40, 0, 0);
+        let v = RunVerdict::of_completed(Some(&c), "").with_unmeasured(Some(&c), Some(&one));
+        assert_eq!(v.kind, "degraded-by-host");
+        assert!(
+            v.says
+                .ends_with("; 1 cycle without a measurement (not judged: nothing to answer)"),
+            "{}",
+            v.says
+        );
     }
 }

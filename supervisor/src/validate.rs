@@ -17,6 +17,14 @@ use crate::config::ScenarioConfig;
 /// per cycle (about 300 bytes), so this caps it near 6 GB.
 pub const MAX_CYCLES: u64 = 20_000_000;
 
+/// The largest position noise, m (standard deviation): no position sensor a vehicle
+/// flies on is worse (satellite positioning is 1-5 m). Beyond some 1e150 m the
+/// observer's estimate is no longer a finite number and a run ends in its first cycle.
+pub const MAX_NOISE_STD_M: f64 = 10.0;
+
+/// The smallest `evaluation.divergence_m`, m.
+pub const MIN_DIVERGENCE_M: f64 = 1e-3;
+
 /// The longest configuration `name`: it names the run's folder (`runs/<time>-<name>`).
 pub const MAX_NAME_CHARS: usize = 64;
 
@@ -124,6 +132,31 @@ pub fn validate(
     }
     config.vehicle.validate("vehicle", &mut fields);
     config.plant.validate(&mut fields);
+    // The true vehicle (the nominal one scaled) must be a rigid body too: an inertia
+    // scale can break the triangle inequalities the nominal moments satisfy (found by
+    // fuzzing: `inertia_scale = [0.1, 1, 1]` with `iz_kgm2 = 1e-9` left the floats
+    // in cycle 5).
+    let mut true_inertia = FieldErrors::default();
+    config
+        .plant
+        .true_params(&config.vehicle)
+        .validate_inertia("the true vehicle", &mut true_inertia);
+    if fields.is_empty() && !true_inertia.is_empty() {
+        fields.push(FieldError::new(
+            "plant.inertia_scale",
+            config.plant.inertia_scale,
+            format!("the scaled moments are no rigid body's: {true_inertia}"),
+        ));
+    }
+    // Checked here, not in the plant's own validation, only above what that refuses.
+    let noise = config.plant.noise.std_m;
+    if noise.is_finite() && noise > MAX_NOISE_STD_M {
+        fields.push(FieldError::new(
+            "plant.noise.std_m",
+            noise,
+            format!("must be a finite number in [0, {MAX_NOISE_STD_M}] m"),
+        ));
+    }
     config.observer.validate_fields(&mut fields);
     config.controller.validate_fields(&mut fields);
     fields.in_range("loop.rate_hz", config.run.rate_hz, 0.0, 1e6);
@@ -131,7 +164,16 @@ pub fn validate(
         fields.positive("loop.duration_s", d);
     }
     fields.non_negative("evaluation.settle_s", config.evaluation.settle_s);
-    fields.positive("evaluation.divergence_m", config.evaluation.divergence_m);
+    // A limit below a millimetre judges the integrator's rounding as divergence (at
+    // 1e-300 m, every run "diverged" in its first cycle); above it, any finite limit is
+    // honoured (a state no longer finite ends a run whatever the limit).
+    fields.within(
+        "evaluation.divergence_m",
+        config.evaluation.divergence_m,
+        MIN_DIVERGENCE_M,
+        f64::MAX,
+        "m",
+    );
     config.deadlines.validate(&mut fields);
     config.faults.validate(&mut fields);
     let trajectory = match config.trajectory.build("trajectory") {
@@ -175,11 +217,22 @@ pub fn validate(
         ));
         return Err(ValidationFailure::fields(fields));
     }
-    within_the_run(&config, &trajectory, duration_s, cycles, &mut fields);
+    within_the_run(
+        &config,
+        &trajectory,
+        duration_s,
+        cycles,
+        period_ns,
+        &mut fields,
+    );
     if !fields.is_empty() {
         return Err(ValidationFailure::fields(fields));
     }
 
+    if let Some(problem) = loop_not_computable(&config, period_s) {
+        fields.push(problem);
+        return Err(ValidationFailure::fields(fields));
+    }
     let stability = stability_problems(&config, &trajectory, period_s);
     if !stability.is_empty() && !allow_unstable {
         return Err(ValidationFailure {
@@ -213,6 +266,7 @@ fn within_the_run(
     trajectory: &Trajectory,
     duration_s: f64,
     cycles: f64,
+    period_ns: u64,
     fields: &mut FieldErrors,
 ) {
     let duration_ms = duration_s * 1e3;
@@ -232,7 +286,10 @@ fn within_the_run(
         ));
     }
     let d = &config.deadlines;
-    if !(d.warmup_ms < duration_ms) {
+    // The first cycle sampled at or after the warm-up must be one of the run's (found
+    // by fuzzing: a warm-up below a one-cycle run's duration judged no cycle).
+    let first_judged = d.first_judged_cycle(period_ns) as f64;
+    if !(d.warmup_ms < duration_ms && first_judged < cycles) {
         fields.push(FieldError::new(
             "deadlines.warmup_ms",
             d.warmup_ms,
@@ -297,6 +354,57 @@ pub fn eps_below_noise_rule(config: &ScenarioConfig) -> Option<String> {
     })
 }
 
+/// The largest entry of the sampled closed loop's matrix the eigenvalue solver is
+/// given: its products must stay normal numbers.
+pub const MAX_LOOP_ENTRY: f64 = 1e100;
+
+/// The observer must be set up at the run's period, and the sampled closed loop
+/// (observer gains `G / eps^i`, outer gains K) must be a matrix of normal numbers: with
+/// an entry not finite (a gain of 1e300) the eigenvalue solver never converges and
+/// `config check` would not return; nor would the loop compute numbers. Found by
+/// fuzzing (supervisor/tests/config_fuzz.rs).
+fn loop_not_computable(config: &ScenarioConfig, period_s: f64) -> Option<FieldError> {
+    let observer = match HighGainObserver::new(&config.observer, period_s) {
+        Ok(observer) => observer,
+        Err(e) => {
+            return Some(FieldError::new(
+                "observer.eps",
+                config.observer.eps,
+                format!(
+                    "the observer cannot be set up at {} Hz: {e}",
+                    1.0 / period_s
+                ),
+            ))
+        }
+    };
+    let matrix = analysis::closed_loop_matrix(
+        &observer.update_for(period_s),
+        config.controller.gains_k,
+        period_s,
+    );
+    let largest = matrix.iter().fold(0.0_f64, |m, v| {
+        if v.is_finite() {
+            m.max(v.abs())
+        } else {
+            f64::INFINITY
+        }
+    });
+    (largest > MAX_LOOP_ENTRY).then(|| {
+        FieldError::new(
+            "observer.eps",
+            config.observer.eps,
+            format!(
+                "with `observer.gains_g` = {:?} and `controller.gains_k` = {:?} at {} Hz, the \
+                 sampled closed loop has an entry of {largest:e}, beyond {MAX_LOOP_ENTRY:e}: \
+                 raise eps or lower the gains",
+                config.observer.gains_g.0,
+                config.controller.gains_k,
+                1.0 / period_s
+            ),
+        )
+    })
+}
+
 fn stability_problems(
     config: &ScenarioConfig,
     trajectory: &Trajectory,
@@ -335,7 +443,20 @@ fn stability_problems(
 /// the vehicle would track it far worse than it should. Each such bound is refused,
 /// naming it, the reference's own maximum, and what the presets would set.
 fn guard_below_reference(guard: &PeakingGuard, trajectory: &Trajectory, fields: &mut FieldErrors) {
-    if !guard.enabled {
+    // A bound is a number even while the guard is off (found by fuzzing: an infinite
+    // bound passed, a guard that guards nothing).
+    for (field, bound) in [
+        ("controller.saturation.velocity_mps", guard.velocity_mps),
+        (
+            "controller.saturation.acceleration_mps2",
+            guard.acceleration_mps2,
+        ),
+        ("controller.saturation.jerk_mps3", guard.jerk_mps3),
+        ("controller.saturation.snap_mps4", guard.snap_mps4),
+    ] {
+        fields.positive(field, bound);
+    }
+    if !guard.enabled || !fields.is_empty() {
         return;
     }
     let max_abs = trajectory.max_abs_derivatives(trajectory.duration_s(), 1e-3);
@@ -542,7 +663,7 @@ mod tests {
     #[test]
     fn every_bound_that_depends_on_the_run_names_the_run() {
         let paper = || preset("paper").expect("preset");
-        let cases: [(Edit, &str, &str); 7] = [
+        let cases: [(Edit, &str, &str); 8] = [
             (
                 |c| c.deadlines.failsafe_silence_ms = 1e300,
                 "deadlines.failsafe_silence_ms",
@@ -574,6 +695,17 @@ mod tests {
                 "10000 cycles",
             ),
             (
+                |c| {
+                    c.run.duration_s = Some(0.0006);
+                    c.evaluation.settle_s = 0.0;
+                    c.deadlines.warmup_ms = 0.5;
+                    c.deadlines.stall_threshold_ms = 0.5;
+                    c.deadlines.failsafe_silence_ms = 0.5;
+                },
+                "deadlines.warmup_ms",
+                "(1 cycles)",
+            ),
+            (
                 |c| c.evaluation.settle_s = 10.5,
                 "evaluation.settle_s",
                 "the reference's (10 s)",
@@ -602,8 +734,19 @@ mod tests {
 
     #[test]
     fn a_vehicle_beyond_any_rotorcraft_is_refused() {
-        let cases: [(Edit, &str); 4] = [
+        let cases: [(Edit, &str); 6] = [
             (|c| c.vehicle.mass_kg = 1e308, "`vehicle.mass_kg` = 1e308"),
+            // Found by fuzzing (supervisor/tests/config_fuzz.rs): accepted, then the
+            // run ended in its first cycle, the estimate no longer a number.
+            (
+                |c| c.plant.noise.std_m = 1e300,
+                "`plant.noise.std_m` = 1e300",
+            ),
+            // Also found by fuzzing: every run "diverged" in its first cycle.
+            (
+                |c| c.evaluation.divergence_m = 1e-300,
+                "`evaluation.divergence_m` = 1e-300",
+            ),
             (|c| c.vehicle.ix_kgm2 = 1e300, "`vehicle.ix_kgm2` = 1e300"),
             (|c| c.vehicle.ix_kgm2 = 1e-300, "`vehicle.ix_kgm2` = 1e-300"),
             (|c| c.plant.mass_scale = 1e300, "`plant.mass_scale` = 1e300"),
@@ -616,6 +759,38 @@ mod tests {
                 text.contains(says) && text.contains("must be a finite number in ["),
                 "{text}"
             );
+        }
+    }
+
+    /// Found by fuzzing (supervisor/tests/config_fuzz.rs): `config check` never
+    /// returned, the eigenvalue solver looping on a matrix that was not finite; and a
+    /// true vehicle no rigid body is, whose numbers left the floats within cycles.
+    #[test]
+    fn configurations_whose_numbers_cannot_be_computed_are_refused() {
+        let cases: [(Edit, &str); 3] = [
+            (
+                |c| c.controller.gains_k[0] = 1e300,
+                "`observer.eps` = 0.005: with",
+            ),
+            (
+                |c| c.controller.saturation.acceleration_mps2 = f64::INFINITY,
+                "`controller.saturation.acceleration_mps2` = inf: must be a finite number > 0",
+            ),
+            (
+                |c| {
+                    c.vehicle.iz_kgm2 = 1e-9;
+                    c.plant.inertia_scale = [0.1, 1.0, 1.0];
+                },
+                "`plant.inertia_scale` = [0.1, 1.0, 1.0]: the scaled moments are no rigid body's",
+            ),
+        ];
+        for (set, says) in cases {
+            let mut config = preset("paper").expect("preset");
+            set(&mut config);
+            let err = validate(config, true).expect_err("refused");
+            let text = err.to_string();
+            assert!(!err.field.is_empty(), "{text}");
+            assert!(text.contains(says), "{text}");
         }
     }
 

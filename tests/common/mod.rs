@@ -69,22 +69,42 @@ pub fn num(v: &serde_json::Value, pointer: &str) -> f64 {
         .unwrap_or_else(|| panic!("{pointer} missing in {v}"))
 }
 
-/// No file of the run is left in /dev/shm or under the run's iceoryx2 root.
+/// No file of the run is left in /dev/shm or in the state folder (this user's default).
 pub fn assert_no_resources_left(s: &serde_json::Value) {
+    assert_no_resources_left_in(s, &bus::state_dir());
+}
+
+/// No file of the run is left in /dev/shm or in the state folder `state`.
+pub fn assert_no_resources_left_in(s: &serde_json::Value, state: &Path) {
     let run_id = s["loop"]["run_id"].as_str().expect("run id");
+    assert_no_files_of_run(run_id, state);
+    assert_eq!(s["loop"]["resources_left"], 0);
+}
+
+/// The run's files in /dev/shm (any name with its prefix) and in `state`.
+pub fn files_of_run(run_id: &str, state: &Path) -> Vec<PathBuf> {
     let prefix = format!("ql_{run_id}_");
-    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+    let mut found: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
         .map(|d| {
             d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(&prefix))
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .map(|e| e.path())
                 .collect()
         })
         .unwrap_or_default();
-    assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
-    let root = Path::new("/tmp/quadloop-iox2").join(run_id);
-    assert!(!root.exists(), "left: {}", root.display());
-    assert_eq!(s["loop"]["resources_left"], 0);
+    for name in [run_id.to_owned(), format!(".claim-{run_id}")] {
+        let path = state.join(name);
+        if std::fs::symlink_metadata(&path).is_ok() {
+            found.push(path);
+        }
+    }
+    found
+}
+
+/// Nothing of run `run_id` is left in /dev/shm or in `state`.
+pub fn assert_no_files_of_run(run_id: &str, state: &Path) {
+    let left = files_of_run(run_id, state);
+    assert!(left.is_empty(), "left: {left:?}");
 }
 
 /// The `paper` scenario with a failsafe that only silence and deaths trigger, written
@@ -99,4 +119,19 @@ pub fn scenario_without_miss_failsafe(dir: &Path) -> PathBuf {
     let path = dir.join("scenario-without-miss-failsafe.toml");
     std::fs::write(&path, toml).expect("write scenario");
     path
+}
+
+/// The flags of the command line the supervisor prints for an external role, read
+/// from its standard error's `lines` (which are left after that line): "waiting N s
+/// for external ROLE: start it, as this user, with", then "  <your ROLE> --run-id ...".
+pub fn external_command_flags(lines: &mut impl Iterator<Item = String>) -> Vec<String> {
+    let line = lines
+        .find(|l| l.trim_start().starts_with("<your "))
+        .expect("the supervisor prints the command line");
+    line.split_once("> ")
+        .expect("flags after the program")
+        .1
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect()
 }

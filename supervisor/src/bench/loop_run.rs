@@ -78,7 +78,9 @@ pub fn run_loop(
     let out_dir = scratch.join(options.mode.as_str());
     let run = multiprocess::run(scenario, options, &out_dir);
     let _ = std::fs::remove_dir_all(&out_dir);
-    let MultiProcessRun { outcome, report } = run.map_err(|e| BenchError::Failed(e.to_string()))?;
+    let MultiProcessRun {
+        outcome, report, ..
+    } = run.map_err(|e| BenchError::Failed(e.to_string()))?;
 
     let timing = &report.timing;
     let cycles_completed = outcome.rows.len();

@@ -226,6 +226,9 @@ fn ring_with_bus(ring: &RingRun) -> Result<RingNumbers, BenchError> {
         NotConnected::TimedOut(missing) => BenchError::Failed(format!(
             "ring nodes did not connect within {ready_timeout:?}: {missing}"
         )),
+        NotConnected::Interrupted(signal) => {
+            BenchError::Failed(format!("signal {signal} before the ring connected"))
+        }
     })?;
     control.send(RunCommand::Run)?;
     await_end(&mut nodes, &control, *seconds, files)?;

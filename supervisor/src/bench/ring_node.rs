@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use bus::{apply_scheduling, AllocationWindow, InputReport, Stage, StageLoop};
-use bus::{now_ns, Bus, Input, Output, RunId, Topic};
+use bus::{now_ns, Bus, Input, Output, RunId, SupervisorWatch, Topic};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
     RunCommand, FLAG_FINAL, NO_SEQUENCE,
@@ -242,7 +242,7 @@ fn forwarder<I: Frame, O: Frame>(
     let input = bus.input::<I>(from, 64)?;
     // Bare: no tap, as the ring has no supervisor to copy frames to.
     let output = bus.output::<O>(to)?;
-    let mut ports = StageLoop::new(input, output, control);
+    let mut ports = StageLoop::new(input, output, control, SupervisorWatch::of(bus.run()));
     let mut stage = Forwarder {
         answer,
         published: 0,

@@ -181,6 +181,8 @@ pub(crate) enum NotConnected {
     Exited(ChildExit),
     /// The time ran out; what was still missing.
     TimedOut(String),
+    /// A signal that ends the supervisor came first (`crate::signals`).
+    Interrupted(i32),
 }
 
 /// Waits until `ready` says every port is there, at most `timeout` from `since`;
@@ -200,6 +202,9 @@ pub(crate) fn await_connected(
                 }
                 if since.elapsed() > timeout {
                     return Err(NotConnected::TimedOut(missing));
+                }
+                if let Some(signal) = crate::signals::received() {
+                    return Err(NotConnected::Interrupted(signal));
                 }
                 std::thread::sleep(Duration::from_millis(2));
             }

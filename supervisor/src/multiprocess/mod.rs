@@ -42,6 +42,17 @@ use watch::Watch;
 /// there and then (`bench::probe_periodic_ring`): the transport's floor on that machine.
 pub const MAX_REALTIME_RATE_HZ: f64 = 10_000.0;
 
+/// How long the processes the supervisor starts have to connect, by default.
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The same when a role is started by hand (`--external`): time to read the command
+/// line and start it.
+pub const EXTERNAL_HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(300);
+
+/// How long a run waits, once it has told its processes to stop, for an external
+/// role's node to leave (its failsafe done) before it removes the run's files.
+const EXTERNAL_EXIT_GRACE: Duration = Duration::from_secs(5);
+
 /// How to run the processes.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -56,12 +67,17 @@ pub struct RunOptions {
     /// Roles started by someone else (a bridge to hardware or another simulator): the
     /// supervisor does not launch them and waits for them to connect.
     pub external: Vec<Role>,
+    /// Roles the supervisor starts as a user's command instead of its own executable
+    /// (`run --role-cmd`), with the same flags appended.
+    pub role_commands: std::collections::BTreeMap<Role, String>,
     /// How long the processes have to connect.
     pub ready_timeout: Duration,
     /// Faults to inject; the processes apply theirs, the supervisor kill and freeze.
     pub faults: Vec<Fault>,
     /// Draw the latency figures.
     pub plots: bool,
+    /// The live view to hand the record to as it is recorded (`run --live`).
+    pub live: Option<crate::live::LiveFeed>,
 }
 
 impl RunOptions {
@@ -80,9 +96,11 @@ impl RunOptions {
             rt_priority: Some(80),
             bin_dir: default_bin_dir(),
             external: Vec::new(),
-            ready_timeout: Duration::from_secs(10),
+            role_commands: Default::default(),
+            ready_timeout: HANDSHAKE_TIMEOUT,
             faults: Vec::new(),
             plots: true,
+            live: None,
         }
     }
 }
@@ -129,16 +147,36 @@ pub enum RunError {
         path: String,
         source: std::io::Error,
     },
+    /// A process ended before every port was there.
     #[error("{0}")]
     NotReady(String),
+    /// The handshake's time ran out.
+    #[error("{0}")]
+    NotConnected(String),
+    /// A signal ended the supervisor during the handshake.
+    #[error("signal {0} before every process connected: the run did not start")]
+    Interrupted(i32),
     #[error(transparent)]
     Io(#[from] WriteError),
 }
 
-/// A finished multi-process run: its outcome, as `sim`'s, and the loop's report.
+impl RunError {
+    /// The supervisor's exit code for it ([`crate::exit`]).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            RunError::NotConnected(_) => crate::exit::NOT_CONNECTED,
+            RunError::Interrupted(_) => crate::exit::INTERRUPTED,
+            _ => crate::exit::INTERNAL_ERROR,
+        }
+    }
+}
+
+/// A finished multi-process run: its outcome, as `sim`'s, the loop's report, and the
+/// files of the run that could not be written (removed; the summary lists them).
 pub struct MultiProcessRun {
     pub outcome: RunOutcome,
     pub report: LoopReport,
+    pub files_not_written: Vec<crate::output::NotWritten>,
 }
 
 /// Runs `scenario` as three processes; every file of the run goes into `out_dir`.
@@ -234,12 +272,13 @@ fn run_with_bus(
         options.placement.supervisor,
         options.rt_priority.map(|p| (p - 10).max(1)),
     );
-    announce_external(options, run, scenario_path);
-    let connect_time_s = connect(&ports, &mut children, options, spawned, out_dir)?;
+    announce_external(options, run, scenario_path, out_dir);
+    let connect_time_s = connect(&ports, &mut children, options, run, spawned, out_dir)?;
     let mut flight = fly(scenario, options, run, &mut ports, &mut children)?;
     let silence_watch = ports.silence.finish();
     stop(&ports.control, &mut children, &flight.end);
-    let timing = land(&mut flight, &mut ports.topics, scenario, options, out_dir)?;
+    await_externals_gone(run, options);
+    let timing = land(&mut flight, &mut ports.topics);
     let report = LoopReport {
         run_id: run.as_str().to_owned(),
         mode: options.mode,
@@ -261,25 +300,38 @@ fn run_with_bus(
         silence_watch,
         growth_rate: GrowthRate::of_run(scenario, &timing),
     };
-    let deadline_misses = flight.supervision.watch.miss_times();
-    let Watch {
-        rows, statistics, ..
-    } = flight.supervision.watch;
     let adaptive_eps = report
         .processes
         .estimator
         .as_ref()
         .and_then(|r| r.stage.adaptive_eps);
+    let watch = &mut flight.supervision.watch;
+    let outcome = RunOutcome {
+        end: flight.end.clone(),
+        rows: std::mem::take(&mut watch.rows),
+        statistics: watch.statistics.clone(),
+        wall_time_s: flight.wall_time_s,
+        adaptive_eps,
+        deadline_misses: watch.miss_times(),
+    };
+    // The summary before the timing files, so that a full disk loses them, not the
+    // verdict (the caller writes it again, with the files that were not written).
+    let summary = crate::summary::Summary::of(scenario, &outcome, Some(&report));
+    if let Err(e) = crate::output::write_summary(&out_dir.join("summary.json"), &summary) {
+        stderr_line!("warning: {e}");
+    }
+    let files_not_written = write_timing_files(
+        watch,
+        &timing,
+        scenario,
+        options,
+        out_dir,
+        flight.started_at,
+    );
     Ok(MultiProcessRun {
-        outcome: RunOutcome {
-            end: flight.end,
-            rows,
-            statistics,
-            wall_time_s: flight.wall_time_s,
-            adaptive_eps,
-            deadline_misses,
-        },
+        outcome,
         report,
+        files_not_written,
     })
 }
 
@@ -314,6 +366,9 @@ fn fly<'a>(
         options.mode == Mode::Realtime,
         bus::now_ns(),
     );
+    if let Some(feed) = &options.live {
+        watch.set_live(feed.clone());
+    }
     ports.control.send(RunCommand::Run)?;
     // The run's wall time starts at the go, when the processes do.
     let started = Instant::now();
@@ -338,25 +393,39 @@ fn fly<'a>(
     })
 }
 
-/// After the processes stopped: what the stages sent last (their last tap batches),
-/// the timing of every cycle left, however the run ended, and the timing files;
-/// returns the timing of the measurements received.
-fn land(
-    flight: &mut Flight<'_>,
-    topics: &mut WatchedTopics,
-    scenario: &Scenario,
-    options: &RunOptions,
-    out_dir: &Path,
-) -> Result<RecordedTiming, RunError> {
+/// After the processes stopped: what the stages sent last (their last tap batches)
+/// and the timing of every cycle left, however the run ended; returns the timing of
+/// the measurements received.
+fn land(flight: &mut Flight<'_>, topics: &mut WatchedTopics) -> RecordedTiming {
     let watch = &mut flight.supervision.watch;
     if let Err(e) = topics.drain_into(watch) {
         stderr_line!("warning: the frames after the run's end could not be read: {e}");
     }
     watch.account_remaining();
     watch.close_intervals();
-    report::write_histograms(out_dir, watch, flight.started_at)?;
-    let timing = watch.recorded_timing();
-    report::write_sample_times(out_dir, &timing)?;
+    watch.recorded_timing()
+}
+
+/// The timing files (histograms, sample times, latency figures), after the summary:
+/// one that cannot be written is removed, warned of, and returned for the summary to
+/// list.
+fn write_timing_files(
+    watch: &Watch<'_>,
+    timing: &RecordedTiming,
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+    started_at: std::time::SystemTime,
+) -> Vec<crate::output::NotWritten> {
+    let histograms = report::write_histograms(out_dir, watch, started_at);
+    let sample_times = report::write_sample_times(out_dir, timing);
+    let not_written = [histograms, sample_times]
+        .into_iter()
+        .filter_map(|written| match written {
+            Err(RunError::Io(e)) => Some(crate::output::NotWritten::of_write_error(&e)),
+            _ => None,
+        })
+        .collect();
     if options.plots {
         let title = format!(
             "{} - {} Hz, {}",
@@ -366,7 +435,7 @@ fn land(
         );
         report::draw_latency_figures(out_dir, watch, &title);
     }
-    Ok(timing)
+    not_written
 }
 
 /// Starts every role the supervisor launches; if one cannot start, stops those that
@@ -393,16 +462,51 @@ fn spawn_roles(
     Ok(children)
 }
 
-/// Tells how to start each external role: the same flags for every role (the scenario
-/// file carries everything else, its `[resolved]` section included).
-fn announce_external(options: &RunOptions, run: &RunId, scenario_path: &Path) {
-    for role in &options.external {
+/// Tells how to start each external role: the complete flags, as the supervisor would
+/// pass them to its own process in that role (the scenario file carries everything
+/// else, its `[resolved]` section included), and how long it has.
+fn announce_external(options: &RunOptions, run: &RunId, scenario_path: &Path, out_dir: &Path) {
+    for &role in &options.external {
+        let flags = spawn::role_args(role, options, run, scenario_path, out_dir);
+        let state = std::env::var_os(bus::STATE_DIR_ENV)
+            .map(|dir| format!("{}={} ", bus::STATE_DIR_ENV, Path::new(&dir).display()))
+            .unwrap_or_default();
         stderr_line!(
-            "waiting for external {role}: start it with --run-id {} --scenario {} --mode {}",
-            run.as_str(),
-            scenario_path.display(),
-            options.mode.as_str(),
+            "waiting {:.0} s for external {role}: start it, as this user, with\n  {state}<your {role}> {}",
+            options.ready_timeout.as_secs_f64(),
+            spawn::shell_words(&flags),
         );
+    }
+}
+
+/// Waits, up to [`EXTERNAL_EXIT_GRACE`], until no external role's node is left on the
+/// run's bus: an external told to fail safe finishes its failsafe before the run's
+/// files, which it still uses, are removed.
+fn await_externals_gone(run: &RunId, options: &RunOptions) {
+    if options.external.is_empty() {
+        return;
+    }
+    let until = Instant::now() + EXTERNAL_EXIT_GRACE;
+    loop {
+        let live = bus::live_node_names(run).unwrap_or_default();
+        let waiting: Vec<&str> = options
+            .external
+            .iter()
+            .map(|r| r.as_str())
+            .filter(|r| live.iter().any(|n| n == r))
+            .collect();
+        if waiting.is_empty() {
+            return;
+        }
+        if Instant::now() >= until {
+            stderr_line!(
+                "warning: external {} still connected {:.0} s after the run ended; removing the run's files",
+                waiting.join(", "),
+                EXTERNAL_EXIT_GRACE.as_secs_f64()
+            );
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
     }
 }
 
@@ -412,6 +516,7 @@ fn connect(
     ports: &RunBus,
     children: &mut Children,
     options: &RunOptions,
+    run: &RunId,
     spawned: Instant,
     out_dir: &Path,
 ) -> Result<f64, RunError> {
@@ -421,19 +526,28 @@ fn connect(
     });
     connected.map_err(|not| {
         children.finish(Duration::from_millis(500));
-        RunError::NotReady(match not {
-            NotConnected::Exited(dead) => format!(
-                "{} exited before connecting (code {:?}, signal {:?}); see {}",
+        // What a process was refused at its open (a frame layout, a second process in
+        // a role), which it recorded in the run's folder: the cause, where there is one.
+        let refused = bus::refusals(run);
+        let refused = if refused.is_empty() {
+            String::new()
+        } else {
+            format!("; refused: {}", refused.join("; "))
+        };
+        match not {
+            NotConnected::Exited(dead) => RunError::NotReady(format!(
+                "{} exited before connecting (code {:?}, signal {:?}); see {}{refused}",
                 dead.role,
                 dead.code,
                 dead.signal,
                 out_dir.join(format!("{}.log", dead.role)).display()
-            ),
-            NotConnected::TimedOut(missing) => format!(
-                "processes did not connect within {:?}: {missing}",
-                options.ready_timeout
-            ),
-        })
+            )),
+            NotConnected::TimedOut(missing) => RunError::NotConnected(format!(
+                "processes did not connect within {:.1} s (--handshake-timeout): {missing}{refused}",
+                options.ready_timeout.as_secs_f64()
+            )),
+            NotConnected::Interrupted(signal) => RunError::Interrupted(signal),
+        }
     })
 }
 

@@ -2,7 +2,8 @@
 //! file), each child started with its log, and the reports children leave behind.
 //! Shared by `supervisor run` and the bench's ring.
 
-use std::path::Path;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 use bus::{Role, RunId};
@@ -11,22 +12,40 @@ use serde::de::DeserializeOwned;
 use super::{RunError, RunOptions};
 use crate::files::WriteError;
 
-/// A new run id: `tag`, this process's pid and the time, so that two supervisors never
-/// share one.
+/// A new run id: `tag`, this process's pid and the time (each in base 36, to keep the
+/// id short: iceoryx2's socket paths under the run's root hold it twice and must fit in
+/// [`bus::MAX_SOCKET_PATH`] bytes), so that two supervisors never share one.
 pub(crate) fn new_run_id(tag: &str) -> String {
     let millis = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() % 1_000_000_000);
-    format!("{tag}{}-{millis}", std::process::id())
+    format!(
+        "{tag}{}-{}",
+        base36(u128::from(std::process::id())),
+        base36(millis)
+    )
 }
 
-/// Creates the run's state folder with its owner file (this process's pid), so that no
-/// other supervisor takes the run for a stale one and removes it.
-pub(crate) fn claim(run: &RunId) -> Result<(), WriteError> {
-    let root = run.root_dir();
-    std::fs::create_dir_all(&root).map_err(WriteError::at(&root))?;
-    let owner = root.join(bus::OWNER_FILE);
-    std::fs::write(&owner, std::process::id().to_string()).map_err(WriteError::at(&owner))
+/// `n` in base 36 (digits, then lower-case letters).
+fn base36(mut n: u128) -> String {
+    const DIGITS: &[u8; 36] = b"0123456789abcdefghijklmnopqrstuvwxyz";
+    let mut out = Vec::new();
+    loop {
+        out.push(DIGITS[(n % 36) as usize]);
+        n /= 36;
+        if n == 0 {
+            break;
+        }
+    }
+    out.reverse();
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// Claims the run's folder in this user's state folder, with its owner file (this
+/// process's pid), so that no other supervisor takes the run for a stale one and
+/// removes it, and so that its processes may join it ([`bus::claim_run`]).
+pub(crate) fn claim(run: &RunId) -> Result<(), bus::BusError> {
+    bus::claim_run(run).map(|_| ())
 }
 
 /// Starts `cmd` with no input, no output and its standard error in `log`.
@@ -44,14 +63,69 @@ pub(crate) enum SpawnError {
     Start(std::io::Error),
 }
 
-/// Adds a child's placement flags: `--core` and `--rt-priority`, each where set.
-pub(crate) fn placement_args(cmd: &mut Command, core: Option<usize>, rt_priority: Option<i32>) {
+/// A child's placement flags: `--core` and `--rt-priority`, each where set.
+pub(crate) fn placement_flags(core: Option<usize>, rt_priority: Option<i32>) -> Vec<OsString> {
+    let mut flags: Vec<OsString> = Vec::new();
     if let Some(core) = core {
-        cmd.arg("--core").arg(core.to_string());
+        flags.extend(["--core".into(), core.to_string().into()]);
     }
     if let Some(p) = rt_priority {
-        cmd.arg("--rt-priority").arg(p.to_string());
+        flags.extend(["--rt-priority".into(), p.to_string().into()]);
     }
+    flags
+}
+
+/// Adds a child's placement flags ([`placement_flags`]).
+pub(crate) fn placement_args(cmd: &mut Command, core: Option<usize>, rt_priority: Option<i32>) {
+    cmd.args(placement_flags(core, rt_priority));
+}
+
+/// The flags a process in `role` is started with, whoever starts it: the supervisor
+/// (its own executable, or a user's `--role-cmd`), or a user by hand (`--external`,
+/// which the supervisor prints). Each documented in the processes' `--help`.
+pub(super) fn role_args(
+    role: Role,
+    options: &RunOptions,
+    run: &RunId,
+    scenario_path: &Path,
+    out_dir: &Path,
+) -> Vec<OsString> {
+    let mut flags: Vec<OsString> = vec![
+        "--run-id".into(),
+        run.as_str().into(),
+        "--scenario".into(),
+        scenario_path.into(),
+        "--mode".into(),
+        options.mode.as_str().into(),
+        "--report".into(),
+        out_dir.join(format!("{role}.json")).into(),
+    ];
+    flags.extend(placement_flags(
+        options.placement.core(role),
+        options.rt_priority,
+    ));
+    for fault in &options.faults {
+        flags.extend(["--fault".into(), fault.to_string().into()]);
+    }
+    flags
+}
+
+/// `args` as a POSIX shell reads them back: each quoted where it needs to be.
+pub(super) fn shell_words(args: &[OsString]) -> String {
+    args.iter()
+        .map(|a| {
+            let a = a.to_string_lossy();
+            let plain = !a.is_empty()
+                && a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_./:=,+@%".contains(c));
+            if plain {
+                a.into_owned()
+            } else {
+                format!("'{}'", a.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Reads the JSON report a child wrote, if it wrote one that parses as `T`.
@@ -69,20 +143,23 @@ pub(super) fn spawn_role(
     scenario_path: &Path,
     out_dir: &Path,
 ) -> Result<Child, RunError> {
-    let path = options.bin_dir.join(role.as_str());
-    let mut cmd = Command::new(&path);
-    cmd.arg("--run-id")
-        .arg(run.as_str())
-        .arg("--scenario")
-        .arg(scenario_path)
-        .arg("--mode")
-        .arg(options.mode.as_str())
-        .arg("--report")
-        .arg(out_dir.join(format!("{role}.json")));
-    placement_args(&mut cmd, options.placement.core(role), options.rt_priority);
-    for fault in &options.faults {
-        cmd.arg("--fault").arg(fault.to_string());
-    }
+    let flags = role_args(role, options, run, scenario_path, out_dir);
+    let (path, mut cmd) = match options.role_commands.get(&role) {
+        // `exec`: the user's program itself is the child, which the supervisor signals
+        // and reaps; `"$@"`: the flags, appended as separate words.
+        Some(command) => {
+            let mut cmd = Command::new("sh");
+            cmd.arg("-c")
+                .arg(format!("exec {command} \"$@\""))
+                .arg(role.as_str());
+            (PathBuf::from(command), cmd)
+        }
+        None => {
+            let path = options.bin_dir.join(role.as_str());
+            (path.clone(), Command::new(path))
+        }
+    };
+    cmd.args(flags);
     // Its own process group: a Ctrl-C at the terminal reaches the supervisor only,
     // which then stops the children in order.
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
@@ -95,4 +172,25 @@ pub(super) fn spawn_role(
             source,
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base36_counts_in_digits_then_letters() {
+        assert_eq!(base36(0), "0");
+        assert_eq!(base36(35), "z");
+        assert_eq!(base36(36), "10");
+        assert_eq!(base36(u128::from(u32::MAX)), "1z141z3");
+    }
+
+    #[test]
+    fn a_run_id_is_valid_and_short_enough_for_the_socket_paths() {
+        let id = new_run_id("bench");
+        assert!(RunId::new(&id).is_ok(), "{id}");
+        // pid < 36^7 and millis < 36^6: at most the tag, 7, `-` and 6 characters.
+        assert!(id.len() <= "bench".len() + 14, "{id}");
+    }
 }

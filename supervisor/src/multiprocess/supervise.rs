@@ -14,6 +14,7 @@ use super::report::{DeathReport, InjectedFault};
 use super::silence::RunSilence;
 use super::watch::Watch;
 use crate::children::{ChildExit, Children};
+use crate::deadline::{FailsafeReason, LOCKSTEP_SILENCE_NS};
 use crate::record::RunEnd;
 
 /// A run with no frame for this long is broken, whatever the failsafe says.
@@ -48,6 +49,20 @@ impl WatchedTopics {
         self.truth.drain(|f| watch.put_truth(f))?;
         self.estimates.drain(|f| watch.put_estimate(f))?;
         self.commands.drain(|f| watch.put_command(f))
+    }
+
+    /// Why `role` looks silent when it is not: its latest frames were all rejected
+    /// (on the topic it publishes; the plant's truth too), as a failsafe reason.
+    pub(super) fn rejections_of(&self, role: Role) -> Option<String> {
+        let streak = match role {
+            Role::Plant => self
+                .measurements
+                .rejection_streak()
+                .or(self.truth.rejection_streak()),
+            Role::Estimator => self.estimates.rejection_streak(),
+            Role::Controller => self.commands.rejection_streak(),
+        }?;
+        Some(format!("{role}'s frames rejected: {streak}"))
     }
 
     /// The frame counts per topic, as the report's `observed` shows them.
@@ -136,7 +151,7 @@ impl<'a> Supervision<'a> {
         let end = loop {
             self.wake();
             topics.drain_into(&mut self.watch)?;
-            if let Some(end) = self.tick(children, silence) {
+            if let Some(end) = self.tick(children, silence, topics) {
                 break end;
             }
         };
@@ -157,7 +172,12 @@ impl<'a> Supervision<'a> {
     }
 
     /// One tick over the frames drained: how the run ends, if it ends now.
-    fn tick(&mut self, children: &mut Children, silence: &RunSilence) -> Option<RunEnd> {
+    fn tick(
+        &mut self,
+        children: &mut Children,
+        silence: &RunSilence,
+        topics: &WatchedTopics,
+    ) -> Option<RunEnd> {
         let now = bus::now_ns();
         if let Some(end) = self.watch.record_ready(now) {
             return Some(end);
@@ -167,16 +187,25 @@ impl<'a> Supervision<'a> {
             return Some(RunEnd::Completed);
         }
         self.show_progress(now);
-        let t_s = ns_to_s(now.saturating_sub(self.go_ns));
+        let t_s = self.run_time_s(now);
         self.apply_due_faults(children, t_s, now);
         if let Some(dead) = children.reap().into_iter().find(|e| e.code != Some(0)) {
             return Some(self.death(&dead, now, t_s));
         }
-        if let Some(reason) = self.watch.failsafe_due(now, silence.reported()) {
-            return Some(RunEnd::Failsafe {
-                reason: reason.to_string(),
-                t_s,
-            });
+        let reported = if self.watch.timed() {
+            silence.reported()
+        } else {
+            Some(self.lockstep_silent(now))
+        };
+        if let Some(reason) = self.watch.failsafe_due(now, reported) {
+            // A stage whose frames all are rejected looks silent: name the rejection.
+            let reason = match reason {
+                FailsafeReason::Silence { stage, .. } => topics
+                    .rejections_of(stage)
+                    .unwrap_or_else(|| reason.to_string()),
+                FailsafeReason::Stale { .. } => reason.to_string(),
+            };
+            return Some(RunEnd::Failsafe { reason, t_s });
         }
         if let Some(signal) = crate::signals::received() {
             return Some(RunEnd::Interrupted { signal });
@@ -188,6 +217,37 @@ impl<'a> Supervision<'a> {
             });
         }
         None
+    }
+
+    /// The run's time, s: in real time the wall clock's since the go (the plant's clock
+    /// too); in lockstep, which runs faster or slower than real time, the sample time
+    /// of the furthest cycle seen (cycle k at k periods), so that a fault's `t=` and
+    /// the summary's `t_s` name the same cycle on any machine.
+    fn run_time_s(&self, now: u64) -> f64 {
+        if self.watch.timed() {
+            return ns_to_s(now.saturating_sub(self.go_ns));
+        }
+        let furthest = self.watch.last_cycle.into_iter().flatten().max();
+        furthest.map_or(0.0, |k| ns_to_s(k.saturating_mul(self.period_ns)))
+    }
+
+    /// Lockstep: the stages to count as silent, for the deadline monitor's silence rule
+    /// (which still excuses the host's stalls and applies `failsafe_silence_ms` if that
+    /// is longer). A stage is silent after [`LOCKSTEP_SILENCE_NS`] without a frame. A
+    /// hang stops the whole chain, so that every stage is soon silent: of those, the
+    /// one the chain waits on is the one blamed ([`awaited_stage`]), not the first in
+    /// role order.
+    fn lockstep_silent(&self, now: u64) -> [bool; 3] {
+        let silent = Role::ALL
+            .map(|r| now.saturating_sub(self.watch.last_seen[r.index()]) > LOCKSTEP_SILENCE_NS);
+        let awaited = awaited_stage(self.watch.last_cycle).index();
+        if silent[awaited] {
+            let mut only = [false; 3];
+            only[awaited] = true;
+            only
+        } else {
+            silent
+        }
     }
 
     fn show_progress(&mut self, now: u64) {
@@ -202,7 +262,9 @@ impl<'a> Supervision<'a> {
     }
 
     /// Applies the faults the supervisor injects itself (kill, freeze) whose time has
-    /// come.
+    /// come: `t_s`, the run's time ([`Self::run_time_s`]; in lockstep, as soon as the
+    /// supervisor has seen the cycle sampled at `t=`, whose frames reach it in tap
+    /// batches, so the signal lands a little over a batch later at most).
     fn apply_due_faults(&mut self, children: &Children, t_s: f64, now: u64) {
         let mut i = 0;
         while i < self.pending_faults.len() {
@@ -268,6 +330,23 @@ impl<'a> Supervision<'a> {
     }
 }
 
+/// Which stage a stopped lockstep chain waits on, from the last cycle seen of each
+/// stage's frames (`[measurement, estimate, command]`): the estimator, if the
+/// latest measurement has no estimate yet; else the controller, if the latest
+/// estimate has no command; else the plant, whose next measurement is due. A
+/// stage's frames reach the supervisor in tap batches, which a frozen stage never
+/// sends: its cycle seen only lags further, and the rule still names it.
+fn awaited_stage(last_cycle: [Option<u64>; 3]) -> Role {
+    let [measurement, estimate, command] = last_cycle;
+    if estimate < measurement {
+        Role::Estimator
+    } else if command < estimate {
+        Role::Controller
+    } else {
+        Role::Plant
+    }
+}
+
 /// When and with which signal the supervisor applies `fault`; `None` for the faults
 /// the processes apply themselves.
 fn supervisor_signal(fault: &Fault) -> Option<(f64, i32)> {
@@ -275,5 +354,34 @@ fn supervisor_signal(fault: &Fault) -> Option<(f64, i32)> {
         Fault::Kill { at_s, .. } => Some((*at_s, libc::SIGKILL)),
         Fault::Freeze { at_s, .. } => Some((*at_s, libc::SIGSTOP)),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stopped_chain_is_blamed_on_the_stage_it_waits_on() {
+        // Nothing yet: the plant's first measurement is due.
+        assert_eq!(awaited_stage([None, None, None]), Role::Plant);
+        // Measurement 7 without its estimate: the estimator holds the chain (a frozen
+        // estimator whose tap batch never came looks the same, further behind).
+        assert_eq!(awaited_stage([Some(7), Some(6), Some(6)]), Role::Estimator);
+        assert_eq!(
+            awaited_stage([Some(300), Some(127), Some(127)]),
+            Role::Estimator
+        );
+        assert_eq!(awaited_stage([Some(0), None, None]), Role::Estimator);
+        // Estimate 7 without its command: the controller.
+        assert_eq!(awaited_stage([Some(7), Some(7), Some(6)]), Role::Controller);
+        assert_eq!(awaited_stage([Some(7), Some(7), None]), Role::Controller);
+        // Every frame of cycle 7 in: the plant's measurement 8 is due; so too when the
+        // plant's own tap batch lags (a frozen plant never sends its last one).
+        assert_eq!(awaited_stage([Some(7), Some(7), Some(7)]), Role::Plant);
+        assert_eq!(
+            awaited_stage([Some(127), Some(200), Some(200)]),
+            Role::Plant
+        );
     }
 }

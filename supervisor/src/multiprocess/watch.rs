@@ -7,6 +7,7 @@
 use serde::Serialize;
 
 use crate::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
+use crate::live::LiveFeed;
 use frames::{
     CommandFrame, EstimateFrame, MeasurementFrame, TruthFrame, COMMAND_INFEASIBLE,
     FLAG_COMMAND_LATE,
@@ -157,6 +158,8 @@ pub struct Watch<'a> {
     final_seen_ns: Option<u64>,
     /// The latest cycle whose truth frame came in: how far the loop has got.
     latest_truth: Option<u64>,
+    /// The live view, if one is served: handed each row and each miss kept, as they come.
+    live: Option<LiveFeed>,
 }
 
 /// Whether a cycle's timing can be accounted yet.
@@ -240,7 +243,13 @@ impl<'a> Watch<'a> {
             cycles_without_record: 0,
             final_seen_ns: None,
             latest_truth: None,
+            live: None,
         }
+    }
+
+    /// Hands the live view what this watch records, as it records it.
+    pub fn set_live(&mut self, feed: LiveFeed) {
+        self.live = Some(feed);
     }
 
     /// The go, at `go_ns`: each process's silence counts from it.
@@ -338,6 +347,9 @@ impl<'a> Watch<'a> {
             match observed.record(&self.context) {
                 Ok(record) => {
                     self.statistics.add(&record);
+                    if let Some(live) = self.live.as_mut() {
+                        live.row(&record.row);
+                    }
                     self.rows.push(record.row);
                 }
                 Err(divergence) => {
@@ -479,6 +491,9 @@ impl<'a> Watch<'a> {
             Verdict::Lost => event("lost", None, 0),
         };
         if self.misses.len() < self.misses.capacity() {
+            if let Some(live) = self.live.as_mut() {
+                live.miss(miss.t_s, miss.class);
+            }
             self.misses.push(miss);
         }
     }
