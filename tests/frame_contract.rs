@@ -142,7 +142,7 @@ fn another_layout_a_foreign_type_and_a_second_controller_are_refused_while_the_l
     let (sim, out) = (scratch.path("sim"), scratch.path("run"));
     // Long enough in lockstep (tens of thousands of cycles a second) that the loop is
     // still flying after the intrusions below.
-    let duration = "30";
+    let duration = "120";
     let o = supervisor(&[
         "sim",
         "--duration",

@@ -566,6 +566,17 @@ fn apply(mut table: toml::Table, mutations: &[Mutation]) -> Mutated {
         }
     }
     let text = toml::to_string(&table).unwrap_or_default();
+    // A value changed again later (or inside a table replaced later) holds what the
+    // later change put there: only the last change of a path is expected refused.
+    let mut last_changes: Vec<(Path, bool)> = Vec::new();
+    for (path, non_finite) in touched.into_iter().rev() {
+        let overwritten = last_changes
+            .iter()
+            .any(|(later, _)| path.starts_with(later));
+        last_changes.push((path, non_finite && !overwritten));
+    }
+    last_changes.reverse();
+    let touched = last_changes;
     Mutated {
         text,
         touched,
