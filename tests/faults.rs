@@ -494,7 +494,9 @@ fn a_lockstep_drop_is_recovered_alike_every_run_and_a_hang_is_blamed_on_its_stag
     // A stage that hangs stops the whole chain; the one the chain waits on is blamed.
     for role in ["controller", "plant"] {
         let fault = format!("freeze:{role}:t=0.5");
-        let (code, s) = run_lockstep(&scratch.path(&format!("freeze-{role}")), "1", &[&fault]);
+        // 10 s of simulated time: a lockstep loop runs tens of thousands of cycles a
+        // second, and a 1 s run can end before the supervisor has seen cycle 500.
+        let (code, s) = run_lockstep(&scratch.path(&format!("freeze-{role}")), "10", &[&fault]);
         assert_eq!(code, Some(4), "{fault}: {s}");
         let reason = s["reason"].as_str().expect("reason");
         assert!(
