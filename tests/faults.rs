@@ -425,9 +425,9 @@ fn lockstep_kills_and_freezes_fire_in_simulated_time() {
     let _serial = serial();
     let scratch = Scratch::new("lockstep-kill");
     // A 3 s lockstep run takes a fraction of a second here: by the wall clock a fault
-    // at t = 1 s would never come. In simulated time it comes at cycle 1000, once the
-    // supervisor has seen that cycle's frames (tap batches of 128), and the summary's
-    // time is the cycle's.
+    // at t = 1 s would never come. In simulated time it comes at cycle 1000, where the
+    // role raises it on itself, however fast the loop runs; the summary's time is that
+    // cycle's.
     for (role, fault, ends) in [
         (
             "controller",
@@ -441,14 +441,11 @@ fn lockstep_kills_and_freezes_fire_in_simulated_time() {
         assert_eq!(code, Some(4), "{fault}: {s}");
         let reason = s["reason"].as_str().expect("reason");
         assert!(reason.contains(ends), "{fault}: {reason}");
-        let injected = num(&s, "/loop/faults_injected_by_supervisor/0/at_s");
+        let injected = num(&s, "/loop/kills_and_freezes/0/at_s");
         let t_s = num(&s, "/t_s");
         eprintln!("{fault}: applied at t = {injected} s, the run ended at t = {t_s} s");
-        // Never before its time, and long before the run's end.
-        assert!(
-            (1.0..2.0).contains(&injected),
-            "{fault}: applied at {injected}"
-        );
+        // At its cycle exactly, every run.
+        assert_eq!(injected, 1.0, "{fault}: applied at {injected}");
         assert!((injected..2.0).contains(&t_s), "{fault}: ended at {t_s}");
         // The summary's time is the loop's, not the wall clock's: no earlier than the
         // cycles it recorded.
@@ -494,15 +491,16 @@ fn a_lockstep_drop_is_recovered_alike_every_run_and_a_hang_is_blamed_on_its_stag
     // A stage that hangs stops the whole chain; the one the chain waits on is blamed.
     for role in ["controller", "plant"] {
         let fault = format!("freeze:{role}:t=0.5");
-        // 10 s of simulated time: a lockstep loop runs tens of thousands of cycles a
-        // second, and a 1 s run can end before the supervisor has seen cycle 500.
-        let (code, s) = run_lockstep(&scratch.path(&format!("freeze-{role}")), "10", &[&fault]);
+        // The role freezes itself at cycle 500, however fast the loop runs: a 1 s run
+        // (a few tens of ms here) cannot end first.
+        let (code, s) = run_lockstep(&scratch.path(&format!("freeze-{role}")), "1", &[&fault]);
         assert_eq!(code, Some(4), "{fault}: {s}");
         let reason = s["reason"].as_str().expect("reason");
         assert!(
             reason.starts_with(&format!("{role} silent")),
             "{fault}: {reason}"
         );
+        assert_eq!(num(&s, "/loop/kills_and_freezes/0/at_s"), 0.5, "{s}");
         assert_no_resources_left(&s);
     }
 }

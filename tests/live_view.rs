@@ -305,15 +305,27 @@ fn a_protocol_client_subscribes_during_a_run_and_receives_every_channel() {
         .filter(|t| **t >= first)
         .map(|t| t / BIN_NS)
         .collect();
-    let dropped_none = console.contains("dropped for the live view only (the record is whole): 0 records the server was behind on, 0 messages");
-    if dropped_none {
+    // summary.json says what the live view served and dropped, as the console does.
+    let s = summary(&out);
+    let live = &s["live"];
+    assert_eq!(live["clients"], 1, "{live}");
+    let dropped = |key: &str| live[key].as_u64().expect(key);
+    assert!(
+        console.contains(&format!(
+            "{} records the server was behind on, {} messages a client read too slowly",
+            dropped("records_dropped"),
+            dropped("messages_dropped")
+        )),
+        "{console}"
+    );
+    assert!(dropped("messages_sent") >= served.len() as u64, "{live}");
+    if dropped("records_dropped") + dropped("messages_dropped") == 0 {
         assert_eq!(served.len(), bins_recorded.len());
     } else {
         assert!(served.len() < bins_recorded.len(), "{console}");
     }
 
     // The log: the misses it keeps, then the run's end, as the summary says it ended.
-    let s = summary(&out);
     let log = &received[&subscription(5)];
     let (end, misses) = log.split_last().expect("the end on the log");
     let end_text = end.1["message"].as_str().unwrap_or_default();

@@ -162,7 +162,7 @@ def trial(bin_dir, scenario, target, sig_name, at_s, work):
                   reason=summary and summary.get("reason"), orphans_left=orphans_left)
     if summary and latency_ms is None:
         if child_fault:
-            injected = summary["loop"].get("faults_injected_by_supervisor") or []
+            injected = summary["loop"].get("kills_and_freezes") or []
             if injected and summary.get("t_s") is not None:
                 latency_ms = (summary["t_s"] - injected[0]["at_s"]) * 1e3
         else:
@@ -186,14 +186,14 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=int, default=3, help="trials per target and signal")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--bin", default="target/test-release", help="where the executables are")
+    parser.add_argument("--bin", default="target/release", help="where the executables are")
     parser.add_argument("--json", default="target/kill-campaign.json")
     a = parser.parse_args()
     if a.trials < 1:
         parser.error(f"--trials = {a.trials}: must be at least 1")
     if not os.path.exists(os.path.join(a.bin, "supervisor")):
         parser.error(f"--bin = {a.bin}: no supervisor there (build with "
-                     "`cargo build --profile test-release --bins`)")
+                     "`cargo build --release --bins`)")
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) != 0:
         sys.exit("cannot become the child subreaper (prctl): Linux only")

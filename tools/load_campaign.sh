@@ -10,9 +10,9 @@
 # scratch folder that is removed at the end.
 set -euo pipefail
 duration="${1:-10}"
-bin="${2:-target/test-release}"
+bin="${2:-target/release}"
 command -v stress-ng > /dev/null || { echo "stress-ng is not installed (apt-get install stress-ng)" >&2; exit 2; }
-[ -x "$bin/supervisor" ] || { echo "no supervisor in $bin (cargo build --profile test-release --bins)" >&2; exit 2; }
+[ -x "$bin/supervisor" ] || { echo "no supervisor in $bin (cargo build --release --bins)" >&2; exit 2; }
 work=$(mktemp -d -t quadloop-load-XXXXXX)
 trap 'kill $(jobs -p) 2> /dev/null || true; rm -rf "$work"' EXIT
 

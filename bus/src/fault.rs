@@ -8,17 +8,19 @@
 //! - `corrupt:<role>:<nan|version|sequence>:at=<k>`: at cycle k the role first
 //!   publishes a corrupt copy (a NaN field, a wrong layout version, or a stale
 //!   sequence), then the good frame;
-//! - `kill:<role>:t=<s>` / `freeze:<role>:t=<s>`: the supervisor sends SIGKILL /
-//!   SIGSTOP to the role `<s>` seconds into the run, in the run's own time: in real
-//!   time the wall clock's since the go; in lockstep simulated time, once the loop has
-//!   reached the cycle sampled at `<s>` (cycle k at k periods), however fast the
-//!   machine runs it.
+//! - `kill:<role>:t=<s>` / `freeze:<role>:t=<s>`: the role gets SIGKILL / SIGSTOP
+//!   `<s>` seconds into the run, in the run's own time. In real time the supervisor
+//!   sends it once the wall clock since the go has passed `<s>`. In lockstep the role
+//!   raises it on itself at its publish point of the cycle sampled at `<s>` (the first
+//!   cycle k with k periods >= `<s>`), however fast the machine runs the loop: a
+//!   supervisor acting on the cycles it has seen comes too late there, since a lockstep
+//!   loop can finish a whole short run before the supervisor's next look.
 
 use std::time::Duration;
 
 use frames::{Frame, LAYOUT_VERSION};
 
-use crate::{now_ns, BusError, Output, Role, UnknownRole};
+use crate::{now_ns, BusError, Mode, Output, Role, UnknownRole};
 
 /// What a corrupt frame gets wrong.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -135,13 +137,30 @@ impl Fault {
         }
     }
 
-    /// Whether the role process applies it (the others the supervisor applies).
-    pub fn applied_by_process(&self) -> bool {
-        matches!(
-            self,
-            Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
-        )
+    /// Whether the role process applies it in a run of `mode` (the others the
+    /// supervisor applies): every fault but kill and freeze, and those too in lockstep.
+    pub fn applied_by_process(&self, mode: Mode) -> bool {
+        match self {
+            Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. } => true,
+            Fault::Kill { .. } | Fault::Freeze { .. } => mode == Mode::Lockstep,
+        }
     }
+
+    /// A kill's or a freeze's time and signal (`None` for the other faults).
+    pub fn signal(&self) -> Option<(f64, i32)> {
+        match self {
+            Fault::Kill { at_s, .. } => Some((*at_s, libc::SIGKILL)),
+            Fault::Freeze { at_s, .. } => Some((*at_s, libc::SIGSTOP)),
+            _ => None,
+        }
+    }
+}
+
+/// The cycle a lockstep kill or freeze at `at_s` falls on: the first one sampled at or
+/// after it (cycle k at k periods of `period_ns`).
+pub fn lockstep_cycle(at_s: f64, period_ns: u64) -> u64 {
+    // at_s is finite and >= 0 (Fault::parse); the product saturates past u64::MAX.
+    ((at_s * 1e9) / period_ns.max(1) as f64).ceil() as u64
 }
 
 /// The fault's spec in the form [`Fault::parse`] reads back to the same fault: what the
@@ -196,20 +215,49 @@ pub struct FaultPlan {
     faults: Vec<Fault>,
     /// How many times each fault acted.
     pub applied: Vec<u64>,
+    /// The signal this process raises on itself at a cycle (lockstep kill or freeze),
+    /// the earliest first.
+    signals: Vec<(u64, i32)>,
 }
 
 impl FaultPlan {
-    /// The process-side faults among `specs` that concern `role`.
-    pub fn for_role(specs: &[String], role: Role) -> Result<Self, FaultSpecError> {
+    /// The faults among `specs` that `role`'s process applies in a run of `mode`
+    /// whose period is `period_ns`.
+    pub fn for_role(
+        specs: &[String],
+        role: Role,
+        mode: Mode,
+        period_ns: u64,
+    ) -> Result<Self, FaultSpecError> {
         let mut faults = Vec::new();
+        let mut signals = Vec::new();
         for spec in specs {
             let f = Fault::parse(spec)?;
-            if f.role() == role && f.applied_by_process() {
-                faults.push(f);
+            if f.role() != role || !f.applied_by_process(mode) {
+                continue;
+            }
+            match f.signal() {
+                Some((at_s, signal)) => signals.push((lockstep_cycle(at_s, period_ns), signal)),
+                None => faults.push(f),
             }
         }
+        signals.sort_unstable();
         let applied = vec![0; faults.len()];
-        Ok(Self { faults, applied })
+        Ok(Self {
+            faults,
+            applied,
+            signals,
+        })
+    }
+
+    /// The signal to raise instead of publishing cycle `k`'s frame, if one is due
+    /// (each is raised once: a frozen process that is let go runs on).
+    fn take_signal(&mut self, k: u64) -> Option<i32> {
+        let &(cycle, signal) = self.signals.first()?;
+        (cycle <= k).then(|| {
+            self.signals.remove(0);
+            signal
+        })
     }
 
     /// The delay to wait before publishing cycle `k`'s frame.
@@ -277,6 +325,12 @@ impl FaultPlan {
         computed_ns: u64,
         poison: impl FnOnce(&mut F),
     ) -> Result<bool, BusError> {
+        if let Some(signal) = self.take_signal(k) {
+            // A kill ends the process here; a freeze stops it here until the supervisor
+            // kills it at the run's end.
+            // SAFETY: raise has no preconditions.
+            unsafe { libc::raise(signal) };
+        }
         let mut stamp = computed_ns;
         if let Some(delay) = self.delay(k) {
             std::thread::sleep(delay);
@@ -393,13 +447,38 @@ mod tests {
             "drop:controller:every=50".to_owned(),
             "kill:estimator:t=1".to_owned(),
         ];
-        let mut p = FaultPlan::for_role(&specs, Role::Estimator).expect("valid");
+        let mut p =
+            FaultPlan::for_role(&specs, Role::Estimator, Mode::Realtime, 1_000_000).expect("valid");
         let delayed: Vec<u64> = (0..350).filter(|&k| p.delay(k).is_some()).collect();
         assert_eq!(delayed, vec![100, 200, 300]);
         assert!(!p.drop(50));
         assert_eq!(p.applied, vec![3]);
-        let mut c = FaultPlan::for_role(&specs, Role::Controller).expect("valid");
+        let mut c = FaultPlan::for_role(&specs, Role::Controller, Mode::Realtime, 1_000_000)
+            .expect("valid");
         assert!(c.drop(100) && !c.drop(101));
+    }
+
+    #[test]
+    fn kills_and_freezes_are_the_supervisors_in_real_time_and_the_roles_own_in_lockstep() {
+        let specs = vec![
+            "freeze:plant:t=0.5".to_owned(),
+            "kill:plant:t=0.0015".to_owned(),
+            "kill:estimator:t=0".to_owned(),
+        ];
+        let realtime =
+            FaultPlan::for_role(&specs, Role::Plant, Mode::Realtime, 1_000_000).expect("valid");
+        assert!(realtime.signals.is_empty());
+        // 1 kHz: t = 0.0015 s falls on cycle 2 (the first sampled at or after it), t = 0.5
+        // on cycle 500 exactly; each is raised once, the earliest first.
+        let mut lockstep =
+            FaultPlan::for_role(&specs, Role::Plant, Mode::Lockstep, 1_000_000).expect("valid");
+        let raised: Vec<(u64, i32)> = (0..1000)
+            .filter_map(|k| lockstep.take_signal(k).map(|s| (k, s)))
+            .collect();
+        assert_eq!(raised, vec![(2, libc::SIGKILL), (500, libc::SIGSTOP)]);
+        assert_eq!(lockstep_cycle(0.0, 1_000_000), 0);
+        assert_eq!(lockstep_cycle(1.0, 200_000), 5000);
+        assert_eq!(lockstep_cycle(1e300, 1_000_000), u64::MAX);
     }
 
     #[test]
@@ -407,7 +486,8 @@ mod tests {
         // The reports show this text, and the supervisor finds the fault that ended a
         // process by its role's quoted name in it.
         let specs = vec!["drop:controller:every=50".to_owned()];
-        let plan = FaultPlan::for_role(&specs, Role::Controller).expect("valid");
+        let plan = FaultPlan::for_role(&specs, Role::Controller, Mode::Realtime, 1_000_000)
+            .expect("valid");
         assert_eq!(
             plan.report(),
             vec![("Drop { role: \"controller\", every: 50 }".to_owned(), 0)]

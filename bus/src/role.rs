@@ -43,7 +43,7 @@ impl fmt::Display for Role {
 }
 
 /// Shows the name as a quoted string (`"estimator"`), as the role was shown when it
-/// was one: the fault reports (`faults_applied`, `faults_injected_by_supervisor`) print
+/// was one: the fault reports (`faults_applied`, `kills_and_freezes`) print
 /// a fault's debug text, and the supervisor finds the fault that ended a process by
 /// its quoted name in that text.
 impl fmt::Debug for Role {

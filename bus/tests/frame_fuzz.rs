@@ -151,6 +151,10 @@ impl Fuzzed for ControlFrame {
     fn model_finite(&self) -> bool {
         true
     }
+    /// docs/frames.md: 1 arm, 2 run, 3 stop, 4 failsafe; any other command is malformed.
+    fn model_shape(&self) -> bool {
+        (1..=4).contains(&self.command)
+    }
 }
 
 impl<F: Tappable + Fuzzed> Fuzzed for TapBatch<F> {
@@ -233,7 +237,7 @@ impl Model {
                 self.last = Some(frame.header().sequence);
                 self.accepted_sequences.push(frame.header().sequence);
                 if let SequenceCheck::Gap { missing } = check {
-                    self.missing += missing;
+                    self.missing = self.missing.saturating_add(missing);
                     self.gaps += 1;
                 }
             }
@@ -301,9 +305,9 @@ fn sequence_step() -> impl Strategy<Value = SequenceStep> {
         1 => Just(SequenceStep::Same),
         1 => (1u64..10).prop_map(SequenceStep::Back),
         2 => prop_oneof![1u64..10, Just(1u64 << 40)].prop_map(SequenceStep::Jump),
-        // Sequence u64::MAX (`NO_SEQUENCE`) is left out here: see
-        // `a_sequence_after_the_largest_is_stale_not_next`.
-        1 => prop_oneof![Just(0u64), Just(u64::MAX - 1), any::<u64>().prop_map(|s| s.min(u64::MAX - 1))]
+        // Sequence u64::MAX too: nothing after it is next
+        // (`a_sequence_after_the_largest_is_stale_not_next`).
+        1 => prop_oneof![Just(0u64), Just(u64::MAX - 1), Just(u64::MAX), any::<u64>()]
             .prop_map(SequenceStep::Absolute),
     ]
 }
@@ -414,8 +418,7 @@ fn build<F: Blank>(specs: &[FrameSpec]) -> Vec<F> {
                     (false, SequenceStep::Back(n)) => previous.saturating_sub(*n),
                     (false, SequenceStep::Jump(n)) => previous.saturating_add(*n),
                     (false, SequenceStep::Absolute(s)) => *s,
-                }
-                .min(u64::MAX - 1);
+                };
                 first = false;
                 previous = sequence;
                 let mut bytes = to_bytes(&F::valid(sequence));
@@ -535,12 +538,11 @@ fn tap_batches_and_the_frames_inside_are_judged_as_the_contract_says() {
     );
 }
 
-/// The defect this fuzzing found (frames/src/validate.rs): after a frame numbered
-/// u64::MAX, sequence 0 is taken as the next frame (the check wraps), so an older
-/// frame is used after a newer one, and the missing-frame count then overflows: a
-/// panic in a debug build (`attempt to add with overflow`), a wrapped count in release.
+/// A defect this fuzzing found (frames/src/validate.rs, now fixed): after a frame
+/// numbered u64::MAX, sequence 0 was taken as the next frame (the check wrapped), so
+/// an older frame was used after a newer one, and the missing-frame count then
+/// overflowed: a panic in a debug build, a wrapped count in release.
 #[test]
-#[ignore = "defect in frames/src/validate.rs (FrameCounters::check wraps at u64::MAX): reported, not fixed here"]
 fn a_sequence_after_the_largest_is_stale_not_next() {
     let mut counters = FrameCounters::default();
     let frame = |s: u64| valid_of::<MeasurementFrame>(s);

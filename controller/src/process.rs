@@ -166,7 +166,12 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut control = Control {
         controller,
         trajectory,
-        faults: FaultPlan::for_role(&process.fault, role)?,
+        faults: FaultPlan::for_role(
+            &process.fault,
+            role,
+            process.mode,
+            scenario.resolved.period_ns,
+        )?,
         initial_thrust_n: initial,
         last_good: None,
         infeasible: None,

@@ -119,7 +119,12 @@ fn run() -> anyhow::Result<ExitCode> {
 
     let mut estimation = Estimation {
         observer,
-        faults: FaultPlan::for_role(&process.fault, role)?,
+        faults: FaultPlan::for_role(
+            &process.fault,
+            role,
+            process.mode,
+            scenario.resolved.period_ns,
+        )?,
         previous_ns: None,
         published: 0,
         refused: 0,

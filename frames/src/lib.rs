@@ -507,6 +507,9 @@ fn all_finite<'a>(values: impl IntoIterator<Item = &'a f64>) -> bool {
 
 macro_rules! frame_impl {
     ($t:ty, $kind:expr, |$s:ident| $finite:expr) => {
+        frame_impl!($t, $kind, |$s| $finite, shape: |_s| true);
+    };
+    ($t:ty, $kind:expr, |$s:ident| $finite:expr, shape: |$sh:ident| $shape:expr) => {
         impl Frame for $t {
             const KIND: FrameKind = $kind;
             fn header(&self) -> &FrameHeader {
@@ -518,6 +521,10 @@ macro_rules! frame_impl {
             fn is_finite(&self) -> bool {
                 let $s = self;
                 $finite
+            }
+            fn shape_ok(&self) -> bool {
+                let $sh = self;
+                $shape
             }
         }
     };
@@ -540,7 +547,10 @@ frame_impl!(CommandFrame, FrameKind::Command, |s| {
 });
 frame_impl!(TruthFrame, FrameKind::Truth, |s| all_finite(&s.state)
     && s.tau4.is_finite());
-frame_impl!(ControlFrame, FrameKind::Control, |_s| true);
+// A command no consumer knows is a malformed frame, counted as such, not a silent no-op.
+frame_impl!(ControlFrame, FrameKind::Control, |_s| true, shape: |s| {
+    RunCommand::from_u32(s.command).is_some()
+});
 
 impl<F: Tappable> Frame for TapBatch<F> {
     const KIND: FrameKind = FrameKind::TapBatch;

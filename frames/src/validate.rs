@@ -146,7 +146,8 @@ impl FrameCounters {
                 // Every publisher starts at 0: a later first frame means frames were lost.
                 None if seq == 0 => Ok(SequenceCheck::First),
                 None => Ok(SequenceCheck::Gap { missing: seq }),
-                Some(last) if seq == last.wrapping_add(1) => Ok(SequenceCheck::Next),
+                // After u64::MAX nothing is next: a sequence that wrapped is stale.
+                Some(last) if last.checked_add(1) == Some(seq) => Ok(SequenceCheck::Next),
                 Some(last) if seq > last => Ok(SequenceCheck::Gap {
                     missing: seq - last - 1,
                 }),
@@ -159,7 +160,7 @@ impl FrameCounters {
                 self.last_sequence = Some(frame.header().sequence);
                 self.streak = None;
                 if let SequenceCheck::Gap { missing } = check {
-                    self.missing += missing;
+                    self.missing = self.missing.saturating_add(missing);
                     self.gaps += 1;
                 }
             }

@@ -407,7 +407,12 @@ fn setup(process: &ProcessArgs, failsafe_hold_s: f64) -> anyhow::Result<Setup> {
         failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
         "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
     );
-    let faults = FaultPlan::for_role(&process.fault, Role::Plant)?;
+    let faults = FaultPlan::for_role(
+        &process.fault,
+        Role::Plant,
+        process.mode,
+        resolved.period_ns,
+    )?;
     let start = RigidBodyState::at_rest(resolved.initial_position_m);
     let plant = Plant::new(&scenario.plant, &scenario.vehicle, start)
         .map_err(|e| anyhow::anyhow!("{e}"))?;

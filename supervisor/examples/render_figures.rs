@@ -61,6 +61,7 @@ fn write_latency_runs(dir: &Path) -> Result<Vec<PathBuf>, Box<dyn Error>> {
         end_to_end: &end_to_end,
         misses: &misses,
         deadline_us: 1000.0,
+        ending: supervisor::plots::RunEnding::default(),
     };
     let mut written = write_latency_figures(dir, &histograms, &series, "preset paper, 1000 Hz")?;
 
@@ -75,6 +76,7 @@ fn write_latency_runs(dir: &Path) -> Result<Vec<PathBuf>, Box<dyn Error>> {
         end_to_end: &wide,
         misses: &misses,
         deadline_us: 1000.0,
+        ending: supervisor::plots::RunEnding::default(),
     };
     written.extend(write_latency_figures(
         &dir.join("wide"),
@@ -87,6 +89,7 @@ fn write_latency_runs(dir: &Path) -> Result<Vec<PathBuf>, Box<dyn Error>> {
         end_to_end: &[],
         misses: &[],
         deadline_us: 1000.0,
+        ending: supervisor::plots::RunEnding::default(),
     };
     written.extend(write_latency_figures(
         &dir.join("empty"),

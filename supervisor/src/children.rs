@@ -57,6 +57,23 @@ impl Children {
             .map(|(_, c)| c.id())
     }
 
+    /// Whether `role`'s child is stopped by a signal (SIGSTOP: state `T` in
+    /// /proc/<pid>/stat); false if it is not running or cannot be read.
+    pub fn is_stopped(&self, role: &str) -> bool {
+        let Some(pid) = self.pid_of(role) else {
+            return false;
+        };
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .ok()
+            // The state follows the command name's closing parenthesis, which may itself
+            // hold spaces and parentheses: the last one ends it.
+            .and_then(|stat| {
+                stat.rsplit_once(')')
+                    .map(|(_, rest)| rest.trim_start().starts_with('T'))
+            })
+            .unwrap_or(false)
+    }
+
     pub fn pids(&self) -> Vec<u32> {
         self.running.iter().map(|(_, c)| c.id()).collect()
     }

@@ -378,32 +378,39 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
     for forced in &scenario.forced {
         stderr_line!("warning: --allow-unstable overrides: {forced}");
     }
+    let mut options = run_options(args, &scenario)?;
+    let live = start_live(args, &scenario, &mut options)?;
+    crate::signals::install();
+    let dir = run_dir(args.out.as_ref(), &scenario, true, args.allow_large_output)?;
+    let run =
+        multiprocess::run(&scenario, &options, &dir).map_err(|e| Failure::new(e.exit_code(), e))?;
+    let mut summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
+    summary.files_not_written = run.files_not_written;
+    // The viewer hears the end as soon as it is known, before the files are written.
+    let live = live.map(|server| finish_live(server, &summary, &run.outcome));
+    summary.live = live.clone();
+    output::write_run(&dir, &summary, &run.outcome, !args.no_plots).map_err(Failure::internal)?;
+    print_summary(&summary, &dir);
+    print_loop(
+        &run.report,
+        summary.cycles,
+        scenario
+            .config
+            .deadlines
+            .first_judged_cycle(scenario.period_ns),
+    );
+    if let Some(report) = &live {
+        print_live(report);
+    }
+    Ok(exit::of(&run.outcome.end))
+}
+
+/// The run's options from the command line (and the configuration's faults), each
+/// refused with the flag named.
+fn run_options(args: &RunArgs, scenario: &Scenario) -> Result<RunOptions, Failure> {
     let mut options = RunOptions::defaults(args.mode);
     if let Some(cores) = &args.cores {
-        if cores.len() != 4 {
-            return Err(Failure::config(format!(
-                "`--cores` = {cores:?}: give four cores, for plant,estimator,controller,supervisor"
-            )));
-        }
-        for (process, core) in ["plant", "estimator", "controller", "supervisor"]
-            .iter()
-            .zip(cores)
-        {
-            bus::core_exists(*core).map_err(|e| {
-                Failure::config(format!(
-                    "`--cores` = {}: the {process}'s {e}",
-                    cores
-                        .iter()
-                        .map(|c| c.to_string())
-                        .collect::<Vec<_>>()
-                        .join(",")
-                ))
-            })?;
-        }
-        options.placement = multiprocess::Placement {
-            roles: [Some(cores[0]), Some(cores[1]), Some(cores[2])],
-            supervisor: Some(cores[3]),
-        };
+        options.placement = placement_of(cores)?;
     }
     if args.no_rt {
         options.rt_priority = None;
@@ -446,8 +453,45 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
         .collect::<Result<_, _>>()
         .map_err(Failure::config)?;
     options.plots = !args.no_plots;
-    // Listening before anything of the run starts: a port in use refuses the run.
-    let live = match args.live {
+    Ok(options)
+}
+
+/// `--cores P,E,C,S` as a placement, refused with the flag named.
+fn placement_of(cores: &[usize]) -> Result<multiprocess::Placement, Failure> {
+    if cores.len() != 4 {
+        return Err(Failure::config(format!(
+            "`--cores` = {cores:?}: give four cores, for plant,estimator,controller,supervisor"
+        )));
+    }
+    for (process, core) in ["plant", "estimator", "controller", "supervisor"]
+        .iter()
+        .zip(cores)
+    {
+        bus::core_exists(*core).map_err(|e| {
+            Failure::config(format!(
+                "`--cores` = {}: the {process}'s {e}",
+                cores
+                    .iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            ))
+        })?;
+    }
+    Ok(multiprocess::Placement {
+        roles: [Some(cores[0]), Some(cores[1]), Some(cores[2])],
+        supervisor: Some(cores[3]),
+    })
+}
+
+/// Starts the live view (`--live`), listening before anything of the run starts: a
+/// port in use refuses the run.
+fn start_live(
+    args: &RunArgs,
+    scenario: &Scenario,
+    options: &mut RunOptions,
+) -> Result<Option<crate::live::LiveServer>, Failure> {
+    Ok(match args.live {
         Some(address) => {
             let name = format!(
                 "quadloop supervisor: {} at {} Hz, {}",
@@ -467,22 +511,7 @@ fn run_processes(args: &RunArgs) -> Result<u8, Failure> {
             Some(server)
         }
         None => None,
-    };
-    crate::signals::install();
-    let dir = run_dir(args.out.as_ref(), &scenario, true, args.allow_large_output)?;
-    let run =
-        multiprocess::run(&scenario, &options, &dir).map_err(|e| Failure::new(e.exit_code(), e))?;
-    let mut summary = Summary::of(&scenario, &run.outcome, Some(&run.report));
-    summary.files_not_written = run.files_not_written;
-    // The viewer hears the end as soon as it is known, before the files are written.
-    let live = live.map(|server| finish_live(server, &summary, &run.outcome));
-    output::write_run(&dir, &summary, &run.outcome, !args.no_plots).map_err(Failure::internal)?;
-    print_summary(&summary, &dir);
-    print_loop(&run.report);
-    if let Some(report) = &live {
-        print_live(report);
-    }
-    Ok(exit::of(&run.outcome.end))
+    })
 }
 
 /// Ends the live view with the run's end, logged when run.mcap logs it.
@@ -549,12 +578,27 @@ fn refuse_rate(rate_hz: f64) -> String {
     )
 }
 
-fn print_loop(r: &multiprocess::LoopReport) {
+/// `cycles`: the run's recorded cycles; `first_judged`: the first cycle after the
+/// warm-up, from which latencies and deadlines are counted.
+fn print_loop(r: &multiprocess::LoopReport, cycles: u64, first_judged: u64) {
     let t = &r.timing;
     let e = &t.end_to_end;
     stdout_line!(
-        "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  ({} cycles)",
-        e.p50_us, e.p99_us, e.p999_us, e.max_us, e.count
+        "  loop latency (measurement published -> command at the plant): p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+        e.p50_us, e.p99_us, e.p999_us, e.max_us
+    );
+    // Why the count differs from the run's cycles, said once: the deadline lines
+    // count the same cycles.
+    let unjudged = cycles.saturating_sub(e.count);
+    let others = unjudged.saturating_sub(first_judged + 1);
+    stdout_line!(
+        "    over {} of the {cycles} cycles: not the {first_judged} of the warm-up, nor the last (no later sample reports its command){}",
+        e.count,
+        if others > 0 {
+            format!(", nor {others} with a frame dropped or never recorded")
+        } else {
+            String::new()
+        }
     );
     let c = &t.compute;
     stdout_line!(
@@ -579,31 +623,53 @@ fn print_loop(r: &multiprocess::LoopReport) {
         print_growth_rate(g);
     }
     if let Some(d) = &r.deadlines {
-        let c = &d.counts;
-        stdout_line!(
-            "  deadlines ({:.0} us): {} of {} cycles missed: stage late {:?} (plant->estimator, estimator->controller, controller->plant), host stall {} in {} episodes, tick late {}, lost {}",
-            d.deadline_us,
-            c.misses(),
-            c.cycles_checked,
-            c.stage_late,
-            c.host_stall,
-            c.stall_episodes,
-            c.tick_late,
-            c.lost
-        );
-        if d.steal_monitored {
-            stdout_line!(
-                "  the hypervisor took {:.0} ms from the loop's cores (vCPU steal, read {} times)",
-                c.stolen_ns as f64 / 1e6,
-                c.steal_events
-            );
-        }
+        print_deadlines(d);
     }
     let lost: u64 = r.observed.values().map(|i| i.missing + i.rejected).sum();
     stdout_line!(
         "  run {}: connected in {:.3} s, frames the supervisor missed or rejected: {lost}, iceoryx2 files left: {}",
         r.run_id, r.connect_time_s, r.resources_left
     );
+}
+
+/// The deadline counts, each said once with what it counts (docs/outputs.md has the
+/// same words for summary.json's `loop.deadlines`).
+fn print_deadlines(d: &multiprocess::watch::DeadlineReport) {
+    let c = &d.counts;
+    let [to_estimator, to_controller, to_plant] = c.stage_late;
+    stdout_line!(
+        "  deadlines ({:.0} us from sample to command at the plant): {} of {} judged cycles missed",
+        d.deadline_us,
+        c.misses(),
+        c.cycles_checked
+    );
+    stdout_line!(
+        "    the loop's {}: a stage over its budget {} (plant->estimator {to_estimator}, estimator->controller {to_controller}, controller->plant {to_plant}), a frame lost on the way {}",
+        c.stage_late.iter().sum::<u64>() + c.lost,
+        c.stage_late.iter().sum::<u64>(),
+        c.lost
+    );
+    stdout_line!(
+        "    the host's {}: in a host stall {} ({} stretches of stalled cycles), after a late tick of the plant's timer {}",
+        c.host_stall + c.tick_late,
+        c.host_stall,
+        c.stall_episodes,
+        c.tick_late
+    );
+    stdout_line!(
+        "    host stalls seen, missed cycle or not: {} wake-ups over {} ms late; longest without a fresh command: {:.1} ms (failsafe at {} ms)",
+        c.stalls_detected,
+        d.config.stall_threshold_ms,
+        c.longest_stale_us as f64 / 1e3,
+        d.config.failsafe_stale_ms
+    );
+    if d.steal_monitored {
+        stdout_line!(
+            "    the hypervisor took {:.0} ms from the loop's cores (vCPU steal, seen growing in {} of the supervisor's ticks)",
+            c.stolen_ns as f64 / 1e6,
+            c.steal_events
+        );
+    }
 }
 
 fn print_summary(s: &Summary, dir: &Path) {

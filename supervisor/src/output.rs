@@ -379,7 +379,7 @@ pub fn write_run(
 /// (diverged, failsafe: the summary has its time) at that time, marked; a completed
 /// one at its planned duration (its last sample is one period earlier); any other
 /// (interrupted, failed: no time known) where its record ends.
-fn run_ending(summary: &Summary) -> crate::plots::RunEnding<'_> {
+pub(crate) fn run_ending(summary: &Summary) -> crate::plots::RunEnding<'_> {
     match summary.t_s {
         Some(t_s) if summary.status != "completed" => crate::plots::RunEnding {
             end_s: Some(t_s),

@@ -52,6 +52,9 @@ pub struct Summary {
     /// rather than left cut short; absent when every file was written.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub files_not_written: Vec<crate::output::NotWritten>,
+    /// What the live view served (`run --live` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<crate::live::LiveReport>,
 }
 
 /// The cycles of a multi-process run that the loop never saw a measurement for: the
@@ -341,6 +344,7 @@ impl Summary {
             loop_report: loop_report.and_then(|r| serde_json::to_value(r).ok()),
             replayed_timing: None,
             files_not_written: Vec::new(),
+            live: None,
         }
     }
 

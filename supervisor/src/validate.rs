@@ -127,55 +127,7 @@ pub fn validate(
     allow_unstable: bool,
 ) -> Result<Scenario, ValidationFailure> {
     let mut fields = FieldErrors::default();
-    if let Err(e) = check_name(&config.name) {
-        fields.push(e);
-    }
-    config.vehicle.validate("vehicle", &mut fields);
-    config.plant.validate(&mut fields);
-    // The true vehicle (the nominal one scaled) must be a rigid body too: an inertia
-    // scale can break the triangle inequalities the nominal moments satisfy (found by
-    // fuzzing: `inertia_scale = [0.1, 1, 1]` with `iz_kgm2 = 1e-9` left the floats
-    // in cycle 5).
-    let mut true_inertia = FieldErrors::default();
-    config
-        .plant
-        .true_params(&config.vehicle)
-        .validate_inertia("the true vehicle", &mut true_inertia);
-    if fields.is_empty() && !true_inertia.is_empty() {
-        fields.push(FieldError::new(
-            "plant.inertia_scale",
-            config.plant.inertia_scale,
-            format!("the scaled moments are no rigid body's: {true_inertia}"),
-        ));
-    }
-    // Checked here, not in the plant's own validation, only above what that refuses.
-    let noise = config.plant.noise.std_m;
-    if noise.is_finite() && noise > MAX_NOISE_STD_M {
-        fields.push(FieldError::new(
-            "plant.noise.std_m",
-            noise,
-            format!("must be a finite number in [0, {MAX_NOISE_STD_M}] m"),
-        ));
-    }
-    config.observer.validate_fields(&mut fields);
-    config.controller.validate_fields(&mut fields);
-    fields.in_range("loop.rate_hz", config.run.rate_hz, 0.0, 1e6);
-    if let Some(d) = config.run.duration_s {
-        fields.positive("loop.duration_s", d);
-    }
-    fields.non_negative("evaluation.settle_s", config.evaluation.settle_s);
-    // A limit below a millimetre judges the integrator's rounding as divergence (at
-    // 1e-300 m, every run "diverged" in its first cycle); above it, any finite limit is
-    // honoured (a state no longer finite ends a run whatever the limit).
-    fields.within(
-        "evaluation.divergence_m",
-        config.evaluation.divergence_m,
-        MIN_DIVERGENCE_M,
-        f64::MAX,
-        "m",
-    );
-    config.deadlines.validate(&mut fields);
-    config.faults.validate(&mut fields);
+    check_fields(&config, &mut fields);
     let trajectory = match config.trajectory.build("trajectory") {
         Ok(t) => Some(t),
         Err(errors) => {
@@ -256,6 +208,60 @@ pub fn validate(
         initial_thrust_n,
         config,
     })
+}
+
+/// Every field on its own, and the vehicle against its true (scaled) self: what can be
+/// said of the configuration before its reference is built.
+fn check_fields(config: &ScenarioConfig, fields: &mut FieldErrors) {
+    if let Err(e) = check_name(&config.name) {
+        fields.push(e);
+    }
+    config.vehicle.validate("vehicle", fields);
+    config.plant.validate(fields);
+    // The true vehicle (the nominal one scaled) must be a rigid body too: an inertia
+    // scale can break the triangle inequalities the nominal moments satisfy (found by
+    // fuzzing: `inertia_scale = [0.1, 1, 1]` with `iz_kgm2 = 1e-9` left the floats
+    // in cycle 5).
+    let mut true_inertia = FieldErrors::default();
+    config
+        .plant
+        .true_params(&config.vehicle)
+        .validate_inertia("the true vehicle", &mut true_inertia);
+    if fields.is_empty() && !true_inertia.is_empty() {
+        fields.push(FieldError::new(
+            "plant.inertia_scale",
+            config.plant.inertia_scale,
+            format!("the scaled moments are no rigid body's: {true_inertia}"),
+        ));
+    }
+    // Checked here, not in the plant's own validation, only above what that refuses.
+    let noise = config.plant.noise.std_m;
+    if noise.is_finite() && noise > MAX_NOISE_STD_M {
+        fields.push(FieldError::new(
+            "plant.noise.std_m",
+            noise,
+            format!("must be a finite number in [0, {MAX_NOISE_STD_M}] m"),
+        ));
+    }
+    config.observer.validate_fields(fields);
+    config.controller.validate_fields(fields);
+    fields.in_range("loop.rate_hz", config.run.rate_hz, 0.0, 1e6);
+    if let Some(d) = config.run.duration_s {
+        fields.positive("loop.duration_s", d);
+    }
+    fields.non_negative("evaluation.settle_s", config.evaluation.settle_s);
+    // A limit below a millimetre judges the integrator's rounding as divergence (at
+    // 1e-300 m, every run "diverged" in its first cycle); above it, any finite limit is
+    // honoured (a state no longer finite ends a run whatever the limit).
+    fields.within(
+        "evaluation.divergence_m",
+        config.evaluation.divergence_m,
+        MIN_DIVERGENCE_M,
+        f64::MAX,
+        "m",
+    );
+    config.deadlines.validate(fields);
+    config.faults.validate(fields);
 }
 
 /// The fields whose bound is the run itself (its `duration_s` and `cycles`): a time the
@@ -413,17 +419,26 @@ fn stability_problems(
     let mut problems = Vec::new();
     problems.extend(estimator::hurwitz_error(&config.observer));
     problems.extend(config.controller.hurwitz_error());
+    let gains_unstable = !problems.is_empty();
     if let Ok(observer) = HighGainObserver::new(&config.observer, period_s) {
         let radius =
             analysis::closed_loop_spectral_radius(&observer, config.controller.gains_k, period_s);
         if !(radius < 1.0) {
+            // Advice that fits this configuration: gains that are not Hurwitz come first,
+            // and "discrete" only where it is not already the choice.
+            let advice = if gains_unstable {
+                "the gains refused above make it so: correct them first".to_owned()
+            } else if config.observer.discretization == estimator::Discretization::Discrete {
+                "raise the rate or raise eps".to_owned()
+            } else {
+                "raise the rate, raise eps, or use discretization = \"discrete\"".to_owned()
+            };
             problems.push(FieldError::new(
                 "observer.discretization",
                 config.observer.discretization,
                 format!(
                     "the sampled closed loop (chain, observer and outer law) at {} Hz with eps = {} \
-                     must have spectral radius < 1, but it is {radius:.6}; raise the rate, raise \
-                     eps, or use discretization = \"discrete\"",
+                     must have spectral radius < 1, but it is {radius:.6}; {advice}",
                     1.0 / period_s,
                     config.observer.eps
                 ),
@@ -570,6 +585,27 @@ mod tests {
         assert!(text.contains("c1 c2 c3 > c3^2 + c1^2 c4"), "{text}");
         assert!(text.contains("preset `paper`"), "{text}");
         assert!(text.contains("--allow-unstable"), "{text}");
+        // Its unstable loop comes from the gains, and it already is discrete: the
+        // advice says so, not to choose what is chosen.
+        assert!(
+            text.contains("the gains refused above make it so"),
+            "{text}"
+        );
+        assert!(!text.contains("use discretization"), "{text}");
+        // A stable-gain loop that is unstable for its eps at a discrete observer is
+        // told to change the rate or eps, and at another discretization, that too.
+        let mut fast = preset("paper").expect("preset");
+        fast.observer.eps = 1e-4;
+        let text = validate(fast.clone(), false)
+            .expect_err("unstable")
+            .to_string();
+        assert!(text.contains("raise the rate or raise eps"), "{text}");
+        fast.observer.discretization = estimator::Discretization::Euler;
+        let text = validate(fast, false).expect_err("unstable").to_string();
+        assert!(
+            text.contains("or use discretization = \"discrete\""),
+            "{text}"
+        );
     }
 
     #[test]

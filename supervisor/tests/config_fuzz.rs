@@ -676,13 +676,16 @@ fn a_run_accepts(scenario: &Scenario) -> Result<(), String> {
         resolved.initial_thrust_n,
     )
     .map_err(|e| format!("the controller's set-up: {e}"))?;
-    for role in [
-        bus::Role::Plant,
-        bus::Role::Estimator,
-        bus::Role::Controller,
-    ] {
-        bus::fault::FaultPlan::for_role(&scenario.config.faults.inject, role)
+    for role in bus::Role::ALL {
+        for mode in [bus::Mode::Realtime, bus::Mode::Lockstep] {
+            bus::fault::FaultPlan::for_role(
+                &scenario.config.faults.inject,
+                role,
+                mode,
+                scenario.period_ns,
+            )
             .map_err(|e| format!("the {role:?}'s faults: {e}"))?;
+        }
     }
     // The supervisor's times: the silence limit as a `Duration`, a deadline of at
     // least a nanosecond, and a cycle judged after the warm-up.

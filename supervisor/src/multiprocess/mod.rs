@@ -295,7 +295,7 @@ fn run_with_bus(
             .deadline_report(&scenario.config.deadlines),
         cycles_without_record: flight.supervision.watch.cycles_without_record,
         faults: options.faults.iter().map(Fault::to_string).collect(),
-        faults_injected_by_supervisor: std::mem::take(&mut flight.supervision.injected),
+        kills_and_freezes: std::mem::take(&mut flight.supervision.injected),
         deaths: std::mem::take(&mut flight.supervision.deaths),
         silence_watch,
         growth_rate: GrowthRate::of_run(scenario, &timing),
@@ -327,6 +327,7 @@ fn run_with_bus(
         options,
         out_dir,
         flight.started_at,
+        crate::output::run_ending(&summary),
     );
     Ok(MultiProcessRun {
         outcome,
@@ -416,6 +417,7 @@ fn write_timing_files(
     options: &RunOptions,
     out_dir: &Path,
     started_at: std::time::SystemTime,
+    ending: crate::plots::RunEnding<'_>,
 ) -> Vec<crate::output::NotWritten> {
     let histograms = report::write_histograms(out_dir, watch, started_at);
     let sample_times = report::write_sample_times(out_dir, timing);
@@ -433,7 +435,7 @@ fn write_timing_files(
             scenario.rate_hz,
             options.mode.as_str()
         );
-        report::draw_latency_figures(out_dir, watch, &title);
+        report::draw_latency_figures(out_dir, watch, &title, ending);
     }
     not_written
 }

@@ -47,8 +47,10 @@ pub struct LoopReport {
     pub cycles_without_record: u64,
     /// Every fault asked for, as its spec.
     pub faults: Vec<String>,
-    /// The faults the supervisor applied itself (kill, freeze), with when.
-    pub faults_injected_by_supervisor: Vec<InjectedFault>,
+    /// The kills and freezes applied, with when: in real time those the supervisor
+    /// sent; in lockstep those a role raised on itself at its cycle, recorded once one
+    /// of them ended the run (`bus::fault`).
+    pub kills_and_freezes: Vec<InjectedFault>,
     /// Children that died during the run, and how fast the supervisor acted.
     pub deaths: Vec<DeathReport>,
     /// iceoryx2's own silence detection (realtime runs; `None` in lockstep, or when it
@@ -77,7 +79,7 @@ pub struct SilenceWatchReport {
     pub failure: Option<String>,
 }
 
-/// A fault the supervisor applied.
+/// A kill or freeze applied (`at_s`: the run's time, in lockstep its cycle's).
 #[derive(Debug, Clone, Serialize)]
 pub struct InjectedFault {
     pub spec: String,
@@ -202,7 +204,12 @@ pub(super) fn write_histograms(
 
 /// Draws the latency figures; a figure that fails is a warning, not a lost run (the
 /// numbers are already written).
-pub(super) fn draw_latency_figures(out_dir: &Path, watch: &Watch<'_>, title: &str) {
+pub(super) fn draw_latency_figures(
+    out_dir: &Path,
+    watch: &Watch<'_>,
+    title: &str,
+    ending: crate::plots::RunEnding<'_>,
+) {
     let h = &watch.histograms;
     let named = [
         ("plant -> estimator", &h.stages[0]),
@@ -227,6 +234,7 @@ pub(super) fn draw_latency_figures(out_dir: &Path, watch: &Watch<'_>, title: &st
         } else {
             f64::NAN
         },
+        ending,
     };
     if let Err(e) = crate::plots::write_latency_figures(out_dir, &histograms, &series, title) {
         stderr_line!("warning: latency figures: {e}");

@@ -91,7 +91,11 @@ pub(super) struct Supervision<'a> {
     steal: Option<crate::steal::StealClock>,
     progress: crate::progress::Progress,
     last_progress_ns: u64,
+    /// Real time: the kills and freezes the supervisor has still to send.
     pending_faults: Vec<Fault>,
+    /// Lockstep: the kills and freezes the roles raise on themselves at their cycle,
+    /// recorded as injected once one of them is what ended the run.
+    raised_by_roles: Vec<Fault>,
     pub injected: Vec<InjectedFault>,
     pub deaths: Vec<DeathReport>,
 }
@@ -113,6 +117,16 @@ impl<'a> Supervision<'a> {
         }
         let tick_ns = 1_000_000u64.min(period_ns.max(100_000));
         let cycles = watch.slots.len() as u64;
+        let mode = if watch.timed() {
+            bus::Mode::Realtime
+        } else {
+            bus::Mode::Lockstep
+        };
+        let (raised_by_roles, pending_faults) = faults
+            .iter()
+            .filter(|f| f.signal().is_some())
+            .cloned()
+            .partition(|f| f.applied_by_process(mode));
         Self {
             watch,
             run,
@@ -123,11 +137,8 @@ impl<'a> Supervision<'a> {
             steal,
             progress: crate::progress::Progress::new(cycles),
             last_progress_ns: go_ns,
-            pending_faults: faults
-                .iter()
-                .filter(|f| !f.applied_by_process())
-                .cloned()
-                .collect(),
+            pending_faults,
+            raised_by_roles,
             injected: Vec::new(),
             deaths: Vec::new(),
         }
@@ -198,11 +209,17 @@ impl<'a> Supervision<'a> {
             Some(self.lockstep_silent(now))
         };
         if let Some(reason) = self.watch.failsafe_due(now, reported) {
+            let mut t_s = t_s;
             // A stage whose frames all are rejected looks silent: name the rejection.
             let reason = match reason {
-                FailsafeReason::Silence { stage, .. } => topics
-                    .rejections_of(stage)
-                    .unwrap_or_else(|| reason.to_string()),
+                FailsafeReason::Silence { stage, .. } => {
+                    if children.is_stopped(stage.as_str()) {
+                        t_s = t_s.max(self.raised_fault_ended(stage, libc::SIGSTOP));
+                    }
+                    topics
+                        .rejections_of(stage)
+                        .unwrap_or_else(|| reason.to_string())
+                }
                 FailsafeReason::Stale { .. } => reason.to_string(),
             };
             return Some(RunEnd::Failsafe { reason, t_s });
@@ -261,14 +278,12 @@ impl<'a> Supervision<'a> {
             .update(w.rows.len() as u64, w.monitor.counts().misses(), p99_us);
     }
 
-    /// Applies the faults the supervisor injects itself (kill, freeze) whose time has
-    /// come: `t_s`, the run's time ([`Self::run_time_s`]; in lockstep, as soon as the
-    /// supervisor has seen the cycle sampled at `t=`, whose frames reach it in tap
-    /// batches, so the signal lands a little over a batch later at most).
+    /// Applies the faults the supervisor injects itself (kill, freeze; real time only)
+    /// whose time `t=` the run's time `t_s` has passed.
     fn apply_due_faults(&mut self, children: &Children, t_s: f64, now: u64) {
         let mut i = 0;
         while i < self.pending_faults.len() {
-            let Some((at_s, signal)) = supervisor_signal(&self.pending_faults[i]) else {
+            let Some((at_s, signal)) = self.pending_faults[i].signal() else {
                 i += 1;
                 continue;
             };
@@ -294,6 +309,12 @@ impl<'a> Supervision<'a> {
     /// and the run ends in failsafe.
     fn death(&mut self, dead: &ChildExit, now: u64, t_s: f64) -> RunEnd {
         let role: Option<Role> = dead.role.parse().ok();
+        let t_s = match (role, dead.signal) {
+            (Some(role), Some(libc::SIGKILL)) => {
+                t_s.max(self.raised_fault_ended(role, libc::SIGKILL))
+            }
+            _ => t_s,
+        };
         let dead_nodes = bus::cleanup_dead_nodes(self.run).unwrap_or_default();
         let since = self
             .injected
@@ -330,6 +351,35 @@ impl<'a> Supervision<'a> {
     }
 }
 
+impl Supervision<'_> {
+    /// Lockstep: `role` died of, or is stopped by, `signal`, which a kill or freeze it
+    /// was given raises at its cycle. Records that fault as injected at its cycle's
+    /// time and returns that time, the run's time when it ended: the frames of the
+    /// cycles before it reach the supervisor in tap batches, which the stopped role
+    /// never completes. 0 when no such fault was given (the run's time stands).
+    fn raised_fault_ended(&mut self, role: Role, signal: i32) -> f64 {
+        let Some(i) = self
+            .raised_by_roles
+            .iter()
+            .position(|f| f.role() == role && f.signal().map(|(_, s)| s) == Some(signal))
+        else {
+            return 0.0;
+        };
+        let fault = self.raised_by_roles.remove(i);
+        let at_s = fault.signal().map_or(0.0, |(at_s, _)| at_s);
+        let cycle = bus::fault::lockstep_cycle(at_s, self.period_ns);
+        let cycle_s = ns_to_s(cycle.saturating_mul(self.period_ns));
+        self.injected.push(InjectedFault {
+            spec: format!("{fault:?}"),
+            role,
+            at_s: cycle_s,
+            // Its own last frame seen: the death's detection time counts from there.
+            at_ns: self.watch.last_seen[role.index()],
+        });
+        cycle_s
+    }
+}
+
 /// Which stage a stopped lockstep chain waits on, from the last cycle seen of each
 /// stage's frames (`[measurement, estimate, command]`): the estimator, if the
 /// latest measurement has no estimate yet; else the controller, if the latest
@@ -344,16 +394,6 @@ fn awaited_stage(last_cycle: [Option<u64>; 3]) -> Role {
         Role::Controller
     } else {
         Role::Plant
-    }
-}
-
-/// When and with which signal the supervisor applies `fault`; `None` for the faults
-/// the processes apply themselves.
-fn supervisor_signal(fault: &Fault) -> Option<(f64, i32)> {
-    match fault {
-        Fault::Kill { at_s, .. } => Some((*at_s, libc::SIGKILL)),
-        Fault::Freeze { at_s, .. } => Some((*at_s, libc::SIGSTOP)),
-        _ => None,
     }
 }
 

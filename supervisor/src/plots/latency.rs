@@ -7,17 +7,17 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 
 use super::draw::{
-    chart_builder, decade_label, draw_boxed_legend, draw_legend, draw_note, font, format_tick,
-    horizontal_line_runs, path_elements, style_mesh, style_secondary_axis, Area, ChartFrame,
-    DrawResult, Figure, FigureWriter, LegendEntry, Output, Stroke, TickedAxis, CAPTION_FONT,
-    LEGEND_WIDTH,
+    chart_builder, decade_label, draw_boxed_legend, draw_end_mark, draw_legend, draw_note, font,
+    format_tick, horizontal_line_runs, path_elements, style_mesh, style_secondary_axis, Area,
+    ChartFrame, DrawResult, EndMark, Figure, FigureWriter, LegendEntry, Output, Stroke, TickedAxis,
+    CAPTION_FONT, LEGEND_WIDTH,
 };
 use super::series::{
     decimate_min_max, finite_extent, pixels_per_unit, simplify_in_pixels, simplify_segments,
     time_axis, usable_range, value_range, LogAxis, Segments, TimeAxis, MAX_POINTS_PER_SERIES,
     SIMPLIFY_TOLERANCE_PX,
 };
-use super::PlotError;
+use super::{PlotError, RunEnding};
 
 /// One latency histogram to draw (values recorded in nanoseconds).
 #[derive(Clone, Copy, Debug)]
@@ -37,6 +37,8 @@ pub struct LatencySeries<'a> {
     pub misses: &'a [(f64, &'a str)],
     /// The deadline, us (drawn as a horizontal line).
     pub deadline_us: f64,
+    /// How the run ended: the time axis reaches its end, and an early end is marked.
+    pub ending: RunEnding<'a>,
 }
 
 /// Writes `latency_percentiles.{png,svg}` (all histograms on one HdrHistogram-style
@@ -383,6 +385,8 @@ struct TimelineFigure {
     cumulative: Segments,
     total_misses: usize,
     misses_caption: String,
+    /// An early end (failsafe, divergence), marked on both subplots.
+    end_mark: Option<EndMark>,
 }
 
 impl TimelineFigure {
@@ -410,7 +414,7 @@ impl TimelineFigure {
                 .filter(|(_, y)| y.is_finite())
                 .map(|&(t, _)| t)
                 .chain(all_times.iter().copied()),
-            None,
+            series.ending.end_s,
         );
         let cumulative = decimate_min_max(
             &cumulative_steps(&all_times, time.range),
@@ -429,6 +433,7 @@ impl TimelineFigure {
             cumulative,
             total_misses,
             misses_caption,
+            end_mark: series.ending.end_mark(),
         }
     }
 }
@@ -571,6 +576,9 @@ impl TimelineFigure {
             let runs = horizontal_line_runs((x0, x1), d, DEADLINE_STROKE, scale);
             chart.draw_series(path_elements(&runs, DEADLINE_STYLE, output))?;
         }
+        if let Some(mark) = &self.end_mark {
+            draw_end_mark(&mut chart, mark, (y0, y1), output)?;
+        }
         if self.latency.is_empty() {
             draw_note(&chart.plotting_area().strip_coord_spec(), "no samples")?;
         }
@@ -626,6 +634,9 @@ impl TimelineFigure {
 
         let cumulative = simplify_segments(&self.cumulative, (px_per_s, f64::from(h) / cum_max));
         chart.draw_secondary_series(path_elements(&cumulative, CUMULATIVE_STYLE, output))?;
+        if let Some(mark) = &self.end_mark {
+            draw_end_mark(&mut chart, mark, (-0.5, n_rows as f64 - 0.5), output)?;
+        }
         if self.total_misses == 0 {
             let note = if self.deadline.is_some() {
                 "no deadline misses"
@@ -796,10 +807,16 @@ mod tests {
         ];
         let (end_to_end, misses) = synthetic::latency_series(20_000, 180.0);
         assert!(misses.len() >= 6, "{misses:?}");
+        // A run that ended in failsafe a little after its last judged cycle.
+        let end_s = end_to_end.last().map_or(1.0, |&(t, _)| t) + 0.25;
         let series = LatencySeries {
             end_to_end: &end_to_end,
             misses: &misses,
             deadline_us: 1000.0,
+            ending: RunEnding {
+                end_s: Some(end_s),
+                early: Some("failsafe"),
+            },
         };
         let title = "preset test, 1000 Hz";
         let written = write_latency_figures(&tmp.0, &histograms, &series, title).expect("figures");
@@ -808,6 +825,11 @@ mod tests {
         assert!(svg.contains("end-to-end: p50") && svg.contains("controller: p50"));
         assert!(!svg.contains("unused"), "empty histograms are left out");
         assert!(svg.contains("99.9%"));
+        // The timeline reaches the end and marks it on both subplots.
+        let timeline = std::fs::read_to_string(&written[3]).expect("svg");
+        let mark = format!("failsafe at {end_s:.3} s");
+        assert_eq!(timeline.matches(&mark).count(), 2, "{mark}");
+        assert!(TimelineFigure::new(&series).time.range.1 >= end_s);
     }
 
     #[test]
@@ -822,6 +844,7 @@ mod tests {
                 end_to_end: &end_to_end,
                 misses: &[],
                 deadline_us,
+                ending: crate::plots::RunEnding::default(),
             };
             let written = write_latency_figures(&tmp.0, &[], &series, "lockstep").expect("figures");
             let svg = written
@@ -874,6 +897,7 @@ mod tests {
                 end_to_end,
                 misses,
                 deadline_us,
+                ending: crate::plots::RunEnding::default(),
             }
         }
         let cases: Vec<(&str, Vec<NamedHistogram<'_>>, LatencySeries<'_>)> = vec![
