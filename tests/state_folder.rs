@@ -334,6 +334,9 @@ fn a_stale_run_is_kept_while_a_node_lives_and_removed_once_its_processes_are_gon
             "30",
             "--external",
             "plant",
+            // A test that cannot start its plant fails in a minute, not five.
+            "--handshake-timeout",
+            "60",
         ])
         .arg("--config")
         .arg(&scenario)

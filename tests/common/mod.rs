@@ -125,8 +125,10 @@ pub fn scenario_without_miss_failsafe(dir: &Path) -> PathBuf {
 /// from its standard error's `lines` (which are left after that line): "waiting N s
 /// for external ROLE: start it, as this user, with", then "  <your ROLE> --run-id ...".
 pub fn external_command_flags(lines: &mut impl Iterator<Item = String>) -> Vec<String> {
+    // The line may begin with the environment the process needs
+    // (`QUADLOOP_STATE_DIR=... <your plant> --run-id ...`).
     let line = lines
-        .find(|l| l.trim_start().starts_with("<your "))
+        .find(|l| l.contains("<your "))
         .expect("the supervisor prints the command line");
     line.split_once("> ")
         .expect("flags after the program")
