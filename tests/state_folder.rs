@@ -350,9 +350,7 @@ fn a_stale_run_is_kept_while_a_node_lives_and_removed_once_its_processes_are_gon
     let flags = external_flags(&mut first);
     let run_id = flag(&flags, "--run-id").to_owned();
     let plant = Command::new(PLANT)
-        .args(&flags)
-        .arg("--report")
-        .arg(scratch.path("plant.json"))
+        .args(&flags) // the printed flags name its report
         .env(bus::STATE_DIR_ENV, &state)
         .stderr(Stdio::null())
         .spawn()

@@ -2,9 +2,12 @@
 """Soak: one long real-time run of the default scenario, with every cycle accounted
 for and the processes' memory and file descriptors sampled all along.
 
-    python3 tools/soak.py [--duration S] [--rate HZ] [--every S] [--bin DIR] [--out DIR] [--json FILE]
+    python3 tools/soak.py [--duration S] [--rate HZ] [--every S] [--bin DIR] [--out DIR] [--json FILE] [--config FILE]
 
-It starts `supervisor run --no-plots --allow-large-output --duration S`, finds the
+It starts `supervisor run --no-plots --allow-large-output --duration S` on the paper
+scenario with its stale-loop failsafe off (as the kill campaign does: over an hour this
+shared host stalls for more than 50 ms now and then, and a soak measures leaks and
+accounting, not the host; `--config` runs another scenario), finds the
 three loop processes among the supervisor's children, and every `--every` seconds
 reads each process's resident memory (VmRSS, /proc/PID/status) and open descriptors
 (/proc/PID/fd). After the run it checks, from the run's own files:
@@ -76,10 +79,21 @@ def main():
     p.add_argument("--bin", default="target/release")
     p.add_argument("--out", default=None, help="the run's folder (default: a new one under runs/)")
     p.add_argument("--json", default=None, help="write the samples and checks here")
+    p.add_argument("--config", default=None, help="the scenario (default: paper, stale failsafe off)")
     a = p.parse_args()
 
     out = a.out or os.path.join("runs", time.strftime("soak-%Y%m%d-%H%M%S"))
-    cmd = [os.path.join(a.bin, "supervisor"), "run", "--no-plots", "--allow-large-output",
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    config = a.config
+    if config is None:
+        shown = subprocess.run([os.path.join(a.bin, "supervisor"), "config", "show", "paper"],
+                               check=True, capture_output=True, text=True).stdout
+        if "failsafe_stale_ms = 50.0" not in shown:
+            sys.exit("soak: `config show paper` has no `failsafe_stale_ms = 50.0` to turn off")
+        config = out.rstrip("/") + ".scenario.toml"
+        with open(config, "w") as f:
+            f.write(shown.replace("failsafe_stale_ms = 50.0", "failsafe_stale_ms = 1e9"))
+    cmd = [os.path.join(a.bin, "supervisor"), "run", "--no-plots", "--allow-large-output", "--config", config,
            "--duration", str(a.duration), "--rate", str(a.rate), "--out", out]
     print("soak:", " ".join(cmd), flush=True)
     started = time.time()

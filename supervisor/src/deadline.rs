@@ -825,19 +825,27 @@ mod tests {
     }
 
     #[test]
-    fn lockstep_waits_a_second_of_silence_not_the_real_time_limit() {
+    fn lockstep_waits_longer_than_the_plants_command_wait_not_the_real_time_limit() {
         let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS).for_lockstep();
         let now = 10_000 * MS;
+        // Longer than the plant's own wait for a command: a plant that gave up on a
+        // late command is not taken for a silent one.
+        let waited = bus::LOCKSTEP_COMMAND_WAIT_NS + 100 * MS;
+        assert_eq!(
+            m.failsafe_due(now, [now - waited, now, now], ALL_REPORTED),
+            None
+        );
+        let silent = LOCKSTEP_SILENCE_NS + 100 * MS;
+        assert_eq!(
+            m.failsafe_due(now, [now, now, now - silent], ALL_REPORTED),
+            Some(FailsafeReason::Silence {
+                stage: Role::Controller,
+                silent_ms: silent / MS
+            })
+        );
         assert_eq!(
             m.failsafe_due(now, [now - 600 * MS, now, now], ALL_REPORTED),
             None
-        );
-        assert_eq!(
-            m.failsafe_due(now, [now, now, now - 1_100 * MS], ALL_REPORTED),
-            Some(FailsafeReason::Silence {
-                stage: Role::Controller,
-                silent_ms: 1_100
-            })
         );
         // The real-time monitor judges the same 600 ms as silence.
         let m = DeadlineMonitor::new(&DeadlineConfig::default(), MS);

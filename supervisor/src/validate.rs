@@ -429,7 +429,8 @@ fn stability_problems(
             let advice = if gains_unstable {
                 "the gains refused above make it so: correct them first".to_owned()
             } else if config.observer.discretization == estimator::Discretization::Discrete {
-                "raise the rate or raise eps".to_owned()
+                // The sampled observer is exact: what the sampling breaks is the outer law.
+                "raise the rate or slow the outer law (controller.gains_k)".to_owned()
             } else {
                 "raise the rate, raise eps, or use discretization = \"discrete\"".to_owned()
             };
@@ -592,14 +593,19 @@ mod tests {
             "{text}"
         );
         assert!(!text.contains("use discretization"), "{text}");
-        // A stable-gain loop that is unstable for its eps at a discrete observer is
-        // told to change the rate or eps, and at another discretization, that too.
+        // A discrete observer samples exactly: a loop that is unstable with it has an
+        // outer law too fast for the rate (poles at -50 rad/s at 20 Hz), and is told so.
+        let mut slow = preset("paper").expect("preset");
+        slow.run.rate_hz = 20.0;
+        slow.controller.gains_k = [6.25e6, 5e5, 1.5e4, 200.0];
+        let text = validate(slow, false).expect_err("unstable").to_string();
+        assert!(
+            text.contains("raise the rate or slow the outer law (controller.gains_k)"),
+            "{text}"
+        );
+        // An Euler observer with a small eps at 1 kHz is told that "discrete" would do.
         let mut fast = preset("paper").expect("preset");
         fast.observer.eps = 1e-4;
-        let text = validate(fast.clone(), false)
-            .expect_err("unstable")
-            .to_string();
-        assert!(text.contains("raise the rate or raise eps"), "{text}");
         fast.observer.discretization = estimator::Discretization::Euler;
         let text = validate(fast, false).expect_err("unstable").to_string();
         assert!(
