@@ -250,15 +250,7 @@ fn kill_9_of_each_process_ends_in_failsafe_with_a_full_report() {
                 plant["end"] == "failsafe" || plant["end"] == "controller-gone",
                 "{role}: {plant}"
             );
-            let level = plant["failsafe"]["final_attitude"]
-                .as_array()
-                .expect("attitude");
-            assert!(
-                level
-                    .iter()
-                    .all(|a| a.as_f64().is_some_and(|a| a.abs() < 0.01)),
-                "{plant}"
-            );
+            assert_levelled(plant);
         }
         assert_no_resources_left(&s);
     }

@@ -5,10 +5,10 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-use common::{summary, supervisor, text, Scratch};
+use common::{python_venv, summary, supervisor, text, Scratch};
 
 /// Messages per topic and the schema name of each topic, by the crate's reader.
 fn read_with_crate(path: &Path) -> (BTreeMap<String, u64>, BTreeMap<String, String>) {
@@ -24,32 +24,6 @@ fn read_with_crate(path: &Path) -> (BTreeMap<String, u64>, BTreeMap<String, Stri
     (counts, schemas)
 }
 
-/// A virtual environment with the Python `mcap` reader, made once per target directory.
-fn python_with_mcap() -> PathBuf {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("venv-mcap");
-    let python = venv.join("bin").join("python");
-    let ready = venv.join("ready");
-    if !ready.exists() {
-        let made = Command::new("python3")
-            .args(["-m", "venv"])
-            .arg(&venv)
-            .status()
-            .expect("python3 runs");
-        assert!(made.success(), "python3 -m venv {}", venv.display());
-        let pip = Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet", "mcap==1.*"])
-            .output()
-            .expect("pip runs");
-        assert!(
-            pip.status.success(),
-            "pip install mcap: {}",
-            text(&pip.stderr)
-        );
-        std::fs::write(&ready, "").expect("marker");
-    }
-    python
-}
-
 /// Messages per topic by the Python reader.
 fn read_with_python(path: &Path) -> BTreeMap<String, u64> {
     let script = "import json, sys\n\
@@ -58,7 +32,7 @@ fn read_with_python(path: &Path) -> BTreeMap<String, u64> {
         with open(sys.argv[1], 'rb') as f:\n\
         \x20   counts = Counter(channel.topic for _, channel, _ in make_reader(f).iter_messages())\n\
         print(json.dumps(counts))\n";
-    let out = Command::new(python_with_mcap())
+    let out = Command::new(python_venv("venv-mcap", &["mcap==1.*"]))
         .args(["-c", script])
         .arg(path)
         .output()

@@ -21,10 +21,13 @@ report() {
 import json, sys
 label, out = sys.argv[1], sys.argv[2]
 s = json.load(open(f"{out}/summary.json"))
-d = s["loop"]["deadlines"]
-counts = {k: v for k, v in d.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+c = s["loop"]["deadlines"]["counts"]
+stall_ms = s["loop"]["deadlines"]["config"]["stall_threshold_ms"]
+e2e = s["loop"]["timing"]["end_to_end"]
 print(f"{label:22} {s['status']:10} cycles {s['cycles']:>6}  verdict: {s['verdict']['says']}")
-print(f"{'':22} deadlines: {json.dumps(counts)}")
+print(f"{'':22} end to end p50 {e2e['p50_us']:.0f} us, p99 {e2e['p99_us']:.0f} us, p99.9 {e2e['p999_us']:.0f} us, "
+      f"max {e2e['max_us']:.0f} us; wake-ups over {stall_ms:g} ms late {c['stalls_detected']}, "
+      f"longest without a fresh command {c['longest_stale_us'] / 1000:.1f} ms")
 if s.get("reason"):
     print(f"{'':22} reason: {s['reason']}")
 EOF

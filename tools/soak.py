@@ -27,6 +27,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 
 ROLES = ["plant", "estimator", "controller"]
@@ -98,6 +99,11 @@ def main():
     print("soak:", " ".join(cmd), flush=True)
     started = time.time()
     sup = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Read the console as it comes: an hour of progress lines is more than a pipe holds,
+    # and a supervisor whose console is full blocks in its write.
+    console_lines = []
+    reader = threading.Thread(target=lambda: console_lines.extend(sup.stdout), daemon=True)
+    reader.start()
     pids = {}
     while len(pids) < len(ROLES) and sup.poll() is None and time.time() - started < 30:
         pids = {r: pid for r, pid in children_of(sup.pid).items() if r in ROLES}
@@ -114,7 +120,8 @@ def main():
         next_at += a.every
         while sup.poll() is None and time.time() < next_at:
             time.sleep(0.2)
-    console = sup.stdout.read()
+    reader.join()
+    console = "".join(console_lines)
     wall_s = time.time() - started
     print(console, end="")
 

@@ -781,11 +781,15 @@ fn run(cli: Cli) -> Result<u8, Failure> {
 /// The supervisor's entry point.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    match run(cli) {
-        Ok(code) => ExitCode::from(code),
+    let code = match run(cli) {
+        Ok(code) => code,
         Err(f) => {
             stderr_line!("error: {}", f.message);
-            ExitCode::from(f.code)
+            f.code
         }
-    }
+    };
+    // The console's writer thread may still hold lines; a console nobody reads gets
+    // 2 s, not the rest of time (the run's outcome is in its files and the code).
+    crate::progress::flush(std::time::Duration::from_secs(2));
+    ExitCode::from(code)
 }

@@ -102,6 +102,13 @@ impl UnmeasuredCycles {
         }
     }
 
+    /// Measurements the loop had but the supervisor never saw: its own record, and so
+    /// every figure of the run, leaves those cycles out (it fell behind and its
+    /// subscriptions overflowed, as when its console blocked it).
+    pub fn unseen_by_supervisor(&self) -> u64 {
+        self.missing_for_supervisor.saturating_sub(self.cycles)
+    }
+
     /// What the verdict adds: the count, and how many an injected fault explains.
     fn phrase(&self) -> String {
         let plural = if self.cycles == 1 { "" } else { "s" };
@@ -221,6 +228,26 @@ impl RunVerdict {
         Self { kind, says }
     }
 
+    /// A completed run whose record misses cycles the loop flew (see
+    /// [`UnmeasuredCycles::unseen_by_supervisor`]): whatever the misses say, the record
+    /// cannot vouch for the cycles it lacks, so the kind is `incomplete-record` and the
+    /// sentence leads with how many of `planned` it never saw.
+    fn with_unseen(self, unmeasured: Option<&UnmeasuredCycles>, planned: u64) -> Self {
+        let unseen = unmeasured.map_or(0, UnmeasuredCycles::unseen_by_supervisor);
+        if unseen == 0 {
+            return self;
+        }
+        Self {
+            kind: "incomplete-record",
+            says: format!(
+                "incomplete record: the supervisor never saw {unseen} of the {planned} cycles \
+                 the loop flew (it fell behind and its subscriptions overflowed), so what \
+                 follows judges only the cycles it saw: {}",
+                self.says
+            ),
+        }
+    }
+
     /// For a completed run: `counts` of a timed run (`None`: nothing had a deadline, as
     /// in process and in lockstep, which the `untimed` phrase names).
     pub fn of_completed(counts: Option<&crate::deadline::MissCounts>, untimed: &str) -> Self {
@@ -290,11 +317,13 @@ impl Summary {
             ("completed", Some(r)) if r.mode == bus::Mode::Lockstep => {
                 RunVerdict::of_completed(None, "in lockstep")
                     .with_unmeasured(None, unmeasured.as_ref())
+                    .with_unseen(unmeasured.as_ref(), scenario.cycles)
             }
             ("completed", Some(r)) => {
                 let counts = r.deadlines.as_ref().map(|d| &d.counts);
                 RunVerdict::of_completed(counts, "without a deadline report")
                     .with_unmeasured(counts, unmeasured.as_ref())
+                    .with_unseen(unmeasured.as_ref(), scenario.cycles)
             }
             _ => RunVerdict::of_end(status, reason.as_deref(), t_s),
         };
@@ -451,6 +480,31 @@ mod tests {
         let none = UnmeasuredCycles { cycles: 0, ..one };
         let good = RunVerdict::of_completed(None, "in lockstep");
         assert_eq!(good.clone().with_unmeasured(None, Some(&none)), good);
+        // Measurements the estimator got and the supervisor did not: its record is
+        // incomplete, whatever the misses say.
+        let behind = UnmeasuredCycles {
+            cycles: 15,
+            dropped_by_fault: 15,
+            missing_for_supervisor: 1_436_039,
+        };
+        assert_eq!(behind.unseen_by_supervisor(), 1_436_024);
+        let c = counts([0; 3], 0, 2, 0);
+        let v = RunVerdict::of_completed(Some(&c), "")
+            .with_unmeasured(Some(&c), Some(&behind))
+            .with_unseen(Some(&behind), 3_600_000);
+        assert_eq!(v.kind, "incomplete-record");
+        assert!(
+            v.says.starts_with(
+                "incomplete record: the supervisor never saw 1436024 of the 3600000 cycles"
+            ) && v
+                .says
+                .contains("the loop's fault: 2 of 9989 judged cycles missed"),
+            "{}",
+            v.says
+        );
+        // Those the estimator lacked too are the loop's, not the record's.
+        let same = RunVerdict::of_completed(Some(&c), "").with_unmeasured(Some(&c), Some(&dropped));
+        assert_eq!(same.clone().with_unseen(Some(&dropped), 3_600_000), same);
         // Host misses outnumbering the lost measurements: still the host's.
         let c = counts([0; 3], 40, 0, 0);
         let v = RunVerdict::of_completed(Some(&c), "").with_unmeasured(Some(&c), Some(&one));

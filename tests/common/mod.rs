@@ -137,3 +137,46 @@ pub fn external_command_flags(lines: &mut impl Iterator<Item = String>) -> Vec<S
         .map(str::to_owned)
         .collect()
 }
+
+/// A Python virtual environment under the target directory with `requirements`
+/// installed from PyPI, made once per target directory (a marker file says it is
+/// complete); returns its interpreter.
+pub fn python_venv(name: &str, requirements: &[&str]) -> PathBuf {
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let python = venv.join("bin").join("python");
+    let ready = venv.join("ready");
+    if !ready.exists() {
+        let made = Command::new("python3")
+            .args(["-m", "venv"])
+            .arg(&venv)
+            .status()
+            .expect("python3 runs");
+        assert!(made.success(), "python3 -m venv {}", venv.display());
+        let pip = Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet"])
+            .args(requirements)
+            .output()
+            .expect("pip runs");
+        assert!(
+            pip.status.success(),
+            "pip install {requirements:?}: {}",
+            text(&pip.stderr)
+        );
+        std::fs::write(&ready, "").expect("marker");
+    }
+    python
+}
+
+/// The plant's report says its failsafe hold levelled the vehicle: pitch and roll
+/// within 0.01 rad at the hold's end.
+pub fn assert_levelled(plant: &serde_json::Value) {
+    let level = plant["failsafe"]["final_attitude"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no failsafe hold in the plant's report: {plant}"));
+    assert!(
+        level
+            .iter()
+            .all(|a| a.as_f64().is_some_and(|a| a.abs() < 0.01)),
+        "{plant}"
+    );
+}

@@ -45,6 +45,9 @@ pub struct LoopReport {
     pub deadlines: Option<DeadlineReport>,
     /// Cycles with a dropped frame, which have no row in trajectory.csv.
     pub cycles_without_record: u64,
+    /// Console lines the supervisor dropped during the run because nobody read its
+    /// console (`progress`): it went on supervising rather than wait.
+    pub console_lines_dropped: u64,
     /// Every fault asked for, as its spec.
     pub faults: Vec<String>,
     /// The kills and freezes applied, with when: in real time those the supervisor
