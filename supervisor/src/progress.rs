@@ -97,18 +97,18 @@ impl Console {
     }
 
     fn send(&self, stream: Stream, line: std::fmt::Arguments<'_>) {
+        let line = line.to_string();
         let Some(queue) = &self.queue else {
-            match stream {
-                Stream::Out => write_line(&mut std::io::stdout().lock(), &line.to_string()),
-                Stream::Err => write_line(&mut std::io::stderr().lock(), &line.to_string()),
-            }
+            write_to(
+                stream,
+                &line,
+                &mut std::io::stdout(),
+                &mut std::io::stderr(),
+            );
             return;
         };
-        match queue.try_send(Job::Line(stream, line.to_string())) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
-                self.dropped.fetch_add(1, Ordering::Relaxed);
-            }
+        if queue.try_send(Job::Line(stream, line)).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -137,12 +137,19 @@ impl Console {
 fn write_jobs(jobs: Receiver<Job>, out: &mut impl Write, err: &mut impl Write) {
     for job in jobs {
         match job {
-            Job::Line(Stream::Out, line) => write_line(out, &line),
-            Job::Line(Stream::Err, line) => write_line(err, &line),
+            Job::Line(stream, line) => write_to(stream, &line, out, err),
             Job::Flush(done) => {
                 let _ = done.send(());
             }
         }
+    }
+}
+
+/// `line` to the stream it was meant for.
+fn write_to(stream: Stream, line: &str, out: &mut impl Write, err: &mut impl Write) {
+    match stream {
+        Stream::Out => write_line(out, line),
+        Stream::Err => write_line(err, line),
     }
 }
 
