@@ -181,8 +181,8 @@ fn another_layout_a_foreign_type_and_a_second_controller_are_refused_while_the_l
     }
     let foreign = refusal(intruder.output::<EstimateFrame>(Topic::Command));
     for says in [
-        "quadloop::CommandFrame/v3/",
-        "quadloop::EstimateFrame/v3/",
+        &format!("quadloop::CommandFrame/v{}/", frames::LAYOUT_VERSION),
+        &format!("quadloop::EstimateFrame/v{}/", frames::LAYOUT_VERSION),
         "another frame type",
         &command_service,
     ] {

@@ -30,7 +30,7 @@ pub use iceoryx2;
 pub const MAGIC: u32 = u32::from_le_bytes(*b"QLPF");
 /// Bumped on any layout change; part of every type name (before the layout's
 /// fingerprint, which changes by itself).
-pub const LAYOUT_VERSION: u16 = 3;
+pub const LAYOUT_VERSION: u16 = 4;
 /// "No frame": the sequence a field holds when it refers to nothing yet.
 pub const NO_SEQUENCE: u64 = u64::MAX;
 
@@ -117,7 +117,10 @@ pub struct MeasurementFrame {
     pub attitude_rate: [f64; 3],
     /// `VALID_*` bits: which of the fields above hold a measurement.
     pub valid: u32,
-    pub reserved: u32,
+    /// Bit i set: rotor i (in the vehicle's own rotor order) was at a thrust limit
+    /// at some time over the interval ending at this sample. 0 from a vehicle without
+    /// rotor limits, such as the simulated plant.
+    pub saturation: u32,
     /// Sequence of the last command the plant applied before this sample
     /// ([`NO_SEQUENCE`] before the first).
     pub applied_command_sequence: u64,
@@ -432,7 +435,7 @@ layout!(
         attitude,
         attitude_rate,
         valid,
-        reserved,
+        saturation,
         applied_command_sequence,
         applied_snap_command,
     }
@@ -606,7 +609,7 @@ impl MeasurementFrame {
             attitude: [0.0; 3],
             attitude_rate: [0.0; 3],
             valid: VALID_POSITION,
-            reserved: 0,
+            saturation: 0,
             applied_command_sequence,
             applied_snap_command: [0.0; 3],
         }
@@ -842,7 +845,7 @@ mod layout_tests {
             position: [f64; 3],
             attitude_rate: [f64; 3],
             valid: u32,
-            reserved: u32,
+            saturation: u32,
             applied_command_sequence: u64,
             applied_snap_command: [f64; 3],
         }
@@ -854,7 +857,7 @@ mod layout_tests {
                 position,
                 attitude_rate,
                 valid,
-                reserved,
+                saturation,
                 applied_command_sequence,
                 applied_snap_command,
             }

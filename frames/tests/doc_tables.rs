@@ -534,7 +534,7 @@ fn a_wrong_row_is_found() {
             "heading",
         ),
         (
-            "`quadloop::TruthFrame/v3/...`",
+            "`quadloop::TruthFrame/v4/...`",
             "`quadloop::TruthFrame/v2/...`",
             "iceoryx2",
         ),
@@ -545,13 +545,13 @@ fn a_wrong_row_is_found() {
         ),
         ("20,528 (truth)", "20,520 (truth)", "Sizes:"),
         (
-            "| `quadloop::CommandFrame/v3/588f6b9e827375c5` | `588f6b9e827375c5` |",
-            "| `quadloop::CommandFrame/v3/588f6b9e827375c5` | `588f6b9e827375c6` |",
+            "| `quadloop::CommandFrame/v4/588f6b9e827375c5` | `588f6b9e827375c5` |",
+            "| `quadloop::CommandFrame/v4/588f6b9e827375c5` | `588f6b9e827375c6` |",
             "fingerprint 588f6b9e827375c6",
         ),
         (
-            "| `quadloop::TruthFrame/v3/2a0280250fc4ff31` |",
-            "| `quadloop::TruthFrame/v3/2a0280250fc4ff30` |",
+            "| `quadloop::TruthFrame/v4/2a0280250fc4ff31` |",
+            "| `quadloop::TruthFrame/v4/2a0280250fc4ff30` |",
             "type names",
         ),
         (

@@ -11,6 +11,7 @@ pub mod failsafe;
 pub mod model;
 mod noise;
 pub mod process;
+pub mod vehicle;
 
 use quadloop_core::field::FieldErrors;
 use quadloop_core::integrate::rk4_step;

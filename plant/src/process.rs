@@ -16,19 +16,19 @@ use std::time::Duration;
 use bus::fault::FaultPlan;
 use bus::{
     apply_scheduling, now_ns, AllocationWindow, Bus, Input, InputReport, Mode, Output, ProcessArgs,
-    ProcessReport, Role, RunId, SupervisorWatch, Topic,
+    ProcessReport, Role, RunId, Scheduling, SupervisorWatch, Topic,
 };
 use clap::Parser;
 use frames::{
     CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame,
     COMMAND_INFEASIBLE, FLAG_COMMAND_LATE, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
 };
-use quadloop_core::clock::ns_to_s;
 use quadloop_core::config_file;
 use quadloop_core::{ActuatorCommand, ResolvedRun, RigidBodyState, VehicleParams};
 use serde::{Deserialize, Serialize};
 
-use crate::failsafe::LevelHold;
+pub use crate::vehicle::FailsafeReport;
+use crate::vehicle::{Sample, SimulatedVehicle, Vehicle, VehicleLinkReport};
 use crate::{Plant, PlantConfig};
 
 #[derive(Parser)]
@@ -53,6 +53,9 @@ enum End {
     ControllerInfeasible,
     ControllerGone,
     SupervisorGone,
+    /// The loop could not go on: its vehicle or its ports failed (the error is in
+    /// the report).
+    Error,
 }
 
 impl End {
@@ -65,18 +68,9 @@ impl End {
             End::ControllerInfeasible => "controller-infeasible",
             End::ControllerGone => "controller-gone",
             End::SupervisorGone => bus::SUPERVISOR_GONE,
+            End::Error => "error",
         }
     }
-}
-
-/// How the vehicle levelled itself after a failsafe.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FailsafeReport {
-    pub held_s: f64,
-    /// `[theta, phi]` at the end of the hold, rad.
-    pub final_attitude: [f64; 2],
-    /// Velocity at the end of the hold, m/s.
-    pub final_velocity: [f64; 3],
 }
 
 /// The plant's own part of its report ([`bus::ProcessReport`]).
@@ -86,8 +80,17 @@ pub struct PlantReport {
     pub cycles_completed: u64,
     /// Ticks at which the command answering the previous measurement had not arrived.
     pub commands_late: u64,
+    /// Samples whose measurement reported a rotor at a limit.
+    #[serde(default)]
+    pub saturated_samples: u64,
     pub failsafe: Option<FailsafeReport>,
     pub command_input: InputReport,
+    /// The link of a vehicle outside the process (a bridge), `None` for the simulated one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle_link: Option<VehicleLinkReport>,
+    /// Why the loop ended with `error`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 fn actuator(c: &CommandFrame) -> ActuatorCommand {
@@ -107,8 +110,8 @@ struct Ports {
     control: Input<ControlFrame>,
 }
 
-struct Loop {
-    plant: Plant,
+struct Loop<V> {
+    vehicle: V,
     ports: Ports,
     supervisor: SupervisorWatch,
     faults: FaultPlan,
@@ -116,6 +119,7 @@ struct Loop {
     period_ns: u64,
     flags: u32,
     commands_late: u64,
+    saturated_samples: u64,
     completed: u64,
     /// The last command applied, which every measurement after it names and echoes
     /// the snap of (what drove the chains, for the observer).
@@ -125,11 +129,14 @@ struct Loop {
     previous_command_received_ns: u64,
 }
 
-impl Loop {
-    /// `c` is in effect from now on.
-    fn applied(&mut self, c: &CommandFrame) {
+impl<V: Vehicle> Loop<V> {
+    /// `c` drives the vehicle from `t_ns` (run time) on.
+    fn apply(&mut self, t_ns: u64, c: &CommandFrame) -> anyhow::Result<()> {
+        self.vehicle
+            .command(t_ns, &actuator(c), c.header.sample_time_ns)?;
         self.last_command_sequence = c.header.sequence;
         self.last_command_snap = c.snap_command;
+        Ok(())
     }
 
     /// Whether the loop must end because its supervisor is gone.
@@ -158,15 +165,14 @@ impl Loop {
         })
     }
 
-    /// Publishes measurement and truth for cycle `k` at physical time `t_ns`, stamped
-    /// `computed_ns` (the clock reading that ended the integration up to this sample,
-    /// which took `compute_ns`); returns the measurement's publish time. The loop's
-    /// timing (latencies, tick jitter, compute times, stalls) is the supervisor's,
-    /// from these stamps: the plant keeps no histogram.
+    /// Publishes measurement and truth of `sample`, cycle `k`, stamped `computed_ns` (the clock reading that ended the integration up to this
+    /// sample, which took `compute_ns`); returns the measurement's publish time. The
+    /// loop's timing (latencies, tick jitter, compute times, stalls) is the
+    /// supervisor's, from these stamps: the plant keeps no histogram.
     fn publish_sample(
         &mut self,
         k: u64,
-        t_ns: u64,
+        sample: &Sample,
         tick_lateness_ns: u64,
         computed_ns: u64,
         compute_ns: u64,
@@ -178,18 +184,27 @@ impl Loop {
         };
         let flags = self.flags | late | if k + 1 == self.cycles { FLAG_FINAL } else { 0 };
         let mut truth = TruthFrame {
-            header: FrameHeader::new(FrameKind::Truth, k, t_ns, flags),
-            state: self.plant.truth().to_array(),
-            tau4: self.plant.yaw_hold_torque(),
+            header: FrameHeader::new(FrameKind::Truth, k, sample.time_ns, flags),
+            state: sample.state,
+            tau4: sample.tau4,
             tick_lateness_ns,
             previous_command_received_ns: self.previous_command_received_ns,
         };
         truth.header.set_compute_ns(compute_ns);
         self.previous_command_received_ns = 0;
-        let y = self.plant.measure();
-        let mut m = MeasurementFrame::new(k, t_ns, y, self.last_command_sequence, flags);
+        let mut m = MeasurementFrame::new(
+            k,
+            sample.time_ns,
+            sample.position,
+            self.last_command_sequence,
+            flags,
+        );
         m.header.set_compute_ns(compute_ns);
         m.applied_snap_command = self.last_command_snap;
+        m.saturation = sample.saturation;
+        if sample.saturation != 0 {
+            self.saturated_samples += 1;
+        }
         // The measurement first: it is what the loop waits for.
         let published =
             self.faults
@@ -205,14 +220,14 @@ impl Loop {
     }
 
     fn lockstep(&mut self) -> anyhow::Result<End> {
-        let dt = ns_to_s(self.period_ns);
-        let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
         // One clock reading ends each step and stamps the next cycle's frames, which
         // carry the step's time (none before the first).
+        let mut sample = self.vehicle.sample(0)?;
         let mut computed = now_ns();
         let mut step_ns = 0;
         for k in 0..self.cycles {
-            let published = self.publish_sample(k, k * self.period_ns, 0, computed, step_ns)?;
+            let t_ns = k * self.period_ns;
+            let published = self.publish_sample(k, &sample, 0, computed, step_ns)?;
             // The answer cannot be there yet: sleep first, then look.
             let command = 'answer: loop {
                 let wake = self.ports.command.wait(Duration::from_millis(50))?;
@@ -248,12 +263,11 @@ impl Loop {
                     if c.status == COMMAND_INFEASIBLE {
                         return Ok(End::ControllerInfeasible);
                     }
-                    current = actuator(&c);
-                    self.applied(&c);
+                    self.apply(t_ns, &c)?;
                 }
                 None => self.commands_late += 1,
             }
-            self.plant.step(&current, dt);
+            sample = self.vehicle.sample(t_ns + self.period_ns)?;
             computed = now_ns();
             step_ns = computed - received;
             self.completed = k + 1;
@@ -262,11 +276,6 @@ impl Loop {
     }
 
     fn realtime(&mut self) -> anyhow::Result<End> {
-        let max_substep = ns_to_s(self.period_ns) / f64::from(self.plant.substeps());
-        // Until the first command arrives the vehicle hovers, as the scenario starts.
-        let mut current = ActuatorCommand::hover(self.plant.params().hover_thrust_n());
-        let mut current_origin_ns = 0u64;
-        let mut integrated_ns = 0u64;
         let start = now_ns();
         for k in 0..self.cycles {
             let tick = start + k * self.period_ns;
@@ -277,13 +286,10 @@ impl Loop {
                 let woke = now_ns();
                 (woke - start, woke.saturating_sub(tick), woke)
             };
-            // Integrate up to now with the command in effect.
-            let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
-            self.plant
-                .advance(&current, offset, ns_to_s(t_ns - integrated_ns), max_substep);
-            integrated_ns = t_ns;
+            // Flown up to now with the command in effect.
+            let sample = self.vehicle.sample(t_ns)?;
             let computed = now_ns();
-            self.publish_sample(k, t_ns, lateness, computed, computed - woke)?;
+            self.publish_sample(k, &sample, lateness, computed, computed - woke)?;
             let next_tick = start + (k + 1) * self.period_ns;
             let mut answered = false;
             loop {
@@ -295,20 +301,9 @@ impl Loop {
                     if c.status == COMMAND_INFEASIBLE {
                         return Ok(End::ControllerInfeasible);
                     }
-                    // Apply it from its arrival: first integrate up to now with the old one.
+                    // In effect from its arrival.
                     let received = now_ns();
-                    let arrival = received.saturating_sub(start).max(integrated_ns);
-                    let offset = ns_to_s(integrated_ns.saturating_sub(current_origin_ns));
-                    self.plant.advance(
-                        &current,
-                        offset,
-                        ns_to_s(arrival - integrated_ns),
-                        max_substep,
-                    );
-                    integrated_ns = arrival;
-                    current = actuator(&c);
-                    current_origin_ns = c.header.sample_time_ns;
-                    self.applied(&c);
+                    self.apply(received.saturating_sub(start), &c)?;
                     if c.estimate_sequence == k {
                         answered = true;
                         self.previous_command_received_ns = received;
@@ -360,77 +355,71 @@ impl Loop {
             }
         }
     }
+}
 
-    /// The failsafe behaviour: level at hover thrust for `hold_s` of simulated time.
-    fn hold_level(&mut self, hold_s: f64) -> FailsafeReport {
-        let hold = LevelHold::new(self.plant.params());
-        let dt = ns_to_s(self.period_ns);
-        let steps = (hold_s / dt).round() as u64;
-        for _ in 0..steps {
-            let command = hold.command(&self.plant.truth().to_array());
-            self.plant.step(&command, dt);
-        }
-        let s = self.plant.truth();
-        FailsafeReport {
-            held_s: steps as f64 * dt,
-            final_attitude: [s.attitude[0], s.attitude[1]],
-            final_velocity: s.velocity,
-        }
+/// What a plant-role process reads of the run's scenario file, in one read: the
+/// vehicle's nominal parameters, the `[plant]` section, and the values the supervisor
+/// resolved (period, cycles, starting position).
+#[derive(Deserialize)]
+pub struct PlantScenario {
+    pub vehicle: VehicleParams,
+    pub plant: PlantConfig,
+    #[serde(deserialize_with = "ResolvedRun::deserialize_checked")]
+    pub resolved: ResolvedRun,
+}
+
+impl PlantScenario {
+    /// The scenario file the run's flags name.
+    pub fn read(process: &ProcessArgs) -> anyhow::Result<Self> {
+        Ok(config_file::read(&process.scenario)?)
     }
 }
 
-/// What the plant reads of the run's scenario file, in one read: the vehicle's nominal
-/// parameters, its own section, and the values the supervisor resolved (period,
-/// cycles, starting position).
-#[derive(Deserialize)]
-struct PlantScenario {
-    vehicle: VehicleParams,
-    plant: PlantConfig,
-    #[serde(deserialize_with = "ResolvedRun::deserialize_checked")]
-    resolved: ResolvedRun,
+/// The loop a plant-role process flies, as the scenario and the flags say.
+pub struct LoopPlan {
+    pub faults: FaultPlan,
+    pub cycles: u64,
+    pub period_ns: u64,
+    /// How long the vehicle levels itself after a failsafe, s.
+    pub failsafe_hold_s: f64,
 }
 
-/// The vehicle, its faults and the loop's length, as the scenario and the flags say.
-struct Setup {
-    plant: Plant,
-    faults: FaultPlan,
-    cycles: u64,
-    period_ns: u64,
+impl LoopPlan {
+    /// Checks the flags against the resolved run.
+    pub fn new(
+        process: &ProcessArgs,
+        resolved: &ResolvedRun,
+        failsafe_hold_s: f64,
+    ) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
+            "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
+        );
+        let faults = FaultPlan::for_role(
+            &process.fault,
+            Role::Plant,
+            process.mode,
+            resolved.period_ns,
+        )?;
+        Ok(Self {
+            faults,
+            cycles: resolved.cycles,
+            period_ns: resolved.period_ns,
+            failsafe_hold_s,
+        })
+    }
 }
 
-/// Reads and checks the scenario and the flags (in this order, which decides the
-/// error a run with several problems reports).
-fn setup(process: &ProcessArgs, failsafe_hold_s: f64) -> anyhow::Result<Setup> {
-    let scenario: PlantScenario = config_file::read(&process.scenario)?;
-    let resolved = scenario.resolved;
-    anyhow::ensure!(
-        failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
-        "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
-    );
-    let faults = FaultPlan::for_role(
-        &process.fault,
-        Role::Plant,
-        process.mode,
-        resolved.period_ns,
-    )?;
-    let start = RigidBodyState::at_rest(resolved.initial_position_m);
-    let plant = Plant::new(&scenario.plant, &scenario.vehicle, start)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(Setup {
-        plant,
-        faults,
-        cycles: resolved.cycles,
-        period_ns: resolved.period_ns,
-    })
-}
-
-fn run() -> anyhow::Result<ExitCode> {
-    let args = Args::parse();
-    let process = &args.process;
+/// Joins the run, flies `vehicle` through `plan` from the supervisor's go to its end,
+/// levels it after a failsafe and writes the report: the plant role's process around
+/// any [`Vehicle`].
+pub fn fly<V: Vehicle>(
+    process: &ProcessArgs,
+    scheduling: Scheduling,
+    vehicle: V,
+    plan: LoopPlan,
+) -> anyhow::Result<ExitCode> {
     let role = Role::Plant;
-    let scheduling = apply_scheduling(role.as_str(), process.core, process.rt_priority);
-    let setup = setup(process, args.failsafe_hold_s)?;
-
     let run = RunId::new(&process.run_id)?;
     let bus = Bus::join(&run, role.as_str())?;
     let ports = Ports {
@@ -441,31 +430,39 @@ fn run() -> anyhow::Result<ExitCode> {
         control: bus.polled_input(Topic::Control, 8)?,
     };
     let mut lp = Loop {
-        plant: setup.plant,
+        vehicle,
         ports,
         supervisor: SupervisorWatch::of(&run),
-        faults: setup.faults,
-        cycles: setup.cycles,
-        period_ns: setup.period_ns,
+        faults: plan.faults,
+        cycles: plan.cycles,
+        period_ns: plan.period_ns,
         flags: if process.mode == Mode::Lockstep {
             FLAG_LOCKSTEP
         } else {
             0
         },
         commands_late: 0,
+        saturated_samples: 0,
         completed: 0,
         last_command_sequence: NO_SEQUENCE,
         last_command_snap: [0.0; 3],
         previous_command_received_ns: 0,
     };
-    let (end, loop_allocations) = lp.run_from_go(process.mode)?;
+    // A failed loop still reports (its counts say how far it came), then fails.
+    let (end, loop_allocations, error) = match lp.run_from_go(process.mode) {
+        Ok((end, allocations)) => (end, allocations, None),
+        Err(e) => (End::Error, None, Some(e)),
+    };
     // The supervisor's failsafe, a controller or a supervisor that went away: the
     // vehicle levels itself rather than fly on with the last command.
-    let failsafe = matches!(
+    let failsafe = if matches!(
         end,
         End::Failsafe | End::ControllerGone | End::SupervisorGone
-    )
-    .then(|| lp.hold_level(args.failsafe_hold_s));
+    ) {
+        Some(lp.vehicle.hold_level(plan.failsafe_hold_s, lp.period_ns)?)
+    } else {
+        None
+    };
     let report = ProcessReport {
         role,
         mode: process.mode,
@@ -479,14 +476,39 @@ fn run() -> anyhow::Result<ExitCode> {
             cycles_planned: lp.cycles,
             cycles_completed: lp.completed,
             commands_late: lp.commands_late,
+            saturated_samples: lp.saturated_samples,
             failsafe,
             command_input: InputReport::from(&lp.ports.command.counters),
+            vehicle_link: lp.vehicle.link_report(),
+            error: error.as_ref().map(|e| format!("{e:#}")),
         },
     };
     if let Some(path) = &process.report {
         bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
     }
-    Ok(ExitCode::SUCCESS)
+    match error {
+        Some(e) => Err(e),
+        None => Ok(ExitCode::SUCCESS),
+    }
+}
+
+fn run() -> anyhow::Result<ExitCode> {
+    let args = Args::parse();
+    let process = &args.process;
+    let scheduling = apply_scheduling(Role::Plant.as_str(), process.core, process.rt_priority);
+    // Read and checked in this order, which decides the error a run with several
+    // problems reports.
+    let scenario = PlantScenario::read(process)?;
+    let plan = LoopPlan::new(process, &scenario.resolved, args.failsafe_hold_s)?;
+    let start = RigidBodyState::at_rest(scenario.resolved.initial_position_m);
+    let plant = Plant::new(&scenario.plant, &scenario.vehicle, start)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    fly(
+        process,
+        scheduling,
+        SimulatedVehicle::new(plant, plan.period_ns),
+        plan,
+    )
 }
 
 /// The process's entry point (the `plant` executable is this function).

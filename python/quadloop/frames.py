@@ -11,7 +11,7 @@ import ctypes
 import math
 
 MAGIC = int.from_bytes(b"QLPF", "little")
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 NO_SEQUENCE = 2**64 - 1
 
 KIND_MEASUREMENT = 1
@@ -116,7 +116,7 @@ def fingerprint(struct):
 
 
 def type_name(struct):
-    """The iceoryx2 type name: `quadloop::<frame>/v3/<fingerprint>`."""
+    """The iceoryx2 type name: `quadloop::<frame>/v4/<fingerprint>`."""
     return f"quadloop::{_layout_name(struct)}/v{LAYOUT_VERSION}/{fingerprint(struct)}"
 
 
@@ -149,7 +149,7 @@ class MeasurementFrame(_Frame):
         ("attitude", F64x3),
         ("attitude_rate", F64x3),
         ("valid", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("saturation", ctypes.c_uint32),
         ("applied_command_sequence", ctypes.c_uint64),
         ("applied_snap_command", F64x3),
     ]

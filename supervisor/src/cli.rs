@@ -622,6 +622,12 @@ fn print_loop(r: &multiprocess::LoopReport, cycles: u64, first_judged: u64) {
     if let Some(g) = &r.growth_rate {
         print_growth_rate(g);
     }
+    if r.measurements_saturated > 0 {
+        stdout_line!(
+            "  rotor saturation: {} measurements said a rotor was at its thrust limit",
+            r.measurements_saturated
+        );
+    }
     if let Some(d) = &r.deadlines {
         print_deadlines(d);
     }

@@ -294,6 +294,7 @@ fn run_with_bus(
             .supervision
             .deadline_report(&scenario.config.deadlines),
         cycles_without_record: flight.supervision.watch.cycles_without_record,
+        measurements_saturated: flight.supervision.watch.measurements_saturated,
         console_lines_dropped: crate::progress::lines_dropped(),
         faults: options.faults.iter().map(Fault::to_string).collect(),
         kills_and_freezes: std::mem::take(&mut flight.supervision.injected),

@@ -45,6 +45,9 @@ pub struct LoopReport {
     pub deadlines: Option<DeadlineReport>,
     /// Cycles with a dropped frame, which have no row in trajectory.csv.
     pub cycles_without_record: u64,
+    /// Measurements whose `saturation` said a rotor was at its thrust limit (a
+    /// bridge's mixer; the simulated plant has no rotor limits and always says 0).
+    pub measurements_saturated: u64,
     /// Console lines the supervisor dropped during the run because nobody read its
     /// console (`progress`): it went on supervising rather than wait.
     pub console_lines_dropped: u64,

@@ -155,6 +155,8 @@ pub struct Watch<'a> {
     current_interval: (f64, LatencyHistogram),
     /// Cycles with a dropped frame: no row.
     pub cycles_without_record: u64,
+    /// Measurements that said a rotor was at a limit (`MeasurementFrame::saturation`).
+    pub measurements_saturated: u64,
     final_seen_ns: Option<u64>,
     /// The latest cycle whose truth frame came in: how far the loop has got.
     latest_truth: Option<u64>,
@@ -241,6 +243,7 @@ impl<'a> Watch<'a> {
             interval_s: (cycles as f64 * period_ns as f64 / 1e9 / 100.0).max(1.0),
             current_interval: (0.0, LatencyHistogram::new()),
             cycles_without_record: 0,
+            measurements_saturated: 0,
             final_seen_ns: None,
             latest_truth: None,
             live: None,
@@ -274,6 +277,9 @@ impl<'a> Watch<'a> {
         // Measurements arrive in order (one publisher; the taps keep it).
         self.histograms.cycles.mark(f.header.publish_time_ns);
         self.record_compute(0, &f.header);
+        if f.saturation != 0 {
+            self.measurements_saturated += 1;
+        }
         if let Some(s) = self.slot(f.header.sequence) {
             s.measurement = Some(f);
         }
