@@ -12,6 +12,7 @@ use quadloop_core::field::FieldErrors;
 use quadloop_core::{FieldError, ResolvedRun, Trajectory};
 
 use crate::config::ScenarioConfig;
+use crate::deadline::DeadlineConfig;
 
 /// The largest number of cycles one run may have: the in-memory record holds one row
 /// per cycle (about 300 bytes), so this caps it near 6 GB.
@@ -126,8 +127,41 @@ pub fn validate(
     config: ScenarioConfig,
     allow_unstable: bool,
 ) -> Result<Scenario, ValidationFailure> {
+    let trajectory = checked_reference(&config)?;
+    let timing = RunTiming::of(&config, &trajectory)?;
+    if let Some(problem) = loop_not_computable(&config, timing.period_s) {
+        return Err(ValidationFailure::fields(FieldErrors(vec![problem])));
+    }
+    let stability = stability_problems(&config, &trajectory, timing.period_s);
+    if !stability.is_empty() && !allow_unstable {
+        return Err(ValidationFailure {
+            field: Vec::new(),
+            stability,
+        });
+    }
+    let initial_thrust_n = match config.controller.initial_thrust {
+        InitialThrust::NominalHover => config.vehicle.hover_thrust_n(),
+        InitialThrust::PlantHover => config.plant.true_params(&config.vehicle).hover_thrust_n(),
+    };
+    Ok(Scenario {
+        forced: stability.iter().map(|e| e.to_string()).collect(),
+        warnings: eps_below_noise_rule(&config).into_iter().collect(),
+        trajectory,
+        rate_hz: timing.rate_hz,
+        period_ns: timing.period_ns,
+        period_s: timing.period_s,
+        duration_s: timing.duration_s,
+        cycles: timing.cycles as u64,
+        initial_thrust_n,
+        config,
+    })
+}
+
+/// The fields checked and the reference built from them, no longer than the checks
+/// can sample and within the peaking guard's bounds.
+fn checked_reference(config: &ScenarioConfig) -> Result<Trajectory, ValidationFailure> {
     let mut fields = FieldErrors::default();
-    check_fields(&config, &mut fields);
+    check_fields(config, &mut fields);
     let trajectory = match config.trajectory.build("trajectory") {
         Ok(t) => Some(t),
         Err(errors) => {
@@ -152,62 +186,59 @@ pub fn validate(
     if !fields.is_empty() {
         return Err(ValidationFailure::fields(fields));
     }
+    Ok(trajectory)
+}
 
-    let rate_hz = config.run.rate_hz;
-    let period_ns = quadloop_core::clock::period_ns(rate_hz);
-    let period_s = quadloop_core::clock::ns_to_s(period_ns);
-    let duration_s = config
-        .run
-        .duration_s
-        .unwrap_or_else(|| trajectory.duration_s());
-    let cycles = quadloop_core::clock::cycles(duration_s, rate_hz);
-    if !(cycles >= 1.0 && cycles <= MAX_CYCLES as f64) {
-        fields.push(FieldError::new(
-            "loop.duration_s",
+/// The run's rate, period and length, as validation derives them.
+struct RunTiming {
+    rate_hz: f64,
+    period_ns: u64,
+    period_s: f64,
+    duration_s: f64,
+    /// Whole cycles, checked to be in 1..=[`MAX_CYCLES`].
+    cycles: f64,
+}
+
+impl RunTiming {
+    /// The timing of a run of `config` along `trajectory`, refused where its cycles
+    /// are out of range or a field bounded by the run does not fit in it.
+    fn of(config: &ScenarioConfig, trajectory: &Trajectory) -> Result<Self, ValidationFailure> {
+        let mut fields = FieldErrors::default();
+        let rate_hz = config.run.rate_hz;
+        let period_ns = quadloop_core::clock::period_ns(rate_hz);
+        let period_s = quadloop_core::clock::ns_to_s(period_ns);
+        let duration_s = config
+            .run
+            .duration_s
+            .unwrap_or_else(|| trajectory.duration_s());
+        let cycles = quadloop_core::clock::cycles(duration_s, rate_hz);
+        if !(cycles >= 1.0 && cycles <= MAX_CYCLES as f64) {
+            fields.push(FieldError::new(
+                "loop.duration_s",
+                duration_s,
+                format!("duration x rate must give 1..={MAX_CYCLES} cycles, not {cycles}"),
+            ));
+            return Err(ValidationFailure::fields(fields));
+        }
+        within_the_run(
+            config,
+            trajectory,
             duration_s,
-            format!("duration x rate must give 1..={MAX_CYCLES} cycles, not {cycles}"),
-        ));
-        return Err(ValidationFailure::fields(fields));
+            cycles,
+            period_ns,
+            &mut fields,
+        );
+        if !fields.is_empty() {
+            return Err(ValidationFailure::fields(fields));
+        }
+        Ok(Self {
+            rate_hz,
+            period_ns,
+            period_s,
+            duration_s,
+            cycles,
+        })
     }
-    within_the_run(
-        &config,
-        &trajectory,
-        duration_s,
-        cycles,
-        period_ns,
-        &mut fields,
-    );
-    if !fields.is_empty() {
-        return Err(ValidationFailure::fields(fields));
-    }
-
-    if let Some(problem) = loop_not_computable(&config, period_s) {
-        fields.push(problem);
-        return Err(ValidationFailure::fields(fields));
-    }
-    let stability = stability_problems(&config, &trajectory, period_s);
-    if !stability.is_empty() && !allow_unstable {
-        return Err(ValidationFailure {
-            field: Vec::new(),
-            stability,
-        });
-    }
-    let initial_thrust_n = match config.controller.initial_thrust {
-        InitialThrust::NominalHover => config.vehicle.hover_thrust_n(),
-        InitialThrust::PlantHover => config.plant.true_params(&config.vehicle).hover_thrust_n(),
-    };
-    Ok(Scenario {
-        forced: stability.iter().map(|e| e.to_string()).collect(),
-        warnings: eps_below_noise_rule(&config).into_iter().collect(),
-        trajectory,
-        rate_hz,
-        period_ns,
-        period_s,
-        duration_s,
-        cycles: cycles as u64,
-        initial_thrust_n,
-        config,
-    })
 }
 
 /// Every field on its own, and the vehicle against its true (scaled) self: what can be
@@ -324,6 +355,11 @@ fn within_the_run(
             format!("must be at most the run's {cycles} cycles: {run}"),
         ));
     }
+    budgets_within_the_deadline(d, fields);
+}
+
+/// The stages' budgets share the deadline: a late cycle must be blamable on a stage.
+fn budgets_within_the_deadline(d: &DeadlineConfig, fields: &mut FieldErrors) {
     let budgets: f64 = d.stage_budget_periods.iter().sum();
     // A third each sums to the deadline only up to rounding.
     if !(budgets <= d.deadline_periods * (1.0 + 1e-9)) {

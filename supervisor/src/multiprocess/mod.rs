@@ -302,6 +302,26 @@ fn run_with_bus(
         silence_watch,
         growth_rate: GrowthRate::of_run(scenario, &timing),
     };
+    Ok(write_results(
+        scenario,
+        options,
+        out_dir,
+        &mut flight,
+        &timing,
+        report,
+    ))
+}
+
+/// The run's outcome, taken from its watch, with the summary and the timing files
+/// written into `out_dir`.
+fn write_results(
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+    flight: &mut Flight<'_>,
+    timing: &RecordedTiming,
+    report: LoopReport,
+) -> MultiProcessRun {
     let adaptive_eps = report
         .processes
         .estimator
@@ -324,18 +344,18 @@ fn run_with_bus(
     }
     let files_not_written = write_timing_files(
         watch,
-        &timing,
+        timing,
         scenario,
         options,
         out_dir,
         flight.started_at,
         crate::output::run_ending(&summary),
     );
-    Ok(MultiProcessRun {
+    MultiProcessRun {
         outcome,
         report,
         files_not_written,
-    })
+    }
 }
 
 /// A run from the go to its end: the supervisor's watch of it and how it ended.
