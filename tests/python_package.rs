@@ -12,11 +12,8 @@ use std::path::Path;
 use std::process::Command;
 
 use common::*;
-use frames::iceoryx2::prelude::ZeroCopySend;
-use frames::{
-    CommandFrame, ControlFrame, EstimateFrame, FrameLayout, Layout, MeasurementFrame, TapBatch,
-    TruthFrame,
-};
+use frames::layout::all_layouts;
+use frames::{CommandFrame, FrameLayout};
 
 fn python_dir() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/python"))
@@ -53,29 +50,14 @@ fn python_layouts() -> (BTreeMap<String, (String, String)>, String) {
     (frames, v["swapped"].as_str().expect("text").to_owned())
 }
 
-/// The Rust side of one frame: its layout's name, canonical text and type name.
-fn rust_layout<T: Layout + ZeroCopySend>() -> (String, String, String) {
-    let layout = FrameLayout::of::<T>();
-    let name = layout.frame().expect("a frame struct").name.clone();
-    // SAFETY: `type_name` only returns a static string.
-    let type_name = unsafe { <T as ZeroCopySend>::type_name() }.to_owned();
-    (name, layout.text(), type_name)
-}
-
 #[test]
 fn the_python_frames_have_the_rust_layouts_and_type_names() {
     let (python, _) = python_layouts();
-    let rust = [
-        rust_layout::<MeasurementFrame>(),
-        rust_layout::<EstimateFrame>(),
-        rust_layout::<CommandFrame>(),
-        rust_layout::<TruthFrame>(),
-        rust_layout::<ControlFrame>(),
-        rust_layout::<TapBatch<MeasurementFrame>>(),
-        rust_layout::<TapBatch<EstimateFrame>>(),
-        rust_layout::<TapBatch<CommandFrame>>(),
-        rust_layout::<TapBatch<TruthFrame>>(),
-    ];
+    // The Rust side of each frame: its layout's name, canonical text and type name.
+    let rust = all_layouts().map(|(layout, type_name)| {
+        let name = layout.frame().expect("a frame struct").name.clone();
+        (name, layout.text(), type_name.to_owned())
+    });
     assert_eq!(
         python.len(),
         rust.len(),

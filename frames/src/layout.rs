@@ -273,6 +273,33 @@ impl FrameLayout {
     }
 }
 
+/// Every frame type's layout and the iceoryx2 type name it is sent under: the five
+/// frames, then the four tap batches. The one list that the checks of every layout
+/// (the tests, the docs' tables, the Python package's frames) go through.
+pub fn all_layouts() -> [(FrameLayout, &'static str); 9] {
+    use crate::{
+        CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, TapBatch, TruthFrame,
+    };
+    use iceoryx2::prelude::ZeroCopySend;
+    fn of<F: crate::Frame>() -> (FrameLayout, &'static str) {
+        // SAFETY: `type_name` only returns a static string; the trait's `unsafe` is
+        // the promise of a layout, which is not relied on here.
+        let type_name = unsafe { <F as ZeroCopySend>::type_name() };
+        (FrameLayout::of::<F>(), type_name)
+    }
+    [
+        of::<MeasurementFrame>(),
+        of::<EstimateFrame>(),
+        of::<CommandFrame>(),
+        of::<TruthFrame>(),
+        of::<ControlFrame>(),
+        of::<TapBatch<MeasurementFrame>>(),
+        of::<TapBatch<EstimateFrame>>(),
+        of::<TapBatch<CommandFrame>>(),
+        of::<TapBatch<TruthFrame>>(),
+    ]
+}
+
 fn struct_differences(
     ours: &StructLayout,
     theirs: &StructLayout,

@@ -741,35 +741,13 @@ mod tap_batch_tests {
 
 #[cfg(test)]
 mod layout_tests {
+    use super::layout::all_layouts;
     use super::*;
     use iceoryx2::constants::{MAX_ATTRIBUTE_VALUE_LENGTH, MAX_TYPE_NAME_LENGTH};
 
-    fn iceoryx_type_name<T: ZeroCopySend>() -> &'static str {
-        // SAFETY: only reads the static name.
-        unsafe { <T as ZeroCopySend>::type_name() }
-    }
-
-    /// Every frame's layout, its iceoryx2 type name and its tap batch's.
-    fn all() -> Vec<(FrameLayout, &'static str)> {
-        fn of<F: Frame>() -> (FrameLayout, &'static str) {
-            (FrameLayout::of::<F>(), iceoryx_type_name::<F>())
-        }
-        vec![
-            of::<MeasurementFrame>(),
-            of::<EstimateFrame>(),
-            of::<CommandFrame>(),
-            of::<TruthFrame>(),
-            of::<ControlFrame>(),
-            of::<TapBatch<MeasurementFrame>>(),
-            of::<TapBatch<EstimateFrame>>(),
-            of::<TapBatch<CommandFrame>>(),
-            of::<TapBatch<TruthFrame>>(),
-        ]
-    }
-
     #[test]
     fn the_field_tables_are_the_types_byte_for_byte() {
-        for (layout, _) in all() {
+        for (layout, _) in all_layouts() {
             for s in &layout.structs {
                 // Each field starts where the one before ends and the last ends at the
                 // struct's size: no byte of a frame is outside its table.
@@ -810,7 +788,7 @@ mod layout_tests {
     #[test]
     fn every_type_name_ends_in_its_fingerprint_and_fits_iceoryx2() {
         let mut fingerprints = Vec::new();
-        for (layout, name) in all() {
+        for (layout, name) in all_layouts() {
             let frame = layout.frame().expect("a frame");
             let expected = format!(
                 "quadloop::{}/v{LAYOUT_VERSION}/{:016x}",
@@ -829,7 +807,7 @@ mod layout_tests {
         fingerprints.dedup();
         assert_eq!(
             fingerprints.len(),
-            all().len(),
+            all_layouts().len(),
             "two layouts share a fingerprint"
         );
     }

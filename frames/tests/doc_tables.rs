@@ -10,7 +10,7 @@
 use core::mem::size_of;
 use std::collections::BTreeMap;
 
-use frames::layout::{split_type_name, FieldType};
+use frames::layout::{all_layouts, split_type_name, FieldType};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, FrameHeader, FrameLayout, Layout, MeasurementFrame,
     TapBatch, Tappable, TruthFrame, LAYOUT_VERSION, MAGIC, TAP_BATCH_CAPACITY,
@@ -287,25 +287,6 @@ fn compare_rows(
     }
 }
 
-/// Every frame type's iceoryx2 type name and layout: the five frames and the four
-/// tap batches.
-fn rust_fingerprints() -> Vec<(&'static str, FrameLayout)> {
-    fn of<F: frames::Frame>() -> (&'static str, FrameLayout) {
-        (iceoryx_type_name::<F>(), FrameLayout::of::<F>())
-    }
-    vec![
-        of::<MeasurementFrame>(),
-        of::<EstimateFrame>(),
-        of::<CommandFrame>(),
-        of::<TruthFrame>(),
-        of::<ControlFrame>(),
-        of::<TapBatch<MeasurementFrame>>(),
-        of::<TapBatch<EstimateFrame>>(),
-        of::<TapBatch<CommandFrame>>(),
-        of::<TapBatch<TruthFrame>>(),
-    ]
-}
-
 /// The `Layout fingerprints` section: its table (`| frame | `type name` |
 /// `fingerprint` |` rows) and the measurement's canonical text in its `text` block.
 fn fingerprint_disagreements(doc: &str, errors: &mut Vec<String>) {
@@ -328,15 +309,15 @@ fn fingerprint_disagreements(doc: &str, errors: &mut Vec<String>) {
                 .then(|| (name, cells.get(2).map_or(String::new(), |c| unquote(c))))
         })
         .collect();
-    let expected = rust_fingerprints();
+    let expected = all_layouts();
     let doc_names: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
-    let rust_names: Vec<&str> = expected.iter().map(|e| e.0).collect();
+    let rust_names: Vec<&str> = expected.iter().map(|e| e.1).collect();
     if doc_names != rust_names {
         errors.push(format!(
             "Layout fingerprints: the doc's type names are {doc_names:?}, iceoryx2 is given {rust_names:?}"
         ));
     }
-    for (name, layout) in &expected {
+    for (layout, name) in &expected {
         let fingerprint = format!("{:016x}", layout.fingerprint());
         if let Some((_, doc)) = rows.iter().find(|r| r.0 == *name) {
             if *doc != fingerprint {
