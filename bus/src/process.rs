@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use frames::{FrameCounters, Tappable, TruthFrame};
 use serde::{Deserialize, Serialize};
 
+use crate::fault::{FaultPlan, FaultSpecError};
 use crate::Scheduling;
-
 use crate::{Bus, BusError, Output, Role, Topic};
 
 /// In lockstep, the longest the plant waits for the command answering its measurement
@@ -86,6 +86,14 @@ pub struct ProcessArgs {
     /// `delay:estimator:3:every=100`. Faults for other roles are ignored.
     #[arg(long)]
     pub fault: Vec<String>,
+}
+
+impl ProcessArgs {
+    /// The faults among `--fault` that `role`'s process applies in this run, whose
+    /// period is `period_ns`.
+    pub fn fault_plan(&self, role: Role, period_ns: u64) -> Result<FaultPlan, FaultSpecError> {
+        FaultPlan::for_role(&self.fault, role, self.mode, period_ns)
+    }
 }
 
 /// One input's counts, as reports show them.

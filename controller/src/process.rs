@@ -166,12 +166,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut control = Control {
         controller,
         trajectory,
-        faults: FaultPlan::for_role(
-            &process.fault,
-            role,
-            process.mode,
-            scenario.resolved.period_ns,
-        )?,
+        faults: process.fault_plan(role, scenario.resolved.period_ns)?,
         initial_thrust_n: initial,
         last_good: None,
         infeasible: None,

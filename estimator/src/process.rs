@@ -119,12 +119,7 @@ fn run() -> anyhow::Result<ExitCode> {
 
     let mut estimation = Estimation {
         observer,
-        faults: FaultPlan::for_role(
-            &process.fault,
-            role,
-            process.mode,
-            scenario.resolved.period_ns,
-        )?,
+        faults: process.fault_plan(role, scenario.resolved.period_ns)?,
         previous_ns: None,
         published: 0,
         refused: 0,

@@ -395,12 +395,7 @@ impl LoopPlan {
             failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
             "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
         );
-        let faults = FaultPlan::for_role(
-            &process.fault,
-            Role::Plant,
-            process.mode,
-            resolved.period_ns,
-        )?;
+        let faults = process.fault_plan(Role::Plant, resolved.period_ns)?;
         Ok(Self {
             faults,
             cycles: resolved.cycles,
