@@ -38,6 +38,9 @@ import sys
 import tempfile
 import time
 
+# A sibling module: the script's own folder is on sys.path.
+import procfs
+
 TARGETS = ["plant", "estimator", "controller", "supervisor"]
 SIGNALS = {"SIGKILL": signal.SIGKILL, "SIGTERM": signal.SIGTERM, "SIGSTOP": signal.SIGSTOP}
 RUN_S = 4.0
@@ -45,37 +48,13 @@ STOP_HOLD_S = 1.0
 PR_SET_CHILD_SUBREAPER = 36
 
 
-def children_of(pid):
-    found = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                stat = f.read()
-        except OSError:
-            continue
-        rest = stat[stat.rfind(")") + 2:].split(" ")
-        if int(rest[1]) == pid:
-            found.append(int(entry))
-    return found
-
-
-def cmdline(pid):
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return [a.decode(errors="replace") for a in f.read().split(b"\0")]
-    except OSError:
-        return []
-
-
 def loop_processes(supervisor_pid, timeout_s=30.0):
     """{role: pid} once the supervisor has started its three loop processes."""
     until = time.monotonic() + timeout_s
     while time.monotonic() < until:
         roles = {}
-        for pid in children_of(supervisor_pid):
-            args = cmdline(pid)
+        for pid in procfs.children_of(supervisor_pid):
+            args = procfs.cmdline(pid)
             if "--run-id" in args:
                 roles[os.path.basename(args[0])] = (pid, args[args.index("--run-id") + 1])
         if len(roles) == 3:

@@ -30,36 +30,20 @@ import sys
 import threading
 import time
 
+# A sibling module: the script's own folder is on sys.path.
+import procfs
+
 ROLES = ["plant", "estimator", "controller"]
 
 
-def children_of(pid):
+def children_by_name(pid):
+    """{executable's file name: pid} of `pid`'s children."""
     found = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                stat = f.read()
-            with open(f"/proc/{entry}/cmdline", "rb") as f:
-                argv0 = f.read().split(b"\0")[0].decode(errors="replace")
-        except OSError:
-            continue
-        rest = stat[stat.rfind(")") + 2:].split(" ")
-        if int(rest[1]) == pid:
-            found[os.path.basename(argv0)] = int(entry)
+    for child in procfs.children_of(pid):
+        argv = procfs.cmdline(child)
+        if argv:
+            found[os.path.basename(argv[0])] = child
     return found
-
-
-def sample(pid):
-    """(VmRSS kB, open descriptors) of `pid`, or None once it is gone."""
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            rss = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
-        fds = len(os.listdir(f"/proc/{pid}/fd"))
-    except (OSError, StopIteration):
-        return None
-    return rss, fds
 
 
 def hgrm_total(path):
@@ -106,7 +90,7 @@ def main():
     reader.start()
     pids = {}
     while len(pids) < len(ROLES) and sup.poll() is None and time.time() - started < 30:
-        pids = {r: pid for r, pid in children_of(sup.pid).items() if r in ROLES}
+        pids = {r: pid for r, pid in children_by_name(sup.pid).items() if r in ROLES}
         time.sleep(0.05)
     pids["supervisor"] = sup.pid
     samples = {name: [] for name in pids}
@@ -114,7 +98,7 @@ def main():
     while sup.poll() is None:
         now = time.time()
         for name, pid in pids.items():
-            s = sample(pid)
+            s = procfs.rss_and_fds(pid)
             if s is not None:
                 samples[name].append((round(now - started, 1), s[0], s[1]))
         next_at += a.every
