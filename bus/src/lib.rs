@@ -42,8 +42,8 @@ pub use event::Event;
 pub use input::{Input, Observer, Wake};
 pub use output::{Output, TAP_MAX_AGE_NS};
 pub use process::{
-    process_main, write_process_report, write_report, InputReport, Mode, ProcessArgs,
-    ProcessReport, LOCKSTEP_COMMAND_WAIT_NS,
+    process_main, write_report, InputReport, Mode, ProcessArgs, ProcessReport,
+    LOCKSTEP_COMMAND_WAIT_NS,
 };
 pub use resources::{
     claim_run, cleanup_dead_nodes, existing_state_dir, live_node_names, open_state_dir,

@@ -94,6 +94,14 @@ impl ProcessArgs {
     pub fn fault_plan(&self, role: Role, period_ns: u64) -> Result<FaultPlan, FaultSpecError> {
         FaultPlan::for_role(&self.fault, role, self.mode, period_ns)
     }
+
+    /// Writes `report` where `--report` says, if it says; an error names the file.
+    pub fn write_report(&self, report: &impl Serialize) -> Result<(), String> {
+        let Some(path) = &self.report else {
+            return Ok(());
+        };
+        write_report(path, report).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    }
 }
 
 /// One input's counts, as reports show them.
@@ -149,11 +157,6 @@ pub struct ProcessReport<S> {
 pub fn write_report(path: &Path, report: &impl Serialize) -> std::io::Result<()> {
     let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
     std::fs::write(path, text + "\n")
-}
-
-/// Writes a process's report to `path`, naming the file if it cannot be written.
-pub fn write_process_report(path: &Path, report: &impl Serialize) -> Result<(), String> {
-    write_report(path, report).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// A loop process's entry point around its `run`: an error is printed as

@@ -136,9 +136,7 @@ fn run() -> anyhow::Result<ExitCode> {
     };
     let faults = estimation.faults.report();
     let report = ports.report(role, process.mode, end, faults, scheduling, stage);
-    if let Some(path) = &process.report {
-        bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
-    }
+    process.write_report(&report).map_err(anyhow::Error::msg)?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -478,9 +478,7 @@ pub fn fly<V: Vehicle>(
             error: error.as_ref().map(|e| format!("{e:#}")),
         },
     };
-    if let Some(path) = &process.report {
-        bus::write_process_report(path, &report).map_err(anyhow::Error::msg)?;
-    }
+    process.write_report(&report).map_err(anyhow::Error::msg)?;
     match error {
         Some(e) => Err(e),
         None => Ok(ExitCode::SUCCESS),
