@@ -15,6 +15,7 @@ pub mod field;
 pub mod integrate;
 pub mod params;
 pub mod polynomial;
+pub mod record;
 pub mod resolved;
 pub mod trajectory;
 

@@ -66,3 +66,40 @@ pub fn create_stamped_dir(
         }
     }
 }
+
+/// A file of a run that could not be written, as summary.json lists it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct NotWritten {
+    /// Its name in the run's folder (`figures` for the figures).
+    pub file: String,
+    pub error: String,
+}
+
+impl NotWritten {
+    /// `result` of writing `path`: its failure, if it failed, with what was written of
+    /// it removed (a file cut short would read as a shorter run) and a warning on
+    /// stderr.
+    pub fn of<E: std::fmt::Display>(path: &Path, result: Result<(), E>) -> Option<Self> {
+        let error = result.err()?.to_string();
+        Some(Self::removing(path, error))
+    }
+
+    /// [`Self::of`] a failed write: the file it names, removed, and a warning.
+    pub fn of_write_error(e: &WriteError) -> Self {
+        Self::removing(&e.path, e.to_string())
+    }
+
+    fn removing(path: &Path, error: String) -> Self {
+        let removed = match std::fs::remove_file(path) {
+            Ok(()) => "removed",
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => "not there",
+            Err(_) => "could not be removed",
+        };
+        let file = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        stderr_line!("warning: {file} not written ({removed}): {error}");
+        Self { file, error }
+    }
+}

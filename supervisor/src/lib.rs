@@ -20,7 +20,6 @@ pub mod live;
 pub mod mcap_log;
 pub mod multiprocess;
 pub mod output;
-pub mod plots;
 pub mod record;
 pub mod replay;
 pub mod signals;

@@ -6,7 +6,7 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::files::{create_stamped_dir, WriteError};
+use crate::files::{create_stamped_dir, NotWritten, WriteError};
 use crate::record::{RunOutcome, TrajectoryRow};
 use crate::summary::Summary;
 
@@ -21,7 +21,7 @@ pub enum OutputError {
     #[error(transparent)]
     Io(#[from] WriteError),
     #[error(transparent)]
-    Plot(#[from] crate::plots::PlotError),
+    Plot(#[from] figures::PlotError),
     #[error("--out {}: this folder already holds a run ({found} is there), and a run never overwrites another: pass another --out, or remove that folder first", path.display())]
     RunExists { path: PathBuf, found: String },
     #[error("this run would write about {expected}, more than the {limit_gb} GB a run writes without `--allow-large-output`: shorten it (--duration), lower its rate, or pass --allow-large-output", limit_gb = LARGE_OUTPUT_LIMIT_BYTES / 1_000_000_000)]
@@ -181,43 +181,6 @@ impl std::fmt::Display for ExpectedSize {
     }
 }
 
-/// A file of a run that could not be written, as summary.json lists it.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct NotWritten {
-    /// Its name in the run's folder (`figures` for the figures).
-    pub file: String,
-    pub error: String,
-}
-
-impl NotWritten {
-    /// `result` of writing `path`: its failure, if it failed, with what was written of
-    /// it removed (a file cut short would read as a shorter run) and a warning on
-    /// stderr.
-    pub fn of<E: std::fmt::Display>(path: &Path, result: Result<(), E>) -> Option<Self> {
-        let error = result.err()?.to_string();
-        Some(Self::removing(path, error))
-    }
-
-    /// [`Self::of`] a failed write: the file it names, removed, and a warning.
-    pub fn of_write_error(e: &WriteError) -> Self {
-        Self::removing(&e.path, e.to_string())
-    }
-
-    fn removing(path: &Path, error: String) -> Self {
-        let removed = match fs::remove_file(path) {
-            Ok(()) => "removed",
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => "not there",
-            Err(_) => "could not be removed",
-        };
-        let file = path.file_name().map_or_else(
-            || path.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
-        stderr_line!("warning: {file} not written ({removed}): {error}");
-        Self { file, error }
-    }
-}
-
 /// Writes the record as CSV. Numbers use Rust's shortest round-trip form, so the file
 /// is identical for identical runs and parses back to the same bits.
 pub fn write_csv(path: &Path, rows: &[TrajectoryRow]) -> Result<(), OutputError> {
@@ -350,8 +313,8 @@ pub fn write_run(
             summary.preset, summary.rate_hz, summary.mode, summary.status
         );
         let ending = run_ending(summary);
-        let flight = crate::plots::write_flight_figures(dir, rows, &title, ending);
-        let errors = crate::plots::write_error_figures(dir, rows, &title, ending);
+        let flight = figures::write_flight_figures(dir, rows, &title, ending);
+        let errors = figures::write_error_figures(dir, rows, &title, ending);
         for figures in [flight, errors] {
             match figures {
                 Ok(paths) => written.extend(paths),
@@ -379,30 +342,30 @@ pub fn write_run(
 /// (diverged, failsafe: the summary has its time) at that time, marked; a completed
 /// one at its planned duration (its last sample is one period earlier); any other
 /// (interrupted, failed: no time known) where its record ends.
-pub(crate) fn run_ending(summary: &Summary) -> crate::plots::RunEnding<'_> {
+pub(crate) fn run_ending(summary: &Summary) -> figures::RunEnding<'_> {
     match summary.t_s {
-        Some(t_s) if summary.status != "completed" => crate::plots::RunEnding {
+        Some(t_s) if summary.status != "completed" => figures::RunEnding {
             end_s: Some(t_s),
             early: Some(summary.status),
         },
-        _ if summary.status == "completed" => crate::plots::RunEnding {
+        _ if summary.status == "completed" => figures::RunEnding {
             end_s: Some(summary.duration_s),
             early: None,
         },
-        _ => crate::plots::RunEnding::default(),
+        _ => figures::RunEnding::default(),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plots::test_support::TempDir;
     use crate::record::{RunEnd, RunStatistics};
+    use figures::test_support::TempDir;
 
     fn synthetic_outcome(end: RunEnd) -> RunOutcome {
         RunOutcome {
             end,
-            rows: crate::plots::synthetic::flight(2000, 0.001),
+            rows: figures::synthetic::flight(2000, 0.001),
             statistics: RunStatistics::new(1.0),
             wall_time_s: 0.0,
             adaptive_eps: None,
@@ -531,7 +494,7 @@ mod tests {
         let completed = summary_of(&synthetic_outcome(RunEnd::Completed));
         assert_eq!(
             run_ending(&completed),
-            crate::plots::RunEnding {
+            figures::RunEnding {
                 end_s: Some(completed.duration_s),
                 early: None
             }
@@ -542,12 +505,12 @@ mod tests {
         }));
         assert_eq!(
             run_ending(&diverged),
-            crate::plots::RunEnding {
+            figures::RunEnding {
                 end_s: Some(0.75),
                 early: Some("diverged")
             }
         );
         let interrupted = summary_of(&synthetic_outcome(RunEnd::Interrupted { signal: 2 }));
-        assert_eq!(run_ending(&interrupted), crate::plots::RunEnding::default());
+        assert_eq!(run_ending(&interrupted), figures::RunEnding::default());
     }
 }

@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::multiprocess::LoopReport;
+use crate::multiprocess::report::LoopReport;
 use crate::record::{RunEnd, RunOutcome};
 use crate::validate::Scenario;
 
@@ -51,7 +51,7 @@ pub struct Summary {
     /// The run's files that could not be written (a full disk, ...), each removed
     /// rather than left cut short; absent when every file was written.
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub files_not_written: Vec<crate::output::NotWritten>,
+    pub files_not_written: Vec<crate::files::NotWritten>,
     /// What the live view served (`run --live` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub live: Option<crate::live::LiveReport>,

@@ -176,7 +176,7 @@ impl RunError {
 pub struct MultiProcessRun {
     pub outcome: RunOutcome,
     pub report: LoopReport,
-    pub files_not_written: Vec<crate::output::NotWritten>,
+    pub files_not_written: Vec<crate::files::NotWritten>,
 }
 
 /// Runs `scenario` as three processes; every file of the run goes into `out_dir`.
@@ -439,16 +439,14 @@ fn write_timing_files(
     options: &RunOptions,
     out_dir: &Path,
     started_at: std::time::SystemTime,
-    ending: crate::plots::RunEnding<'_>,
-) -> Vec<crate::output::NotWritten> {
+    ending: figures::RunEnding<'_>,
+) -> Vec<crate::files::NotWritten> {
     let histograms = report::write_histograms(out_dir, watch, started_at);
     let sample_times = report::write_sample_times(out_dir, timing);
     let not_written = [histograms, sample_times]
         .into_iter()
-        .filter_map(|written| match written {
-            Err(RunError::Io(e)) => Some(crate::output::NotWritten::of_write_error(&e)),
-            _ => None,
-        })
+        .filter_map(|written| written.err())
+        .map(|e| crate::files::NotWritten::of_write_error(&e))
         .collect();
     if options.plots {
         let title = format!(

@@ -16,7 +16,6 @@ use serde::Serialize;
 use bus::Role;
 
 use super::watch::{DeadlineReport, TimingReport, Watch};
-use super::RunError;
 use crate::children::ChildExit;
 use crate::files::WriteError;
 use crate::replay::{GrowthRate, RecordedTiming};
@@ -67,9 +66,12 @@ pub struct LoopReport {
 }
 
 /// Writes the run's timing as `sample_times.csv` ([`crate::replay`]).
-pub(super) fn write_sample_times(out_dir: &Path, timing: &RecordedTiming) -> Result<(), RunError> {
+pub(super) fn write_sample_times(
+    out_dir: &Path,
+    timing: &RecordedTiming,
+) -> Result<(), WriteError> {
     let path = out_dir.join(crate::replay::FILE_NAME);
-    std::fs::write(&path, timing.to_csv()).map_err(|e| RunError::Io(WriteError::at(&path)(e)))
+    std::fs::write(&path, timing.to_csv()).map_err(WriteError::at(&path))
 }
 
 /// What iceoryx2's deadlines reported.
@@ -171,7 +173,7 @@ pub(super) fn write_histograms(
     out_dir: &Path,
     watch: &Watch<'_>,
     run_started: std::time::SystemTime,
-) -> Result<(), RunError> {
+) -> Result<(), WriteError> {
     if !watch.intervals.is_empty() {
         let path = out_dir.join("latency_end_to_end.hlog");
         let intervals: Vec<crate::histogram::LogInterval<'_>> = watch
@@ -214,7 +216,7 @@ pub(super) fn draw_latency_figures(
     out_dir: &Path,
     watch: &Watch<'_>,
     title: &str,
-    ending: crate::plots::RunEnding<'_>,
+    ending: figures::RunEnding<'_>,
 ) {
     let h = &watch.histograms;
     let named = [
@@ -223,15 +225,15 @@ pub(super) fn draw_latency_figures(
         ("controller -> plant", &h.stages[2]),
         ("end to end", &h.end_to_end),
     ];
-    let histograms: Vec<crate::plots::NamedHistogram<'_>> = named
+    let histograms: Vec<figures::NamedHistogram<'_>> = named
         .iter()
-        .map(|(label, hist)| crate::plots::NamedHistogram {
+        .map(|(label, hist)| figures::NamedHistogram {
             label,
             histogram: hist.inner(),
         })
         .collect();
     let misses = watch.miss_times();
-    let series = crate::plots::LatencySeries {
+    let series = figures::LatencySeries {
         end_to_end: &watch.end_to_end_series,
         misses: &misses,
         // Lockstep runs against no clock: no deadline line.
@@ -242,7 +244,7 @@ pub(super) fn draw_latency_figures(
         },
         ending,
     };
-    if let Err(e) = crate::plots::write_latency_figures(out_dir, &histograms, &series, title) {
+    if let Err(e) = figures::write_latency_figures(out_dir, &histograms, &series, title) {
         stderr_line!("warning: latency figures: {e}");
     }
 }

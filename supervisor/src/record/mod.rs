@@ -3,11 +3,10 @@
 //! multi-process run) and `summary` all depend on this module, and it on none of them.
 
 mod observed;
-mod row;
 mod statistics;
 
 pub use observed::{Divergence, ObservedCycle, RecordContext};
-pub use row::TrajectoryRow;
+pub use quadloop_core::record::TrajectoryRow;
 pub use statistics::RunStatistics;
 
 use quadloop_core::FlatState;

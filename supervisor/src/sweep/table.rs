@@ -5,7 +5,7 @@ use std::path::Path;
 use super::evaluate::serde_name;
 use super::{CellResult, SweepError, Theory};
 use crate::files::WriteError;
-use crate::plots::{write_sweep_maps, MapCell};
+use figures::{write_sweep_maps, MapCell};
 
 /// Writes `sweep.csv`, `sweep.json` and the maps of `results` into `out`. A map that
 /// cannot be drawn is a warning: the tables are the record.

@@ -1,4 +1,5 @@
-//! The run's figures: the paper's Figures 2-5 (position, attitude, velocity and
+//! The run's figures (the `figures` crate; the supervisor writes them for each run):
+//! the paper's Figures 2-5 (position, attitude, velocity and
 //! angular velocity), drawn from a run record.
 //!
 //! Each figure has three stacked subplots, one per axis, showing the truth (solid
@@ -82,8 +83,7 @@ mod latency;
 mod series;
 mod sweep_map;
 pub mod synthetic;
-#[cfg(test)]
-pub(crate) mod test_support;
+pub mod test_support;
 
 pub use errors::write_error_figures;
 pub use flight::write_flight_figures;

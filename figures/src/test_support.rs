@@ -1,14 +1,14 @@
 //! What the figure tests share (and the run outputs' tests): a temporary folder, and
 //! the check of written files.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// A temp folder with a unique name, removed when dropped.
-pub(crate) struct TempDir(pub(crate) PathBuf);
+pub struct TempDir(pub PathBuf);
 
 impl TempDir {
-    pub(crate) fn new(tag: &str) -> Self {
+    pub fn new(tag: &str) -> Self {
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
         let nanos = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -30,7 +30,8 @@ impl Drop for TempDir {
 }
 
 /// `written` are the files `names` in `dir`: non-empty PNGs and SVGs containing `title`.
-pub(super) fn check_files(dir: &Path, written: &[PathBuf], names: &[&str], title: &str) {
+#[cfg(test)]
+pub(crate) fn check_files(dir: &std::path::Path, written: &[PathBuf], names: &[&str], title: &str) {
     let expected: Vec<PathBuf> = names.iter().map(|n| dir.join(n)).collect();
     assert_eq!(written, expected.as_slice());
     for path in written {

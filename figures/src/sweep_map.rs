@@ -18,8 +18,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontTransform;
 
-use super::draw::{font, Area, DrawResult, Figure, FigureWriter, Output, CAPTION_FONT};
-use super::PlotError;
+use crate::draw::{font, Area, DrawResult, Figure, FigureWriter, Output, CAPTION_FONT};
+use crate::PlotError;
 
 /// One cell of a sweep as the maps draw it.
 #[derive(Clone, Debug, PartialEq)]
@@ -901,8 +901,8 @@ fn draw_boundary_note<DB: DrawingBackend>(area: &Area<DB>, hatched: bool) -> Dra
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_support::{check_files, TempDir};
     use super::*;
+    use crate::test_support::{check_files, TempDir};
 
     const RATES: [f64; 3] = [250.0, 1000.0, 10_000.0];
     const EPS: [f64; 2] = [0.005, 0.02];

@@ -12,8 +12,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::series::TimeAxis;
-use super::PlotError;
+use crate::series::TimeAxis;
+use crate::PlotError;
 
 /// Size of every figure, px.
 const FIGURE_SIZE: (u32, u32) = (1200, 900);
@@ -23,8 +23,8 @@ const FIGURE_SIZE: (u32, u32) = (1200, 900);
 const FONT_FAMILY: &str = "sans-serif";
 
 /// DejaVu Sans 2.37, embedded so that no system font lookup is needed; see
-/// `supervisor/assets/DejaVuSans-LICENSE.txt`.
-static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+/// `figures/assets/DejaVuSans-LICENSE.txt`.
+static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// A pixel position in a drawing area.
 type BackendCoord = (i32, i32);

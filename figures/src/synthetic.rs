@@ -4,7 +4,7 @@
 
 use hdrhistogram::{CreationError, Histogram};
 
-use crate::record::TrajectoryRow;
+use quadloop_core::record::TrajectoryRow;
 
 /// A smooth synthetic flight of `n` rows `dt` s apart: a circle in x-y, a climb
 /// in z, an estimate that peaks at the start and converges, and a reference

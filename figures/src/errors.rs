@@ -7,17 +7,17 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::draw::{
+use crate::draw::{
     chart_builder, decade_label, draw_end_mark, draw_legend, draw_stacked, format_tick,
     path_elements, style_mesh, Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter,
     LegendEntry, Output, Stroke, TickedAxis, CAPTION_FONT, LEGEND_WIDTH,
 };
-use super::series::{
+use crate::series::{
     decimate_min_max, pixels_per_unit, simplify_segments, time_axis, LogAxis, Segments, TimeAxis,
     MAX_POINTS_PER_SERIES,
 };
-use super::{PlotError, RunEnding};
-use crate::record::TrajectoryRow;
+use crate::{PlotError, RunEnding};
+use quadloop_core::record::TrajectoryRow;
 
 /// Writes `errors.png` and `errors.svg` into `dir` (created if needed): three
 /// subplots, the tracking error, the position estimation error and the velocity
@@ -280,9 +280,9 @@ impl ErrorFigure {
 
 #[cfg(test)]
 mod tests {
-    use super::super::synthetic;
-    use super::super::test_support::{check_files, TempDir};
     use super::*;
+    use crate::synthetic;
+    use crate::test_support::{check_files, TempDir};
 
     #[test]
     fn error_series_are_the_absolute_differences_per_axis() {

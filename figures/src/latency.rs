@@ -6,18 +6,18 @@ use std::path::{Path, PathBuf};
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 
-use super::draw::{
+use crate::draw::{
     chart_builder, decade_label, draw_boxed_legend, draw_end_mark, draw_legend, draw_note, font,
     format_tick, horizontal_line_runs, path_elements, style_mesh, style_secondary_axis, Area,
     ChartFrame, DrawResult, EndMark, Figure, FigureWriter, LegendEntry, Output, Stroke, TickedAxis,
     CAPTION_FONT, LEGEND_WIDTH,
 };
-use super::series::{
+use crate::series::{
     decimate_min_max, finite_extent, pixels_per_unit, simplify_in_pixels, simplify_segments,
     time_axis, usable_range, value_range, LogAxis, Segments, TimeAxis, MAX_POINTS_PER_SERIES,
     SIMPLIFY_TOLERANCE_PX,
 };
-use super::{PlotError, RunEnding};
+use crate::{PlotError, RunEnding};
 
 /// One latency histogram to draw (values recorded in nanoseconds).
 #[derive(Clone, Copy, Debug)]
@@ -763,9 +763,9 @@ fn latency_axis(extent: Option<(f64, f64)>) -> (bool, (f64, f64)) {
 
 #[cfg(test)]
 mod tests {
-    use super::super::synthetic;
-    use super::super::test_support::{check_files, TempDir};
     use super::*;
+    use crate::synthetic;
+    use crate::test_support::{check_files, TempDir};
 
     const LATENCY_NAMES: [&str; 4] = [
         "latency_percentiles.png",
@@ -844,7 +844,7 @@ mod tests {
                 end_to_end: &end_to_end,
                 misses: &[],
                 deadline_us,
-                ending: crate::plots::RunEnding::default(),
+                ending: crate::RunEnding::default(),
             };
             let written = write_latency_figures(&tmp.0, &[], &series, "lockstep").expect("figures");
             let svg = written
@@ -897,7 +897,7 @@ mod tests {
                 end_to_end,
                 misses,
                 deadline_us,
-                ending: crate::plots::RunEnding::default(),
+                ending: crate::RunEnding::default(),
             }
         }
         let cases: Vec<(&str, Vec<NamedHistogram<'_>>, LatencySeries<'_>)> = vec![

@@ -1,4 +1,5 @@
-//! One row of a run's record: what `trajectory.csv` holds and what the plots draw.
+//! One row of a run's record: what `trajectory.csv` holds and what the figures draw
+//! (the supervisor records it, the `figures` crate draws it).
 //!
 //! Rows are written once per control cycle into a buffer allocated before the run,
 //! so recording never allocates on the loop's path.

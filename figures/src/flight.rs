@@ -5,17 +5,17 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::draw::{
+use crate::draw::{
     chart_builder, draw_end_mark, draw_legend, draw_stacked, format_tick, path_elements,
     stroke_runs, style_mesh, Area, ChartFrame, DrawResult, EndMark, Figure, FigureWriter,
     LegendEntry, Output, Stroke, TickedAxis, LEGEND_WIDTH,
 };
-use super::series::{
+use crate::series::{
     decimate_min_max, path_length_px, pixels_per_unit, simplify_segments, time_axis, value_range,
     Segments, TimeAxis, MAX_POINTS_PER_SERIES,
 };
-use super::{PlotError, RunEnding};
-use crate::record::TrajectoryRow;
+use crate::{PlotError, RunEnding};
+use quadloop_core::record::TrajectoryRow;
 
 const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
 
@@ -316,9 +316,9 @@ fn stroke_layer(segments: &[Vec<(f64, f64)>], look: &Look, scale: (f64, f64)) ->
 
 #[cfg(test)]
 mod tests {
-    use super::super::synthetic;
-    use super::super::test_support::{check_files, TempDir};
     use super::*;
+    use crate::synthetic;
+    use crate::test_support::{check_files, TempDir};
 
     const NAMES: [&str; 8] = [
         "position.png",

@@ -4,7 +4,7 @@
 //! and of a run with nothing to draw.
 //!
 //! ```sh
-//! cargo run -p supervisor --example render_figures -- DIR
+//! cargo run -p figures --example render_figures -- DIR
 //! ```
 //!
 //! `DIR` defaults to `target/figures`; it is created if needed. Each file written
@@ -13,7 +13,7 @@
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
-use supervisor::plots::{
+use figures::{
     synthetic, write_flight_figures, write_latency_figures, LatencySeries, NamedHistogram,
     RunEnding,
 };
@@ -61,7 +61,7 @@ fn write_latency_runs(dir: &Path) -> Result<Vec<PathBuf>, Box<dyn Error>> {
         end_to_end: &end_to_end,
         misses: &misses,
         deadline_us: 1000.0,
-        ending: supervisor::plots::RunEnding::default(),
+        ending: figures::RunEnding::default(),
     };
     let mut written = write_latency_figures(dir, &histograms, &series, "preset paper, 1000 Hz")?;
 
@@ -76,7 +76,7 @@ fn write_latency_runs(dir: &Path) -> Result<Vec<PathBuf>, Box<dyn Error>> {
         end_to_end: &wide,
         misses: &misses,
         deadline_us: 1000.0,
-        ending: supervisor::plots::RunEnding::default(),
+        ending: figures::RunEnding::default(),
     };
     written.extend(write_latency_figures(
         &dir.join("wide"),
@@ -89,7 +89,7 @@ fn write_latency_runs(dir: &Path) -> Result<Vec<PathBuf>, Box<dyn Error>> {
         end_to_end: &[],
         misses: &[],
         deadline_us: 1000.0,
-        ending: supervisor::plots::RunEnding::default(),
+        ending: figures::RunEnding::default(),
     };
     written.extend(write_latency_figures(
         &dir.join("empty"),
