@@ -6,34 +6,9 @@
 
 mod common;
 
-use std::process::Command;
-
 use common::*;
 
 const BRIDGE: &str = env!("CARGO_BIN_EXE_mavlink-bridge");
-
-/// A run of `seconds` of the paper scenario without the miss failsafe (so that only
-/// the rule under test ends it), with `extra` flags: its exit code and summary.
-fn run_paper(
-    scratch: &Scratch,
-    name: &str,
-    seconds: &str,
-    extra: &[&str],
-) -> (Option<i32>, serde_json::Value) {
-    let scenario = scenario_without_miss_failsafe(&scratch.0);
-    let out = scratch.path(name);
-    let o = Command::new(SUPERVISOR)
-        .args(["run", "--duration", seconds, "--no-plots", "--config"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .args(extra)
-        .output()
-        .expect("supervisor runs");
-    let s = summary(&out);
-    eprintln!("{name}: {}", s["verdict"]);
-    (o.status.code(), s)
-}
 
 fn bridge(flags: &str) -> String {
     format!("plant={BRIDGE} {flags}")
@@ -85,9 +60,10 @@ fn assert_flown_over_the_link(s: &serde_json::Value) {
 fn the_bridge_flies_the_paper_scenario_against_the_emulator_over_loopback() {
     let _serial = serial();
     let scratch = Scratch::new("mavlink-bridge");
-    let (code, built_in) = run_paper(&scratch, "built-in", "2", &[]);
+    let (code, built_in) = run_paper_without_miss_failsafe(&scratch, "built-in", "2", &[]);
     assert_eq!(code, Some(0), "{built_in}");
-    let (code, s) = run_paper(&scratch, "bridge", "2", &["--role-cmd", &bridge("")]);
+    let (code, s) =
+        run_paper_without_miss_failsafe(&scratch, "bridge", "2", &["--role-cmd", &bridge("")]);
     assert_eq!(code, Some(0), "{s}");
     assert_flown_over_the_link(&s);
     // ODOMETRY carries float32 positions, whose rounding the small-eps observer
@@ -113,7 +89,7 @@ fn the_bridge_flies_the_paper_scenario_against_the_emulator_over_loopback() {
 
     // Lockstep, as PX4's simulator interface has it: the vehicle's time is the time of
     // the messages, so the run is the same however slow the host.
-    let (code, s) = run_paper(
+    let (code, s) = run_paper_without_miss_failsafe(
         &scratch,
         "bridge-lockstep",
         "1",
@@ -130,7 +106,7 @@ fn rotors_at_their_limit_are_reported_in_the_measurements() {
     let scratch = Scratch::new("mavlink-saturation");
     // Rotors that together cannot lift the vehicle (hover needs 1.28 N each): every
     // sample has all four at their limit.
-    let (_, s) = run_paper(
+    let (_, s) = run_paper_without_miss_failsafe(
         &scratch,
         "weak-rotors",
         "1",
@@ -153,7 +129,7 @@ fn rotors_at_their_limit_are_reported_in_the_measurements() {
 fn a_killed_bridge_is_a_death_and_its_emulator_goes_with_it() {
     let _serial = serial();
     let scratch = Scratch::new("mavlink-killed");
-    let (code, s) = run_paper(
+    let (code, s) = run_paper_without_miss_failsafe(
         &scratch,
         "killed",
         "2",
@@ -179,7 +155,7 @@ fn a_killed_bridge_is_a_death_and_its_emulator_goes_with_it() {
     // Its controller killed: the bridge levels the vehicle over the link and reports
     // it, on the supervisor's failsafe or on seeing the controller gone, whichever it
     // meets first (as the built-in plant does).
-    let (code, s) = run_paper(
+    let (code, s) = run_paper_without_miss_failsafe(
         &scratch,
         "controller-killed",
         "2",
@@ -202,7 +178,7 @@ fn a_vehicle_that_never_answers_ends_the_bridge_with_a_report_that_says_so() {
     // A bound socket that never answers: the bridge's first sample waits for nothing.
     let silent = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
     let address = silent.local_addr().expect("address");
-    let (code, s) = run_paper(
+    let (code, s) = run_paper_without_miss_failsafe(
         &scratch,
         "silent",
         "2",

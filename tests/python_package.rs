@@ -102,32 +102,15 @@ fn python_plant_role_cmd() -> String {
     )
 }
 
-/// A realtime run of 2 s of the paper scenario without the miss failsafe (so that
-/// only the rule under test ends it), with `extra` flags: its exit code and summary.
-fn run_paper(scratch: &Scratch, name: &str, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
-    let scenario = scenario_without_miss_failsafe(&scratch.0);
-    let out = scratch.path(name);
-    let o = Command::new(SUPERVISOR)
-        .args(["run", "--duration", "2", "--no-plots", "--config"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .args(extra)
-        .output()
-        .expect("supervisor runs");
-    let s = summary(&out);
-    eprintln!("{name}: {}", s["verdict"]);
-    (o.status.code(), s)
-}
-
 #[test]
 fn the_python_example_plant_flies_the_paper_scenario_in_real_time_as_the_built_in_one_does() {
     let _serial = serial();
     let role_cmd = python_plant_role_cmd();
     let scratch = Scratch::new("python-plant");
-    let (code, built_in) = run_paper(&scratch, "built-in", &[]);
+    let (code, built_in) = run_paper_without_miss_failsafe(&scratch, "built-in", "2", &[]);
     assert_eq!(code, Some(0), "{built_in}");
-    let (code, s) = run_paper(&scratch, "python", &["--role-cmd", &role_cmd]);
+    let (code, s) =
+        run_paper_without_miss_failsafe(&scratch, "python", "2", &["--role-cmd", &role_cmd]);
     assert_eq!(code, Some(0), "{s}");
 
     assert_eq!(s["status"], "completed");
@@ -161,9 +144,10 @@ fn the_python_plant_killed_or_left_without_its_controller_ends_as_the_built_in_o
     let scratch = Scratch::new("python-plant-faults");
 
     // Killed: a child of the supervisor like its own, so its death is a death.
-    let (code, s) = run_paper(
+    let (code, s) = run_paper_without_miss_failsafe(
         &scratch,
         "killed",
+        "2",
         &["--role-cmd", &role_cmd, "--fault", "kill:plant:t=1"],
     );
     assert_eq!(code, Some(4), "{s}");
@@ -175,9 +159,10 @@ fn the_python_plant_killed_or_left_without_its_controller_ends_as_the_built_in_o
 
     // Its controller killed: the supervisor's failsafe reaches the Python plant, which
     // levels the vehicle and says so in its report.
-    let (code, s) = run_paper(
+    let (code, s) = run_paper_without_miss_failsafe(
         &scratch,
         "controller-killed",
+        "2",
         &["--role-cmd", &role_cmd, "--fault", "kill:controller:t=1"],
     );
     assert_eq!(code, Some(4), "{s}");

@@ -16,9 +16,9 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::Duration;
 
 use anyhow::Context;
-use bus::{apply_scheduling, Mode, ProcessArgs, Role};
+use bus::{apply_scheduling, Mode, Role};
 use clap::Parser;
-use plant::process::{fly, LoopPlan, PlantScenario};
+use plant::process::{fly, LoopPlan, PlantRoleArgs, PlantScenario};
 use quadloop_core::RigidBodyState;
 
 use crate::mixer::MotorMixer;
@@ -59,7 +59,7 @@ impl RotorArgs {
 )]
 struct Args {
     #[command(flatten)]
-    process: ProcessArgs,
+    role: PlantRoleArgs,
     /// The vehicle: `emulator` starts the vehicle-emulator program beside this one for
     /// the run's scenario; otherwise its UDP address, e.g. 192.168.1.10:14560.
     #[arg(long, default_value = "emulator")]
@@ -72,9 +72,6 @@ struct Args {
     /// How long the vehicle has to answer each actuator message with its ODOMETRY, ms.
     #[arg(long, default_value = "20")]
     answer_timeout_ms: u64,
-    /// How long the vehicle levels itself after a failsafe before the process ends, s.
-    #[arg(long, default_value = "0.5")]
-    failsafe_hold_s: f64,
 }
 
 /// The emulator this bridge started: stopped with the bridge.
@@ -149,10 +146,10 @@ fn start_emulator(
 
 fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
-    let process = &args.process;
+    let process = &args.role.process;
     let scheduling = apply_scheduling(Role::Plant.as_str(), process.core, process.rt_priority);
     let scenario = PlantScenario::read(process)?;
-    let plan = LoopPlan::new(process, &scenario.resolved, args.failsafe_hold_s)?;
+    let plan = LoopPlan::new(&args.role, &scenario.resolved)?;
     anyhow::ensure!(
         args.answer_timeout_ms > 0,
         "--answer-timeout-ms = 0: must be at least 1 ms"

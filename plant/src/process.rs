@@ -38,10 +38,18 @@ use crate::{Plant, PlantConfig};
 )]
 struct Args {
     #[command(flatten)]
-    process: ProcessArgs,
+    role: PlantRoleArgs,
+}
+
+/// The flags of every plant-role process (the simulated plant, a bridge): the run's,
+/// and the failsafe hold.
+#[derive(clap::Args)]
+pub struct PlantRoleArgs {
+    #[command(flatten)]
+    pub process: ProcessArgs,
     /// How long the vehicle levels itself after a failsafe before the process ends, s.
     #[arg(long, default_value = "0.5")]
-    failsafe_hold_s: f64,
+    pub failsafe_hold_s: f64,
 }
 
 /// How the plant's loop ended.
@@ -386,11 +394,8 @@ pub struct LoopPlan {
 
 impl LoopPlan {
     /// Checks the flags against the resolved run.
-    pub fn new(
-        process: &ProcessArgs,
-        resolved: &ResolvedRun,
-        failsafe_hold_s: f64,
-    ) -> anyhow::Result<Self> {
+    pub fn new(args: &PlantRoleArgs, resolved: &ResolvedRun) -> anyhow::Result<Self> {
+        let (process, failsafe_hold_s) = (&args.process, args.failsafe_hold_s);
         anyhow::ensure!(
             failsafe_hold_s.is_finite() && failsafe_hold_s >= 0.0,
             "--failsafe-hold-s = {failsafe_hold_s}: must be a number of seconds >= 0"
@@ -486,13 +491,13 @@ pub fn fly<V: Vehicle>(
 }
 
 fn run() -> anyhow::Result<ExitCode> {
-    let args = Args::parse();
+    let args = Args::parse().role;
     let process = &args.process;
     let scheduling = apply_scheduling(Role::Plant.as_str(), process.core, process.rt_priority);
     // Read and checked in this order, which decides the error a run with several
     // problems reports.
     let scenario = PlantScenario::read(process)?;
-    let plan = LoopPlan::new(process, &scenario.resolved, args.failsafe_hold_s)?;
+    let plan = LoopPlan::new(&args, &scenario.resolved)?;
     let start = RigidBodyState::at_rest(scenario.resolved.initial_position_m);
     let plant = Plant::new(&scenario.plant, &scenario.vehicle, start)
         .map_err(|e| anyhow::anyhow!("{e}"))?;

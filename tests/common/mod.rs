@@ -121,6 +121,30 @@ pub fn scenario_without_miss_failsafe(dir: &Path) -> PathBuf {
     path
 }
 
+/// A realtime run of `seconds` of the paper scenario without the miss failsafe (so
+/// that only the rule under test ends it), into `scratch`'s `name`, with `extra`
+/// flags: its exit code and summary.
+pub fn run_paper_without_miss_failsafe(
+    scratch: &Scratch,
+    name: &str,
+    seconds: &str,
+    extra: &[&str],
+) -> (Option<i32>, serde_json::Value) {
+    let scenario = scenario_without_miss_failsafe(&scratch.0);
+    let out = scratch.path(name);
+    let o = Command::new(SUPERVISOR)
+        .args(["run", "--duration", seconds, "--no-plots", "--config"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .args(extra)
+        .output()
+        .expect("supervisor runs");
+    let s = summary(&out);
+    eprintln!("{name}: {}", s["verdict"]);
+    (o.status.code(), s)
+}
+
 /// The flags of the command line the supervisor prints for an external role, read
 /// from its standard error's `lines` (which are left after that line): "waiting N s
 /// for external ROLE: start it, as this user, with", then "  <your ROLE> --run-id ...".
