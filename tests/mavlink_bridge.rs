@@ -1,7 +1,7 @@
 //! The MAVLink bridge in the plant's role (`--role-cmd plant=mavlink-bridge`), flying
 //! the `vehicle-emulator` program it starts, over real loopback UDP sockets: the paper
-//! scenario in real time and in lockstep, rotor saturation reported in the
-//! measurements, a killed bridge (and its emulator with it), and a vehicle that never
+//! scenario in real time and in lockstep, the built-in plant's tracking once eps
+//! suits float32 positions, rotor saturation reported in the measurements, a killed bridge (and its emulator with it), and a vehicle that never
 //! answers.
 
 mod common;
@@ -98,6 +98,39 @@ fn the_bridge_flies_the_paper_scenario_against_the_emulator_over_loopback() {
     assert_eq!(code, Some(0), "{s}");
     assert_flown_over_the_link(&s);
     assert_eq!(emulators_alive(), 0, "an emulator outlived its bridge");
+}
+
+#[test]
+fn with_an_eps_for_float32_positions_the_bridge_tracks_as_the_built_in_plant() {
+    let _serial = serial();
+    let scratch = Scratch::new("mavlink-eps");
+    // eps = 0.02 leaves ODOMETRY's float32 rounding (about 0.5 um at 6 m) below what
+    // the observer amplifies: what is left is the loop itself.
+    let paper =
+        std::fs::read_to_string(scenario_without_miss_failsafe(&scratch.0)).expect("the scenario");
+    let scenario = scratch.path("eps-0.02.toml");
+    let toml = paper.replace("\neps = 0.005\n", "\neps = 0.02\n");
+    assert_ne!(toml, paper, "the paper scenario's eps was 0.005");
+    std::fs::write(&scenario, toml).expect("write scenario");
+    let (code, built_in) = run_scenario(&scratch, "built-in", "2", &scenario, &[]);
+    assert_eq!(code, Some(0), "{built_in}");
+    let (code, s) = run_scenario(
+        &scratch,
+        "bridge",
+        "2",
+        &scenario,
+        &["--role-cmd", &bridge("")],
+    );
+    assert_eq!(code, Some(0), "{s}");
+    assert_flown_over_the_link(&s);
+    for axis in 0..3 {
+        let pointer = format!("/tracking/rms_m/{axis}");
+        let ratio = num(&s, &pointer) / num(&built_in, &pointer);
+        assert!(
+            (0.75..1.25).contains(&ratio),
+            "axis {axis}: bridge / built-in tracking rms = {ratio}"
+        );
+    }
 }
 
 #[test]

@@ -131,10 +131,22 @@ pub fn run_paper_without_miss_failsafe(
     extra: &[&str],
 ) -> (Option<i32>, serde_json::Value) {
     let scenario = scenario_without_miss_failsafe(&scratch.0);
+    run_scenario(scratch, name, seconds, &scenario, extra)
+}
+
+/// A realtime run of `seconds` of `scenario` into `scratch`'s `name`, with `extra`
+/// flags: its exit code and summary.
+pub fn run_scenario(
+    scratch: &Scratch,
+    name: &str,
+    seconds: &str,
+    scenario: &Path,
+    extra: &[&str],
+) -> (Option<i32>, serde_json::Value) {
     let out = scratch.path(name);
     let o = Command::new(SUPERVISOR)
         .args(["run", "--duration", seconds, "--no-plots", "--config"])
-        .arg(&scenario)
+        .arg(scenario)
         .arg("--out")
         .arg(&out)
         .args(extra)
