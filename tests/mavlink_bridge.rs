@@ -162,18 +162,7 @@ fn rotors_at_their_limit_are_reported_in_the_measurements() {
 fn a_killed_bridge_is_a_death_and_its_emulator_goes_with_it() {
     let _serial = serial();
     let scratch = Scratch::new("mavlink-killed");
-    let (code, s) = run_paper_without_miss_failsafe(
-        &scratch,
-        "killed",
-        "2",
-        &["--role-cmd", &bridge(""), "--fault", "kill:plant:t=1"],
-    );
-    assert_eq!(code, Some(4), "{s}");
-    assert_eq!(s["status"], "failsafe");
-    let death = &s["loop"]["deaths"][0];
-    assert_eq!(death["exit"]["role"], "plant", "{s}");
-    assert_eq!(death["exit"]["signal"], 9, "{s}");
-    assert_no_resources_left(&s);
+    assert_killed_plant_is_a_death(&scratch, &bridge(""));
     // The emulator dies with its bridge (PR_SET_PDEATHSIG), at once.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
     while emulators_alive() > 0 && std::time::Instant::now() < deadline {
@@ -185,23 +174,8 @@ fn a_killed_bridge_is_a_death_and_its_emulator_goes_with_it() {
         "the emulator outlived its killed bridge"
     );
 
-    // Its controller killed: the bridge levels the vehicle over the link and reports
-    // it, on the supervisor's failsafe or on seeing the controller gone, whichever it
-    // meets first (as the built-in plant does).
-    let (code, s) = run_paper_without_miss_failsafe(
-        &scratch,
-        "controller-killed",
-        "2",
-        &["--role-cmd", &bridge(""), "--fault", "kill:controller:t=1"],
-    );
-    assert_eq!(code, Some(4), "{s}");
-    let plant = &s["loop"]["processes"]["plant"];
-    assert!(
-        plant["end"] == "failsafe" || plant["end"] == "controller-gone",
-        "{plant}"
-    );
-    assert_levelled(plant);
-    assert_no_resources_left(&s);
+    // Its controller killed: the bridge levels the vehicle over the link.
+    assert_plant_levels_without_its_controller(&scratch, &bridge(""));
 }
 
 #[test]

@@ -144,30 +144,7 @@ fn the_python_plant_killed_or_left_without_its_controller_ends_as_the_built_in_o
     let scratch = Scratch::new("python-plant-faults");
 
     // Killed: a child of the supervisor like its own, so its death is a death.
-    let (code, s) = run_paper_without_miss_failsafe(
-        &scratch,
-        "killed",
-        "2",
-        &["--role-cmd", &role_cmd, "--fault", "kill:plant:t=1"],
-    );
-    assert_eq!(code, Some(4), "{s}");
-    assert_eq!(s["status"], "failsafe");
-    let death = &s["loop"]["deaths"][0];
-    assert_eq!(death["exit"]["role"], "plant", "{s}");
-    assert_eq!(death["exit"]["signal"], 9, "{s}");
-    assert_no_resources_left(&s);
-
-    // Its controller killed: the supervisor's failsafe reaches the Python plant, which
-    // levels the vehicle and says so in its report.
-    let (code, s) = run_paper_without_miss_failsafe(
-        &scratch,
-        "controller-killed",
-        "2",
-        &["--role-cmd", &role_cmd, "--fault", "kill:controller:t=1"],
-    );
-    assert_eq!(code, Some(4), "{s}");
-    let plant = &s["loop"]["processes"]["plant"];
-    assert_eq!(plant["end"], "failsafe", "{plant}");
-    assert_levelled(plant);
-    assert_no_resources_left(&s);
+    assert_killed_plant_is_a_death(&scratch, &role_cmd);
+    // Its controller killed: the Python plant levels the vehicle and says so.
+    assert_plant_levels_without_its_controller(&scratch, &role_cmd);
 }

@@ -157,6 +157,43 @@ pub fn run_scenario(
     (o.status.code(), s)
 }
 
+/// A plant started as `role_cmd` (`--role-cmd`) and killed 1 s into a 2 s run: a
+/// death, exit 4 and SIGKILL, as for the supervisor's own plant.
+pub fn assert_killed_plant_is_a_death(scratch: &Scratch, role_cmd: &str) {
+    let (code, s) = run_paper_without_miss_failsafe(
+        scratch,
+        "killed",
+        "2",
+        &["--role-cmd", role_cmd, "--fault", "kill:plant:t=1"],
+    );
+    assert_eq!(code, Some(4), "{s}");
+    assert_eq!(s["status"], "failsafe");
+    let death = &s["loop"]["deaths"][0];
+    assert_eq!(death["exit"]["role"], "plant", "{s}");
+    assert_eq!(death["exit"]["signal"], 9, "{s}");
+    assert_no_resources_left(&s);
+}
+
+/// A plant started as `role_cmd` whose controller is killed 1 s into a 2 s run: it
+/// levels the vehicle and reports the hold, on the supervisor's failsafe or on seeing
+/// the controller gone, whichever it meets first (as the built-in plant does).
+pub fn assert_plant_levels_without_its_controller(scratch: &Scratch, role_cmd: &str) {
+    let (code, s) = run_paper_without_miss_failsafe(
+        scratch,
+        "controller-killed",
+        "2",
+        &["--role-cmd", role_cmd, "--fault", "kill:controller:t=1"],
+    );
+    assert_eq!(code, Some(4), "{s}");
+    let plant = &s["loop"]["processes"]["plant"];
+    assert!(
+        plant["end"] == "failsafe" || plant["end"] == "controller-gone",
+        "{plant}"
+    );
+    assert_levelled(plant);
+    assert_no_resources_left(&s);
+}
+
 /// The flags of the command line the supervisor prints for an external role, read
 /// from its standard error's `lines` (which are left after that line): "waiting N s
 /// for external ROLE: start it, as this user, with", then "  <your ROLE> --run-id ...".
