@@ -622,6 +622,21 @@ fn print_loop(r: &multiprocess::LoopReport, cycles: u64, first_judged: u64) {
     if let Some(g) = &r.growth_rate {
         print_growth_rate(g);
     }
+    if let Some(plant) = &r.processes.plant {
+        if let Some(link) = &plant.stage.vehicle_link {
+            stdout_line!(
+                "  plant: {}: {} messages sent, {} answers awaited and received, {} skipped, {} refused",
+                link.link,
+                link.messages_sent,
+                link.answers_received,
+                link.answers_skipped,
+                link.messages_refused
+            );
+        }
+        if let Some(error) = &plant.stage.error {
+            stdout_line!("  plant: its loop failed: {error}");
+        }
+    }
     if r.measurements_saturated > 0 {
         stdout_line!(
             "  rotor saturation: {} measurements said a rotor was at its thrust limit",
