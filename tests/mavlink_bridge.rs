@@ -14,21 +14,10 @@ fn bridge(flags: &str) -> String {
     format!("plant={BRIDGE} {flags}")
 }
 
-/// The emulator processes alive now (their command lines name the program).
+/// The emulator processes alive now (their command lines name the program, then its
+/// first flag).
 fn emulators_alive() -> usize {
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return 0;
-    };
-    entries
-        .filter_map(Result::ok)
-        .filter(|e| {
-            std::fs::read(e.path().join("cmdline")).is_ok_and(|c| {
-                c.split(|&b| b == 0)
-                    .next()
-                    .is_some_and(|program| program.ends_with(b"/vehicle-emulator"))
-            })
-        })
-        .count()
+    processes_with("/vehicle-emulator\0--scenario").len()
 }
 
 /// A completed bridge run: every cycle flown, every sample answered by the vehicle,

@@ -259,21 +259,6 @@ fn flag<'a>(flags: &'a [String], name: &str) -> &'a str {
     &flags[at + 1]
 }
 
-/// Processes whose command line holds `needle`, but not this one.
-fn processes_with(needle: &str) -> Vec<u32> {
-    let me = std::process::id();
-    std::fs::read_dir("/proc")
-        .expect("/proc")
-        .flatten()
-        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
-        .filter(|&pid| pid != me)
-        .filter(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .is_ok_and(|c| String::from_utf8_lossy(&c).contains(needle))
-        })
-        .collect()
-}
-
 /// A run's processes, stopped on drop (a test that passed or panicked): the children
 /// it holds that are not yet reaped, and every process whose command line names the
 /// run. None may be left flying at SCHED_FIFO.

@@ -4,7 +4,7 @@
 //! real motor controllers do), integrates the rigid body with RK4 in between, and
 //! reports its state at each message's time.
 
-use quadloop_core::integrate::rk4_step;
+use quadloop_core::integrate::rk4_span;
 use quadloop_core::VehicleParams;
 
 use crate::mixer::{Inputs, MixerError, MotorMixer};
@@ -85,18 +85,10 @@ impl VehicleEmulator {
     }
 
     fn integrate(&mut self, span_s: f64) {
-        if !(span_s > 0.0) {
-            return;
-        }
-        // The small tolerance keeps a whole number of steps from rounding up.
-        let n = ((span_s / self.max_step_s) * (1.0 - 1e-12)).ceil().max(1.0);
-        let h = span_s / n;
         let (inputs, params) = (self.held, self.params);
-        for i in 0..n as u64 {
-            self.state = rk4_step(&self.state, i as f64 * h, h, |_, x| {
-                plant::model::derivative(x, &inputs, &params)
-            });
-        }
+        self.state = rk4_span(&self.state, 0.0, span_s, self.max_step_s, |_, x| {
+            plant::model::derivative(x, &inputs, &params)
+        });
     }
 }
 

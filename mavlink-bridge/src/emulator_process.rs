@@ -7,7 +7,6 @@ use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
@@ -114,7 +113,7 @@ fn run() -> anyhow::Result<ExitCode> {
         }
     };
     loop {
-        let message = match link.receive(Duration::ZERO) {
+        let message = match link.receive(None) {
             Ok(Some(m)) => m,
             Ok(None) => continue,
             Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {

@@ -112,7 +112,7 @@ impl MavlinkVehicle {
                 self.counts.link,
                 self.answer_timeout.as_millis()
             );
-            let message = match self.link.receive(left) {
+            let message = match self.link.receive(Some(left)) {
                 Ok(Some(m)) => m,
                 Ok(None) => continue,
                 Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {

@@ -234,11 +234,12 @@ impl Link {
         Ok(())
     }
 
-    /// The next message, waiting at most `timeout` (`None` when none came; a zero
-    /// timeout waits without limit). A datagram that is not a valid v2 frame of the
-    /// common dialect is an error, and is consumed.
-    pub fn receive(&mut self, timeout: Duration) -> io::Result<Option<MavMessage>> {
-        let limit = (!timeout.is_zero()).then_some(timeout);
+    /// The next message, waiting at most `timeout` (`None`: without limit); `None`
+    /// when none came in time. A datagram that is not a valid v2 frame of the common
+    /// dialect is an error, and is consumed.
+    pub fn receive(&mut self, timeout: Option<Duration>) -> io::Result<Option<MavMessage>> {
+        // A zero read timeout means "none" to the socket: wait the shortest it takes.
+        let limit = timeout.map(|t| t.max(Duration::from_nanos(1)));
         self.reader.get_ref().socket.set_read_timeout(limit)?;
         match self.reader.read_message::<MavMessage>(MavlinkVersion::V2) {
             Ok((_, message)) => Ok(Some(message)),
@@ -362,7 +363,9 @@ mod tests {
         bridge
             .send(&actuator_controls(42, &[0.25; 4], false))
             .expect("send");
-        let got = vehicle.receive(Duration::from_secs(5)).expect("receive");
+        let got = vehicle
+            .receive(Some(Duration::from_secs(5)))
+            .expect("receive");
         let Some(MavMessage::HIL_ACTUATOR_CONTROLS(m)) = got else {
             panic!("expected actuator controls, got {got:?}");
         };
@@ -370,13 +373,15 @@ mod tests {
         vehicle
             .send(&odometry(42, &to_ned(&[0.0; 12])))
             .expect("answer");
-        let got = bridge.receive(Duration::from_secs(5)).expect("receive");
+        let got = bridge
+            .receive(Some(Duration::from_secs(5)))
+            .expect("receive");
         assert!(
             matches!(got, Some(MavMessage::ODOMETRY(ref o)) if o.time_usec == 42),
             "{got:?}"
         );
         assert!(bridge
-            .receive(Duration::from_millis(20))
+            .receive(Some(Duration::from_millis(20)))
             .expect("quiet")
             .is_none());
     }

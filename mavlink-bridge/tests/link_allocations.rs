@@ -22,12 +22,12 @@ fn a_round_trip_allocates_nothing_after_the_first() {
             .send(&actuator_controls(t, &[0.4; 4], true))
             .expect("send");
         vehicle
-            .receive(Duration::from_secs(5))
+            .receive(Some(Duration::from_secs(5)))
             .expect("receive")
             .expect("controls");
         vehicle.send(&odometry(t, &state)).expect("answer");
         bridge
-            .receive(Duration::from_secs(5))
+            .receive(Some(Duration::from_secs(5)))
             .expect("receive")
             .expect("odometry");
     };

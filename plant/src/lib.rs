@@ -14,7 +14,7 @@ pub mod process;
 pub mod vehicle;
 
 use quadloop_core::field::FieldErrors;
-use quadloop_core::integrate::rk4_step;
+use quadloop_core::integrate::{rk4_span, rk4_step};
 use quadloop_core::{ActuatorCommand, RigidBodyState, VehicleParams};
 use serde::{Deserialize, Serialize};
 
@@ -190,28 +190,22 @@ impl Plant {
         if !(dt > 0.0) {
             return;
         }
-        // The small tolerance keeps a whole number of sub-steps from rounding up.
-        let n = ((dt / max_substep_s) * (1.0 - 1e-12)).ceil().max(1.0) as u32;
-        let h = dt / f64::from(n);
         let params = self.params;
         let yaw_hold = self.yaw_hold;
         let profile = self.follow_thrust_profile;
         self.last_tau4 = yaw_hold.torque(&self.state);
-        for i in 0..n {
-            let t0 = offset_s + f64::from(i) * h;
-            self.state = rk4_step(&self.state, t0, h, |tau, x| {
-                let tau1 = if profile {
-                    command.thrust_at(tau)
-                } else {
-                    command.tau1
-                };
-                model::derivative(
-                    x,
-                    &[tau1, command.tau2, command.tau3, yaw_hold.torque(x)],
-                    &params,
-                )
-            });
-        }
+        self.state = rk4_span(&self.state, offset_s, dt, max_substep_s, |tau, x| {
+            let tau1 = if profile {
+                command.thrust_at(tau)
+            } else {
+                command.tau1
+            };
+            model::derivative(
+                x,
+                &[tau1, command.tau2, command.tau3, yaw_hold.torque(x)],
+                &params,
+            )
+        });
         self.time_s += dt;
     }
 

@@ -194,6 +194,21 @@ pub fn assert_plant_levels_without_its_controller(scratch: &Scratch, role_cmd: &
     assert_no_resources_left(&s);
 }
 
+/// Processes whose command line holds `needle`, but not this one.
+pub fn processes_with(needle: &str) -> Vec<u32> {
+    let me = std::process::id();
+    std::fs::read_dir("/proc")
+        .expect("/proc")
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|&pid| pid != me)
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).contains(needle))
+        })
+        .collect()
+}
+
 /// The flags of the command line the supervisor prints for an external role, read
 /// from its standard error's `lines` (which are left after that line): "waiting N s
 /// for external ROLE: start it, as this user, with", then "  <your ROLE> --run-id ...".
