@@ -3,7 +3,8 @@
 //! This crate holds the types and mathematics that more than one process needs:
 //! the vehicle's physical parameters, the flat chain state (three chains of four
 //! integrators), reference trajectories with analytic derivatives to 4th order,
-//! Routh-Hurwitz checks for the gain polynomials, the field-level error type
+//! Routh-Hurwitz checks for the gain polynomials, the observer's sampling choices
+//! (its discretization, its interval policy), the field-level error type
 //! every validation reports with, and the scenario file's shape as the processes read
 //! it (the supervisor's resolved values included). It holds no process logic; its only
 //! I/O is reading that file.
@@ -13,6 +14,7 @@ pub mod clock;
 pub mod config_file;
 pub mod field;
 pub mod integrate;
+pub mod observer_sampling;
 pub mod params;
 pub mod polynomial;
 pub mod record;

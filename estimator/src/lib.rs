@@ -29,6 +29,10 @@ pub mod analysis;
 pub mod discrete;
 pub mod process;
 
+// Defined in core so that the figures can name a sweep's cells without this crate;
+// re-exported so that the observer's users keep naming them from here.
+pub use quadloop_core::observer_sampling::{Discretization, IntervalPolicy};
+
 use nalgebra::{Matrix4, SMatrix, Vector4};
 use quadloop_core::field::FieldErrors;
 use quadloop_core::{FieldError, FlatState, GainPolynomial};
@@ -36,25 +40,6 @@ use serde::{Deserialize, Serialize};
 
 use adaptive::{AdaptiveEps, AdaptiveEpsTrace, EpsAdaptation};
 use discrete::{chain_input, PoleSet, Toeplitz4};
-
-/// How the continuous observer is turned into a sampled one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Discretization {
-    Discrete,
-    Euler,
-    HeldExp,
-}
-
-/// Which sample interval the observer's matrices are computed for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum IntervalPolicy {
-    /// The interval between the sample times the frames carry (the default).
-    Measured,
-    /// Always the nominal period, whatever really passed (demonstration only).
-    Nominal,
-}
 
 /// Where the estimate starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -13,10 +13,10 @@
 
 use std::path::{Path, PathBuf};
 
-use estimator::{Discretization, IntervalPolicy};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontTransform;
+use quadloop_core::observer_sampling::{Discretization, IntervalPolicy};
 
 use crate::draw::{font, Area, DrawResult, Figure, FigureWriter, Output, CAPTION_FONT};
 use crate::PlotError;
