@@ -7,7 +7,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{num, serial, text, Scratch, SUPERVISOR};
+use common::{num, serial, text, Scratch, RING_NODE, SUPERVISOR};
 use serde_json::Value;
 
 /// `supervisor bench` with `args`, the environment's PATH replaced by `path` where
@@ -273,7 +273,7 @@ fn bad_rate_flags_are_refused_naming_the_flag_the_value_and_what_is_accepted() {
 #[test]
 fn the_probe_measures_the_periodic_ring_on_the_machine_at_hand() {
     let _serial = serial();
-    let probe = supervisor::bench::probe_periodic_ring_of(Path::new(SUPERVISOR), 2000.0, 0.5)
+    let probe = quadloop_bench::probe_periodic_ring_of(Path::new(RING_NODE), 2000.0, 0.5)
         .expect("the probe runs");
     // 1000 ticks, the first 20 (10 ms) and the last not judged.
     assert_eq!(probe.cycles, 979);
@@ -291,6 +291,6 @@ fn the_probe_measures_the_periodic_ring_on_the_machine_at_hand() {
     assert!(probe.tick_jitter_p99_us >= 0.0);
     assert!(probe.to_string().contains("ticking at 2000 Hz"), "{probe}");
     // Refused before anything runs.
-    let refused = supervisor::bench::probe_periodic_ring_of(Path::new(SUPERVISOR), 0.0, 0.5);
+    let refused = quadloop_bench::probe_periodic_ring_of(Path::new(RING_NODE), 0.0, 0.5);
     assert!(refused.is_err_and(|e| e.to_string().contains("greater than 0")));
 }

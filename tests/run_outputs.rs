@@ -377,7 +377,7 @@ fn interrupted_sim(out: &Path, signal: i32) -> (Option<i32>, serde_json::Value) 
     // The folder is taken just before the run; a supervisor that takes none is
     // signalled after a while anyway.
     for _ in 0..2000 {
-        if out.join(supervisor::output::RUN_MARKER).exists() {
+        if out.join(run_files::output::RUN_MARKER).exists() {
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(10));

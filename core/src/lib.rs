@@ -15,6 +15,7 @@ pub mod config_file;
 pub mod field;
 pub mod integrate;
 pub mod observer_sampling;
+pub mod outcome;
 pub mod params;
 pub mod polynomial;
 pub mod record;

@@ -88,7 +88,7 @@ impl VehicleParams {
     /// The principal moments of any rigid body satisfy the triangle inequalities
     /// (each at most the sum of the other two): a vehicle that breaks one exists
     /// nowhere, and its simulation leaves the numbers within cycles (found by fuzzing,
-    /// supervisor/tests/config_fuzz.rs: `ix_kgm2 = 3000` with the AR-Drone's others).
+    /// scenario/tests/config_fuzz.rs: `ix_kgm2 = 3000` with the AR-Drone's others).
     /// Checked only once each moment is within its range.
     pub fn validate_inertia(&self, prefix: &str, errors: &mut FieldErrors) {
         let (low, high) = Self::INERTIA_KGM2;

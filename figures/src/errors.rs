@@ -35,7 +35,7 @@ pub fn write_error_figures(
     dir: &Path,
     rows: &[TrajectoryRow],
     title: &str,
-    ending: RunEnding<'_>,
+    ending: RunEnding,
 ) -> Result<Vec<PathBuf>, PlotError> {
     if rows.is_empty() {
         return Err(PlotError::EmptyRecord {
@@ -196,7 +196,7 @@ struct ErrorFigure {
 }
 
 impl ErrorFigure {
-    fn new(rows: &[TrajectoryRow], ending: RunEnding<'_>) -> Self {
+    fn new(rows: &[TrajectoryRow], ending: RunEnding) -> Self {
         Self {
             time: time_axis(rows.iter().map(|r| r.t), ending.end_s),
             end_mark: ending.end_mark(),
@@ -283,6 +283,7 @@ mod tests {
     use super::*;
     use crate::synthetic;
     use crate::test_support::{check_files, TempDir};
+    use quadloop_core::outcome::RunStatus;
 
     #[test]
     fn error_series_are_the_absolute_differences_per_axis() {
@@ -354,7 +355,7 @@ mod tests {
             let tmp = TempDir::new(tag);
             let ending = RunEnding {
                 end_s: Some(2.5),
-                early: Some("failsafe"),
+                early: Some(RunStatus::Failsafe),
             };
             let written = write_error_figures(&tmp.0, &rows, title, ending)
                 .unwrap_or_else(|e| panic!("{tag}: {e}"));

@@ -42,7 +42,7 @@ pub fn write_flight_figures(
     dir: &Path,
     rows: &[TrajectoryRow],
     title: &str,
-    ending: RunEnding<'_>,
+    ending: RunEnding,
 ) -> Result<Vec<PathBuf>, PlotError> {
     if rows.is_empty() {
         return Err(PlotError::EmptyRecord {
@@ -181,7 +181,7 @@ struct FlightFigure {
 }
 
 impl FlightFigure {
-    fn new(spec: &FigureSpec, rows: &[TrajectoryRow], ending: RunEnding<'_>) -> Self {
+    fn new(spec: &FigureSpec, rows: &[TrajectoryRow], ending: RunEnding) -> Self {
         let axes = spec
             .labels
             .iter()

@@ -18,6 +18,7 @@ use crate::series::{
     SIMPLIFY_TOLERANCE_PX,
 };
 use crate::{PlotError, RunEnding};
+use quadloop_core::outcome::MissClass;
 
 /// One latency histogram to draw (values recorded in nanoseconds).
 #[derive(Clone, Copy, Debug)]
@@ -33,12 +34,12 @@ pub struct NamedHistogram<'a> {
 pub struct LatencySeries<'a> {
     /// (sample time s, end-to-end latency us) per judged cycle, in order; may be long (100k+).
     pub end_to_end: &'a [(f64, f64)],
-    /// (sample time s, class) per missed cycle: class is "stage-late", "host-stall", "tick-late" or "lost".
-    pub misses: &'a [(f64, &'a str)],
+    /// (sample time s, class) per missed cycle.
+    pub misses: &'a [(f64, MissClass)],
     /// The deadline, us (drawn as a horizontal line).
     pub deadline_us: f64,
     /// How the run ended: the time axis reaches its end, and an early end is marked.
-    pub ending: RunEnding<'a>,
+    pub ending: RunEnding,
 }
 
 /// Writes `latency_percentiles.{png,svg}` (all histograms on one HdrHistogram-style
@@ -321,20 +322,12 @@ impl Figure for PercentileFigure {
     }
 }
 
-/// The miss classes the loop reports, top row first, with their colours. Other
-/// classes get rows below them.
-const MISS_CLASSES: [(&str, RGBColor); 4] = [
-    ("stage-late", RGBColor(255, 127, 14)),
-    ("host-stall", RGBColor(148, 103, 189)),
-    ("tick-late", RGBColor(44, 160, 44)),
-    ("lost", RGBColor(214, 39, 40)),
-];
-
-/// Colours of any further miss classes, in order of first appearance.
-const OTHER_MISS_COLORS: [RGBColor; 3] = [
-    RGBColor(140, 86, 75),
-    RGBColor(23, 190, 207),
-    RGBColor(127, 127, 127),
+/// The miss classes, top row first, with their colours.
+const MISS_CLASSES: [(MissClass, RGBColor); 4] = [
+    (MissClass::StageLate, RGBColor(255, 127, 14)),
+    (MissClass::HostStall, RGBColor(148, 103, 189)),
+    (MissClass::TickLate, RGBColor(44, 160, 44)),
+    (MissClass::Lost, RGBColor(214, 39, 40)),
 ];
 
 const LATENCY_STYLE: ShapeStyle = ShapeStyle {
@@ -366,7 +359,7 @@ const LOG_SCALE_MIN_RATIO: f64 = 100.0;
 
 /// One row of the miss subplot.
 struct MissRow {
-    class: String,
+    class: MissClass,
     color: RGBColor,
     /// Finite miss times, s, ascending.
     times: Vec<f64>,
@@ -459,36 +452,21 @@ fn latency_caption(values: &mut [f64], deadline: Option<f64>) -> String {
     caption
 }
 
-/// The rows of the miss subplot: the reported classes in [`MISS_CLASSES`] order,
-/// then any other class in order of first appearance, each with its finite miss
-/// times in ascending order.
-fn miss_rows(misses: &[(f64, &str)]) -> Vec<MissRow> {
+/// The rows of the miss subplot, one per class in [`MISS_CLASSES`] order, each with
+/// its finite miss times in ascending order.
+fn miss_rows(misses: &[(f64, MissClass)]) -> Vec<MissRow> {
     let mut rows: Vec<MissRow> = MISS_CLASSES
         .iter()
         .map(|&(class, color)| MissRow {
-            class: class.to_string(),
+            class,
             color,
-            times: Vec::new(),
+            times: misses
+                .iter()
+                .filter(|&&(t, c)| c == class && t.is_finite())
+                .map(|&(t, _)| t)
+                .collect(),
         })
         .collect();
-    for &(t, class) in misses {
-        if !t.is_finite() {
-            continue;
-        }
-        let k = match rows.iter().position(|r| r.class == class) {
-            Some(k) => k,
-            None => {
-                let extra = rows.len() - MISS_CLASSES.len();
-                rows.push(MissRow {
-                    class: class.to_string(),
-                    color: OTHER_MISS_COLORS[extra % OTHER_MISS_COLORS.len()],
-                    times: Vec::new(),
-                });
-                rows.len() - 1
-            }
-        };
-        rows[k].times.push(t);
-    }
     for row in &mut rows {
         row.times.sort_by(f64::total_cmp);
     }
@@ -664,7 +642,7 @@ impl TimelineFigure {
         (n_rows - 1)
             .checked_sub(r as usize)
             .and_then(|k| self.rows.get(k))
-            .map(|row| row.class.clone())
+            .map(|row| row.class.to_string())
             .unwrap_or_default()
     }
 
@@ -692,7 +670,7 @@ impl TimelineFigure {
     fn misses_legend(&self) -> Vec<LegendEntry> {
         self.rows
             .iter()
-            .map(|row| LegendEntry::tick(row.class.clone(), row.color.stroke_width(3)))
+            .map(|row| LegendEntry::tick(row.class.to_string(), row.color.stroke_width(3)))
             .chain([LegendEntry::line(
                 "cumulative",
                 CUMULATIVE_STYLE,
@@ -766,6 +744,7 @@ mod tests {
     use super::*;
     use crate::synthetic;
     use crate::test_support::{check_files, TempDir};
+    use quadloop_core::outcome::RunStatus;
 
     const LATENCY_NAMES: [&str; 4] = [
         "latency_percentiles.png",
@@ -815,7 +794,7 @@ mod tests {
             deadline_us: 1000.0,
             ending: RunEnding {
                 end_s: Some(end_s),
-                early: Some("failsafe"),
+                early: Some(RunStatus::Failsafe),
             },
         };
         let title = "preset test, 1000 Hz";
@@ -882,15 +861,15 @@ mod tests {
             (3.0, f64::NAN),
         ];
         let wild_misses = vec![
-            (f64::NAN, "lost"),
-            (2.5, "mystery"),
-            (f64::INFINITY, "lost"),
-            (1.5, "lost"),
+            (f64::NAN, MissClass::Lost),
+            (2.5, MissClass::TickLate),
+            (f64::INFINITY, MissClass::Lost),
+            (1.5, MissClass::Lost),
         ];
         let nan_series = vec![(f64::NAN, f64::NAN); 100];
         fn series<'a>(
             end_to_end: &'a [(f64, f64)],
-            misses: &'a [(f64, &'a str)],
+            misses: &'a [(f64, MissClass)],
             deadline_us: f64,
         ) -> LatencySeries<'a> {
             LatencySeries {
@@ -905,7 +884,7 @@ mod tests {
             (
                 "all-empty",
                 vec![named("a", &empty)],
-                series(&[], &[(1.0, "lost")], f64::NAN),
+                series(&[], &[(1.0, MissClass::Lost)], f64::NAN),
             ),
             (
                 "degenerate",
@@ -924,7 +903,7 @@ mod tests {
             (
                 "single",
                 vec![],
-                series(&[(5.0, 100.0)], &[(5.0, "stage-late")], 1e300),
+                series(&[(5.0, 100.0)], &[(5.0, MissClass::StageLate)], 1e300),
             ),
         ];
         for (tag, histograms, series) in cases {

@@ -91,21 +91,23 @@ pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
 pub use series::MAX_POINTS_PER_SERIES;
 pub use sweep_map::{write_sweep_maps, MapCell};
 
+use quadloop_core::outcome::RunStatus;
+
 /// How a run ended, as the time axes of its figures show it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct RunEnding<'a> {
+pub struct RunEnding {
     /// When the run ended, s: its time axes reach at least this far (a record's last
     /// sample is one period before the end). `None`: where the record ends.
     pub end_s: Option<f64>,
-    /// Why the run stopped before its planned end ("failsafe", "diverged"): the end
-    /// is then marked on every time axis with a labelled vertical line.
-    pub early: Option<&'a str>,
+    /// How the run stopped before its planned end (failsafe, diverged): the end is
+    /// then marked on every time axis with a labelled vertical line.
+    pub early: Option<RunStatus>,
 }
 
-impl RunEnding<'_> {
+impl RunEnding {
     /// The mark of an early end, if the run ended early at a finite time.
     fn end_mark(&self) -> Option<draw::EndMark> {
-        draw::EndMark::new(self.early?, self.end_s?)
+        draw::EndMark::new(self.early?.as_str(), self.end_s?)
     }
 }
 

@@ -17,6 +17,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontTransform;
 use quadloop_core::observer_sampling::{Discretization, IntervalPolicy};
+use quadloop_core::outcome::{CellOutcome, RunStatus};
 
 use crate::draw::{font, Area, DrawResult, Figure, FigureWriter, Output, CAPTION_FONT};
 use crate::PlotError;
@@ -36,9 +37,7 @@ pub struct MapCell {
     pub noise_std_m: f64,
     /// The plant's mass over the controller's.
     pub mass_scale: f64,
-    /// "completed", "diverged", "failsafe", "refused" (validation refused the cell),
-    /// "failed" (the run could not be started), "not-run" (theory mode: no run).
-    pub outcome: String,
+    pub outcome: CellOutcome,
     /// Some(true) when the sampled closed loop's spectral radius is < 1, Some(false)
     /// when >= 1, None when the observer can't be built.
     pub theory_stable: Option<bool>,
@@ -355,19 +354,39 @@ struct OutcomeStyle {
 }
 
 /// The outcomes the sweep reports, in legend order, with their labels and fills.
-const OUTCOMES: [(&str, &str, RGBColor); 5] = [
-    ("completed", "completed", RGBColor(44, 160, 44)),
-    ("diverged", "diverged", RGBColor(214, 39, 40)),
-    ("failsafe", "failsafe", RGBColor(255, 127, 14)),
-    ("refused", "refused (validation)", RGBColor(170, 170, 170)),
-    ("failed", "failed to start", RGBColor(85, 85, 85)),
+const OUTCOMES: [(CellOutcome, &str, RGBColor); 5] = [
+    (
+        CellOutcome::Run(RunStatus::Completed),
+        "completed",
+        RGBColor(44, 160, 44),
+    ),
+    (
+        CellOutcome::Run(RunStatus::Diverged),
+        "diverged",
+        RGBColor(214, 39, 40),
+    ),
+    (
+        CellOutcome::Run(RunStatus::Failsafe),
+        "failsafe",
+        RGBColor(255, 127, 14),
+    ),
+    (
+        CellOutcome::Refused,
+        "refused (validation)",
+        RGBColor(170, 170, 170),
+    ),
+    (
+        CellOutcome::Run(RunStatus::Failed),
+        "failed to start",
+        RGBColor(85, 85, 85),
+    ),
 ];
 
-/// An outcome not in [`OUTCOMES`]: drawn, so that a new outcome is not lost.
+/// An outcome not in [`OUTCOMES`] (an interrupted cell): drawn last, under its word.
 const OTHER_OUTCOME: RGBColor = RGBColor(148, 103, 189);
 
 fn outcome_style(cell: &MapCell) -> OutcomeStyle {
-    if cell.outcome == "not-run" {
+    if cell.outcome == CellOutcome::NotRun {
         // Pale and hatched: only the theory speaks for these cells.
         let (label, fill, hatch, rank) = match cell.theory_stable {
             Some(true) => (
@@ -394,7 +413,7 @@ fn outcome_style(cell: &MapCell) -> OutcomeStyle {
     let known = OUTCOMES.iter().position(|o| o.0 == cell.outcome);
     let (label, fill, rank) = match known {
         Some(k) => (OUTCOMES[k].1.to_string(), OUTCOMES[k].2, k as u8),
-        None => (cell.outcome.clone(), OTHER_OUTCOME, u8::MAX),
+        None => (cell.outcome.to_string(), OTHER_OUTCOME, u8::MAX),
     };
     OutcomeStyle {
         label,
@@ -915,7 +934,7 @@ mod tests {
             interval: IntervalPolicy::Measured,
             noise_std_m: 0.0,
             mass_scale: 1.0,
-            outcome: "completed".to_string(),
+            outcome: CellOutcome::Run(RunStatus::Completed),
             theory_stable: Some(true),
             max_position_error_m: Some(eps * 1e-3 * 250.0 / rate_hz),
         }
@@ -929,7 +948,7 @@ mod tests {
                 let mut c = cell(rate, eps, discretization);
                 if rate < 1000.0 {
                     c.theory_stable = Some(false);
-                    c.outcome = "diverged".to_string();
+                    c.outcome = CellOutcome::Run(RunStatus::Diverged);
                 }
                 cells.push(c);
             }
@@ -1051,8 +1070,8 @@ mod tests {
         cells[0].max_position_error_m = None;
         cells[1].max_position_error_m = Some(f64::INFINITY);
         cells[2].max_position_error_m = Some(0.0);
-        cells[3].outcome = "not-run".to_string();
-        cells[4].outcome = "something-new".to_string();
+        cells[3].outcome = CellOutcome::NotRun;
+        cells[4].outcome = CellOutcome::Run(RunStatus::Interrupted);
         cells[5].theory_stable = None;
         cells.push(MapCell {
             rate_hz: f64::NAN,
@@ -1062,7 +1081,7 @@ mod tests {
         let written = write_sweep_maps(&cells, &dir.0).expect("maps");
         assert_eq!(written.len(), 2);
         let svg = std::fs::read_to_string(&written[1]).expect("the SVG is readable");
-        assert!(svg.contains("something-new") && svg.contains("not run, theory unstable"));
+        assert!(svg.contains("interrupted") && svg.contains("not run, theory unstable"));
         // Only the outcomes present are in the legend.
         assert!(!svg.contains("failsafe") && !svg.contains("refused"));
 

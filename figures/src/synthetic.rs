@@ -4,6 +4,7 @@
 
 use hdrhistogram::{CreationError, Histogram};
 
+use quadloop_core::outcome::MissClass;
 use quadloop_core::record::TrajectoryRow;
 
 /// A smooth synthetic flight of `n` rows `dt` s apart: a circle in x-y, a climb
@@ -88,7 +89,7 @@ pub fn lognormal_histogram(
 }
 
 /// A missed cycle: (time s, class).
-pub type Miss = (f64, &'static str);
+pub type Miss = (f64, MissClass);
 
 /// `n` cycles at 1 kHz: (time s, end-to-end latency us) around `base_us` with
 /// noise and a spike every 4999 cycles, and the misses (time s, class) of the
@@ -102,13 +103,13 @@ pub fn latency_series(n: usize, base_us: f64) -> (Vec<(f64, f64)>, Vec<Miss>) {
             let mut us = base_us * (0.15 * rng.normal()).exp();
             if k % 4999 == 2500 {
                 us *= 6.0;
-                misses.push((t, "stage-late"));
+                misses.push((t, MissClass::StageLate));
             }
             if k % 7919 == 100 {
-                misses.push((t, "host-stall"));
+                misses.push((t, MissClass::HostStall));
             }
             if k % 6007 == 3000 {
-                misses.push((t, "lost"));
+                misses.push((t, MissClass::Lost));
             }
             (t, us)
         })

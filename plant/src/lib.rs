@@ -34,7 +34,7 @@ pub struct PlantConfig {
     pub inertia_scale: [f64; 3],
     /// RK4 sub-steps per control period. One by default: at the paper's 1 kHz one RK4
     /// step per period gives the same run as sixteen, to the closed loop's own rounding
-    /// noise (supervisor/tests/integration_step.rs), and the plant's step is on every
+    /// noise (scenario/tests/integration_step.rs), and the plant's step is on every
     /// lockstep cycle's critical path.
     pub substeps: u32,
     /// Initial yaw, rad (the controller's reduced model assumes 0; the yaw hold brings

@@ -1,31 +1,11 @@
-//! The quadloop supervisor's library: configuration and presets, validation, the run's
-//! record, the in-process simulation, the multi-process run, and the run's outputs
-//! (summary, CSV, figures); docs/architecture.md maps the modules.
-//!
-//! The command line ([`cli`]) is a thin layer over these modules.
+//! The quadloop supervisor: the command line over the crates that do the work
+//! (docs/architecture.md maps them). Its flags, their resolution into a run, the exit
+//! codes and the console's report of a run.
 
-// First, so that its console macros (`stdout_line!`, `stderr_line!`) reach every module.
 #[macro_use]
-pub mod progress;
+extern crate quadloop_console;
 
-pub mod bench;
-pub mod children;
+mod args;
 pub mod cli;
-pub mod config;
-pub mod deadline;
-pub mod exit;
-pub mod files;
-pub mod histogram;
-pub mod live;
-pub mod mcap_log;
-pub mod multiprocess;
-pub mod output;
-pub mod record;
-pub mod replay;
-pub mod signals;
-pub mod sim;
-pub mod steal;
-pub mod summary;
-pub mod sweep;
-pub mod validate;
-pub mod viewer;
+mod printer;
+mod resolve;

@@ -8,6 +8,8 @@ use std::process::{Command, Output};
 use std::sync::Mutex;
 
 pub const SUPERVISOR: &str = env!("CARGO_BIN_EXE_supervisor");
+/// The bench's ring node, which the rate probe starts.
+pub const RING_NODE: &str = env!("CARGO_BIN_EXE_ring-node");
 
 static SERIAL: Mutex<()> = Mutex::new(());
 

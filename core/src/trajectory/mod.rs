@@ -133,7 +133,7 @@ trajectory_kinds! {
 /// The largest coordinate of a reference, m: a thousand kilometres, where a double
 /// still resolves 1e-10 m. Far beyond it the tracking error is lost to rounding, and at
 /// 1e300 m the controller's numbers leave the floats in the first cycle (found by
-/// fuzzing, supervisor/tests/config_fuzz.rs).
+/// fuzzing, scenario/tests/config_fuzz.rs).
 pub const MAX_COORDINATE_M: f64 = 1e6;
 
 /// The check of one spec's fields: every error found, each field named under the

@@ -1,0 +1,528 @@
+//! The bare ring on a clock (`ring-node --rate`): A starts each round trip on
+//! an absolute-clock tick, as the realtime plant does (`bus::sleep_until_ns`), waits for
+//! the answer until the next tick, and every cycle is judged by the loop's own rule
+//! ([`DeadlineMonitor`], with the `[deadlines]` every preset uses), from the same stamps
+//! the supervisor reads off the loop's frames:
+//!
+//! - measurement k's publication, and how late A's tick k woke (every late wake-up
+//!   beyond the stall threshold is a host stall, as the plant's are: the ring has no
+//!   supervisor whose own wake-ups would see the others);
+//! - the estimate's publication, which C carries to A in the command
+//!   (`carry_estimate_stamp`), and the command's;
+//! - the command's receipt by A, when it came before the next tick (else the cycle is
+//!   "lost" for the rule, as the plant flags it).
+//!
+//! A cycle is judged once A's next tick has woken and its command has come (or a later
+//! one has: it was dropped), and at the end with what it has; the last cycle is not
+//! judged and the first ones, inside `deadlines.warmup_ms`, neither: as the supervisor
+//! does. The round trip of a cycle whose answer came after the next tick counts up to
+//! the command's publication, a lower bound, as the loop's end-to-end latency does.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use bus::{now_ns, Input, Output};
+use frames::{
+    CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, FLAG_FINAL, NO_SEQUENCE,
+};
+
+use super::trips::{stop_requested, PeriodicTrips, RoundTrips, ANSWER_TIMEOUT};
+use super::BenchError;
+use timing::deadline::{CycleTiming, DeadlineConfig, DeadlineMonitor};
+use timing::histogram::LatencyHistogram;
+
+/// C's command answering estimate `e`, carrying `e`'s publication stamp (ns) in
+/// `tau1_dot`, a field the bare ring leaves unused; an f64 holds it to the nanosecond
+/// for the first 104 days of the monotonic clock (2^53 ns), and to a few ns after.
+pub(super) fn carry_estimate_stamp(mut command: CommandFrame, e: &EstimateFrame) -> CommandFrame {
+    command.tau1_dot = e.header.publish_time_ns as f64;
+    command
+}
+
+/// The estimate's publication stamp a command carries ([`carry_estimate_stamp`]).
+fn carried_estimate_stamp(c: &CommandFrame) -> Option<u64> {
+    (c.tau1_dot.is_finite() && c.tau1_dot > 0.0).then_some(c.tau1_dot as u64)
+}
+
+/// The ticks of a periodic ring: period, how many, how many not judged.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Clock {
+    pub(super) rate_hz: f64,
+    pub(super) period_ns: u64,
+    pub(super) ticks: u64,
+    pub(super) warmup_cycles: u64,
+}
+
+/// A cycle waiting for its verdict.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    timing: CycleTiming,
+    /// Its command came while A waited for it (as the plant's `FLAG_COMMAND_LATE` is
+    /// clear): the deadline rule's "not lost".
+    answered_in_time: bool,
+}
+
+/// A's accounting of a periodic ring (pure: stamps in, verdicts and histograms out).
+pub(super) struct PeriodicAccount {
+    monitor: DeadlineMonitor,
+    warmup_cycles: u64,
+    pending: VecDeque<Pending>,
+    /// The latest tick that has woken.
+    latest_tick: Option<u64>,
+    /// The latest cycle whose command came.
+    latest_answered: Option<u64>,
+    latency: LatencyHistogram,
+    jitter: LatencyHistogram,
+    /// The first judged measurement's publication and the latest measurement's.
+    first_judged_ns: Option<u64>,
+    latest_published_ns: u64,
+}
+
+impl PeriodicAccount {
+    pub(super) fn new(period_ns: u64, warmup_cycles: u64) -> Self {
+        Self {
+            monitor: DeadlineMonitor::new(&DeadlineConfig::default(), period_ns),
+            warmup_cycles,
+            pending: VecDeque::with_capacity(4096),
+            latest_tick: None,
+            latest_answered: None,
+            latency: LatencyHistogram::new(),
+            jitter: LatencyHistogram::new(),
+            first_judged_ns: None,
+            latest_published_ns: 0,
+        }
+    }
+
+    /// Tick `k`, meant for `intended_ns`, woke at `woke_ns` (tick 0 is the start: no
+    /// wake-up).
+    pub(super) fn ticked(&mut self, k: u64, intended_ns: u64, woke_ns: u64) {
+        if k > 0 {
+            self.jitter.record_ns(woke_ns.saturating_sub(intended_ns));
+            if woke_ns > intended_ns {
+                self.monitor.observe_wakeup(intended_ns, woke_ns);
+            }
+        }
+        self.latest_tick = Some(k);
+        self.judge_ready();
+    }
+
+    /// Measurement `k` was published at `published_ns`, its tick `lateness_ns` late.
+    pub(super) fn published(&mut self, k: u64, published_ns: u64, lateness_ns: u64) {
+        self.latest_published_ns = published_ns;
+        if k < self.warmup_cycles {
+            return;
+        }
+        self.first_judged_ns.get_or_insert(published_ns);
+        self.pending.push_back(Pending {
+            timing: CycleTiming {
+                cycle: k,
+                measurement_published: published_ns,
+                tick_lateness: lateness_ns,
+                ..CycleTiming::default()
+            },
+            answered_in_time: false,
+        });
+    }
+
+    /// Command `c` came at `received_ns` while A waited for the answer to measurement
+    /// `current` (none: `None`); whether it is that answer.
+    pub(super) fn answer(
+        &mut self,
+        c: &CommandFrame,
+        received_ns: u64,
+        current: Option<u64>,
+    ) -> bool {
+        let cycle = c.estimate_sequence;
+        let in_time = current == Some(cycle);
+        self.latest_answered = self.latest_answered.max(Some(cycle));
+        let front = self.pending.front().map(|p| p.timing.cycle);
+        let slot = front
+            .and_then(|f| cycle.checked_sub(f))
+            .and_then(|i| self.pending.get_mut(i as usize));
+        if let Some(p) = slot.filter(|p| p.timing.cycle == cycle) {
+            p.timing.estimate_published = carried_estimate_stamp(c);
+            p.timing.command_published = Some(c.header.publish_time_ns);
+            if in_time {
+                p.timing.command_received = Some(received_ns);
+                p.answered_in_time = true;
+            }
+        }
+        self.judge_ready();
+        in_time
+    }
+
+    /// Whether the command answering `cycle`, or a later one, has come.
+    fn answered_up_to(&self, cycle: u64) -> bool {
+        self.latest_answered.is_some_and(|a| a >= cycle)
+    }
+
+    /// Judges, in order, every cycle whose next tick has woken and whose command has
+    /// come (or a later one has).
+    fn judge_ready(&mut self) {
+        while let Some(p) = self.pending.front().copied() {
+            let next_tick_woke = self.latest_tick.is_some_and(|t| t > p.timing.cycle);
+            let answer_known = p.timing.command_published.is_some()
+                || self.latest_answered.is_some_and(|a| a > p.timing.cycle);
+            if !(next_tick_woke && answer_known) {
+                return;
+            }
+            self.pending.pop_front();
+            self.judge(&p);
+        }
+    }
+
+    fn judge(&mut self, p: &Pending) {
+        self.monitor.observe(&p.timing, !p.answered_in_time);
+        let t = &p.timing;
+        let round_trip = t.end_to_end().or_else(|| {
+            t.command_published
+                .map(|c| c.saturating_sub(t.measurement_published))
+        });
+        if let Some(ns) = round_trip {
+            self.latency.record_ns(ns);
+        }
+    }
+
+    /// Judges every cycle left but the last tick's, with what it has, and gives A's
+    /// numbers.
+    pub(super) fn finish(mut self, clock: &Clock) -> (RoundTrips, PeriodicTrips) {
+        while let Some(p) = self.pending.pop_front() {
+            if self.latest_tick.is_some_and(|t| t > p.timing.cycle) {
+                self.judge(&p);
+            }
+        }
+        let misses = *self.monitor.counts();
+        // From the first judged measurement to the last one published: one period per
+        // judged cycle.
+        let measured_s = self.first_judged_ns.map_or(0.0, |f| {
+            self.latest_published_ns.saturating_sub(f) as f64 / 1e9
+        });
+        let trips = RoundTrips {
+            warmup_round_trips: clock.warmup_cycles.min(clock.ticks),
+            round_trips: misses.cycles_checked,
+            measured_s,
+            round_trips_per_s: if measured_s > 0.0 {
+                misses.cycles_checked as f64 / measured_s
+            } else {
+                0.0
+            },
+            rtt: self.latency.percentiles_us(),
+            cycle_stalls: None,
+            periodic: None,
+        };
+        let periodic = PeriodicTrips {
+            rate_hz: clock.rate_hz,
+            period_ns: clock.period_ns,
+            ticks: self.latest_tick.map_or(0, |t| t + 1),
+            warmup_cycles: clock.warmup_cycles,
+            misses,
+            tick_jitter_us: self.jitter.percentiles_us(),
+        };
+        (trips, periodic)
+    }
+}
+
+/// A's ports, as the periodic loop uses them.
+pub(super) struct Ports<'a> {
+    pub(super) measurements: &'a Output<MeasurementFrame>,
+    pub(super) commands: &'a mut Input<CommandFrame>,
+    pub(super) control: &'a mut Input<ControlFrame>,
+}
+
+/// How A's wait for an answer ended.
+enum Waited {
+    /// The next tick is due.
+    Tick,
+    /// The run control said stop.
+    Stopped,
+}
+
+/// A on a clock: `clock.ticks` ticks, the last measurement final; how it ended, the
+/// measurements published and what they measured.
+pub(super) fn originate_on_clock(
+    ports: Ports,
+    clock: &Clock,
+) -> Result<(&'static str, u64, RoundTrips), BenchError> {
+    let Ports {
+        measurements,
+        commands,
+        control,
+    } = ports;
+    let mut account = PeriodicAccount::new(clock.period_ns, clock.warmup_cycles);
+    let mut applied = NO_SEQUENCE;
+    let start = now_ns();
+    for k in 0..clock.ticks {
+        let tick = start + k * clock.period_ns;
+        let woke = if k == 0 {
+            start
+        } else {
+            bus::sleep_until_ns(tick);
+            now_ns()
+        };
+        account.ticked(k, tick, woke);
+        let flags = if k + 1 == clock.ticks { FLAG_FINAL } else { 0 };
+        let mut m = MeasurementFrame::new(k, woke - start, [0.0; 3], applied, flags);
+        measurements.publish(&mut m)?;
+        account.published(k, m.header.publish_time_ns, woke.saturating_sub(tick));
+        let next_tick = tick + clock.period_ns;
+        let waited =
+            await_answer_until(commands, control, &mut account, k, next_tick, &mut applied)?;
+        if let Waited::Stopped = waited {
+            return Ok(("stopped", k + 1, with_periodic(account.finish(clock))));
+        }
+    }
+    drain_until_final(commands, &mut account, clock.ticks.saturating_sub(1))?;
+    Ok((
+        "completed",
+        clock.ticks,
+        with_periodic(account.finish(clock)),
+    ))
+}
+
+fn with_periodic((mut trips, periodic): (RoundTrips, PeriodicTrips)) -> RoundTrips {
+    trips.periodic = Some(periodic);
+    trips
+}
+
+/// Waits for the answer to measurement `k` until `next_tick` (ns), as the plant does:
+/// sleep first, take every command that came, stop on the run control's stop.
+fn await_answer_until(
+    commands: &mut Input<CommandFrame>,
+    control: &mut Input<ControlFrame>,
+    account: &mut PeriodicAccount,
+    k: u64,
+    next_tick: u64,
+    applied: &mut u64,
+) -> Result<Waited, BenchError> {
+    let mut answered = false;
+    loop {
+        // A zero timeout after a late wake-up still reports what is pending.
+        let wake = commands.wait(Duration::from_nanos(next_tick.saturating_sub(now_ns())))?;
+        while let Some(c) = commands.receive()? {
+            let received = now_ns();
+            *applied = c.header.sequence;
+            answered |= account.answer(&c, received, Some(k));
+        }
+        if wake.control && stop_requested(control)? {
+            return Ok(Waited::Stopped);
+        }
+        if answered || now_ns() >= next_tick {
+            return Ok(Waited::Tick);
+        }
+        if commands.producer_gone() {
+            return Err(BenchError::Failed(format!(
+                "C is gone before answering measurement {k}"
+            )));
+        }
+    }
+}
+
+/// After the last tick: takes the commands still on their way, up to the one answering
+/// the final measurement `last` (B and C end on it), so that every cycle is judged with
+/// its stamps.
+fn drain_until_final(
+    commands: &mut Input<CommandFrame>,
+    account: &mut PeriodicAccount,
+    last: u64,
+) -> Result<(), BenchError> {
+    let since = now_ns();
+    loop {
+        while let Some(c) = commands.receive()? {
+            account.answer(&c, now_ns(), None);
+        }
+        if account.answered_up_to(last) {
+            return Ok(());
+        }
+        if now_ns().saturating_sub(since) > ANSWER_TIMEOUT.as_nanos() as u64 {
+            return Err(BenchError::Failed(format!(
+                "no command answering the final measurement {last} within {ANSWER_TIMEOUT:?}"
+            )));
+        }
+        if commands.producer_gone() {
+            return Err(BenchError::Failed(format!(
+                "C is gone before answering the final measurement {last}"
+            )));
+        }
+        commands.wait(Duration::from_millis(20))?;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use frames::{FrameHeader, FrameKind};
+    use timing::deadline::MissCounts;
+
+    const US: u64 = 1_000;
+    const PERIOD: u64 = 100 * US;
+    const START: u64 = 1_000_000_000;
+    const CLOCK: Clock = Clock {
+        rate_hz: 10_000.0,
+        period_ns: PERIOD,
+        ticks: 0,
+        warmup_cycles: 2,
+    };
+
+    /// How one cycle goes: how late its tick wakes (beyond any catching up), and when
+    /// B and C publish after the measurement.
+    #[derive(Clone, Copy)]
+    struct Cycle {
+        lateness: u64,
+        estimate_after: u64,
+        command_after: u64,
+    }
+
+    const ON_TIME: Cycle = Cycle {
+        lateness: 0,
+        estimate_after: 10 * US,
+        command_after: 30 * US,
+    };
+
+    /// Command k, its estimate published at `e` and itself at `c` (ns).
+    fn command(k: u64, e: u64, c: u64) -> CommandFrame {
+        let mut estimate = EstimateFrame {
+            header: FrameHeader::new(FrameKind::Estimate, k, 0, 0),
+            chains: [[0.0; 4]; 3],
+            measurement_sequence: k,
+            interval_s: 0.0,
+        };
+        estimate.header.publish_time_ns = e;
+        let mut header = FrameHeader::new(FrameKind::Command, k, 0, 0);
+        header.publish_time_ns = c;
+        carry_estimate_stamp(CommandFrame::thrust_only(header, 0.0, k), &estimate)
+    }
+
+    /// A's `n` ticks as its loop sees them: a tick wakes no earlier than the previous
+    /// wait ended; a measurement is published 1 us after waking; the chain answers in
+    /// order (a command after the one before), 1 us from publication to arrival; A
+    /// takes what arrived before its wait ends (the next tick, or at once when that is
+    /// past). Cycles not in `special` go as [`ON_TIME`].
+    fn run(n: u64, special: &[(u64, Cycle)]) -> (RoundTrips, PeriodicTrips) {
+        let mut a = PeriodicAccount::new(PERIOD, CLOCK.warmup_cycles);
+        let mut on_the_way: VecDeque<(u64, CommandFrame)> = VecDeque::new();
+        let (mut wait_end, mut last_command) = (START, 0);
+        for k in 0..n {
+            let cycle = special.iter().find(|s| s.0 == k).map_or(ON_TIME, |s| s.1);
+            let tick = START + k * PERIOD;
+            let woke = if k == 0 {
+                START
+            } else {
+                (tick + cycle.lateness).max(wait_end)
+            };
+            a.ticked(k, tick, woke);
+            let m = woke + US;
+            a.published(k, m, woke - tick);
+            last_command = (m + cycle.command_after).max(last_command + US);
+            let c = command(k, m + cycle.estimate_after, last_command);
+            on_the_way.push_back((last_command + US, c));
+            wait_end = (tick + PERIOD).max(m + US);
+            while let Some((at, c)) = on_the_way.front().copied().filter(|f| f.0 < wait_end) {
+                on_the_way.pop_front();
+                a.answer(&c, at, Some(k));
+            }
+        }
+        for (at, c) in on_the_way {
+            a.answer(&c, at, None);
+        }
+        a.finish(&Clock { ticks: n, ..CLOCK })
+    }
+
+    fn add_up(m: &MissCounts) -> u64 {
+        m.on_time + m.stage_late.iter().sum::<u64>() + m.host_stall + m.tick_late + m.lost
+    }
+
+    #[test]
+    fn every_cycle_but_the_warmup_and_the_last_is_judged_and_every_tick_timed() {
+        let (trips, p) = run(20, &[]);
+        assert_eq!(p.misses.cycles_checked, 20 - 2 - 1);
+        assert_eq!(p.misses.on_time, 17);
+        assert_eq!(trips.round_trips, 17);
+        assert_eq!(p.tick_jitter_us.count, 19);
+        assert_eq!(trips.rtt.count, 17);
+        assert!((trips.rtt.p50_us - 31.0).abs() < 0.1, "{:?}", trips.rtt);
+        // One period a judged cycle.
+        assert!((trips.measured_s - 17.0 * PERIOD as f64 / 1e9).abs() < 1e-12);
+        assert_eq!(p.ticks, 20);
+    }
+
+    #[test]
+    fn a_slow_chain_is_blamed_on_the_stage_furthest_over_its_budget() {
+        // Estimate 100 us after the measurement (budget 33 us), command 50 us after
+        // that: past the 100 us deadline and the next tick.
+        let slow = Cycle {
+            lateness: 0,
+            estimate_after: 100 * US,
+            command_after: 150 * US,
+        };
+        let (trips, p) = run(10, &[(5, slow)]);
+        let m = p.misses;
+        assert_eq!(add_up(&m), m.cycles_checked);
+        assert_eq!(
+            (m.cycles_checked, m.on_time, m.stage_late),
+            (7, 6, [1, 0, 0])
+        );
+        // Its round trip counts up to the command's publication.
+        assert!((trips.rtt.max_us - 150.0).abs() < 0.5, "{:?}", trips.rtt);
+    }
+
+    #[test]
+    fn a_late_tick_whose_answer_comes_within_a_period_is_tick_late() {
+        // 60 us late, answered 50 us later: within a period of the measurement, after
+        // the next tick.
+        let late_tick = Cycle {
+            lateness: 60 * US,
+            estimate_after: 25 * US,
+            command_after: 50 * US,
+        };
+        let (_, p) = run(20, &[(10, late_tick)]);
+        let m = p.misses;
+        assert_eq!(
+            (m.cycles_checked, m.on_time, m.tick_late),
+            (17, 16, 1),
+            "{m:?}"
+        );
+        assert_eq!(add_up(&m), m.cycles_checked);
+    }
+
+    #[test]
+    fn a_tick_late_beyond_the_stall_threshold_is_a_host_stall_until_caught_up() {
+        // 3 ms late: the ticks after it come at once, each still over 2 ms late, and
+        // no answer comes in time until the end of this short run.
+        let stall = Cycle {
+            lateness: 3_000 * US,
+            ..ON_TIME
+        };
+        let (_, p) = run(10, &[(5, stall)]);
+        let m = p.misses;
+        assert_eq!(
+            (m.cycles_checked, m.on_time, m.host_stall),
+            (7, 3, 4),
+            "{m:?}"
+        );
+        assert_eq!(add_up(&m), m.cycles_checked);
+        assert!(p.tick_jitter_us.max_us >= 3_000.0, "{:?}", p.tick_jitter_us);
+    }
+
+    #[test]
+    fn a_dropped_command_is_lost_once_a_later_one_comes() {
+        let mut a = PeriodicAccount::new(PERIOD, 0);
+        for k in 0..4 {
+            let tick = START + k * PERIOD;
+            a.ticked(k, tick, tick);
+            a.published(k, tick, 0);
+            if k != 1 {
+                let c = command(k, tick + 10 * US, tick + 20 * US);
+                a.answer(&c, tick + 30 * US, Some(k));
+            }
+        }
+        let (trips, p) = a.finish(&Clock {
+            ticks: 4,
+            warmup_cycles: 0,
+            ..CLOCK
+        });
+        let m = p.misses;
+        assert_eq!((m.cycles_checked, m.on_time, m.lost), (3, 2, 1));
+        // The dropped one has no round trip.
+        assert_eq!(trips.rtt.count, 2);
+    }
+}
