@@ -423,18 +423,19 @@ fn a_real_sweep_flies_each_cell_and_agrees_with_the_theory() {
     }
 }
 
-/// A real run's recorded timing, replayed in-process, flies the same flight: the
-/// tracking error within a few percent (the realtime plant integrates up to its
-/// clock readings; the replay up to the recorded nanoseconds).
+/// A fault-free realtime run, replayed in-process on its own folder, is reproduced
+/// bit for bit: its sample times, and each command from the moment its plant applied
+/// it (the plant's `command_effects.csv`), give the same `trajectory.csv`, byte for
+/// byte. A run whose supervisor missed a measurement cannot be, and the replay says so.
 #[test]
-fn a_real_runs_timing_replayed_in_process_reproduces_its_tracking() {
+fn a_real_run_replayed_in_process_on_its_own_folder_is_reproduced_bit_for_bit() {
     let _serial = serial();
     let scratch = Scratch::new("replay-real");
     let real = scratch.path("real");
     let o = supervisor(&[
         "run",
         "--duration",
-        "3",
+        "2",
         "--no-plots",
         "--out",
         real.to_str().expect("utf8"),
@@ -444,7 +445,7 @@ fn a_real_runs_timing_replayed_in_process_reproduces_its_tracking() {
     let o = supervisor(&[
         "sim",
         "--duration",
-        "3",
+        "2",
         "--no-plots",
         "--replay-timing",
         real.to_str().expect("utf8"),
@@ -453,18 +454,29 @@ fn a_real_runs_timing_replayed_in_process_reproduces_its_tracking() {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
     let (a, b) = (summary(&real), summary(&replayed));
-    for axis in 0..2 {
-        let pointer = format!("/tracking/rms_m/{axis}");
-        let (x, y) = (num(&a, &pointer), num(&b, &pointer));
-        assert!(
-            (x - y).abs() <= 0.05 * x,
-            "axis {axis}: real {x} m, replayed {y} m"
-        );
-    }
     assert_eq!(
         num(&a, "/loop/growth_rate/intervals"),
         num(&b, "/replayed_timing/growth_rate/intervals")
     );
+    let timing = &b["replayed_timing"];
+    if num(&a, "/loop/cycles_without_record") > 0.0 {
+        // The host took the supervisor's core away long enough to lose a frame.
+        assert_eq!(timing["bit_for_bit"], false, "{timing}");
+        let why = timing["not_bit_for_bit"].as_str().unwrap_or_default();
+        assert!(why.contains("not the recording's"), "{why}");
+        return;
+    }
+    assert_eq!(timing["bit_for_bit"], true, "{timing}");
+    assert!(text(&o.stdout).contains("bit for bit: the run's own sample times"));
+    let csv = |dir: &std::path::Path| std::fs::read(dir.join("trajectory.csv")).expect("csv");
+    let (run_rows, replay_rows) = (csv(&real), csv(&replayed));
+    if run_rows != replay_rows {
+        let first = String::from_utf8_lossy(&run_rows)
+            .lines()
+            .zip(String::from_utf8_lossy(&replay_rows).lines())
+            .position(|(x, y)| x != y);
+        panic!("trajectory.csv differs from the run's, first at line {first:?}");
+    }
 }
 
 /// A realtime rate above the limit is refused with exit code 2, and the reason is a

@@ -11,6 +11,7 @@
 
 pub mod chain;
 pub mod clock;
+pub mod command_effects;
 pub mod config_file;
 pub mod field;
 pub mod integrate;

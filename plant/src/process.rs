@@ -23,6 +23,7 @@ use frames::{
     CommandFrame, ControlFrame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, TruthFrame,
     COMMAND_INFEASIBLE, FLAG_COMMAND_LATE, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
 };
+use quadloop_core::command_effects::{self, CommandEffects};
 use quadloop_core::config_file;
 use quadloop_core::{ActuatorCommand, ResolvedRun, RigidBodyState, VehicleParams};
 use serde::{Deserialize, Serialize};
@@ -135,6 +136,8 @@ struct Loop<V> {
     last_command_snap: [f64; 3],
     /// When the command answering the previous measurement arrived (0: not yet).
     previous_command_received_ns: u64,
+    /// When each cycle's command took effect, for a bit-for-bit replay of the run.
+    command_effects: CommandEffects,
 }
 
 impl<V: Vehicle> Loop<V> {
@@ -142,6 +145,7 @@ impl<V: Vehicle> Loop<V> {
     fn apply(&mut self, t_ns: u64, c: &CommandFrame) -> anyhow::Result<()> {
         self.vehicle
             .command(t_ns, &actuator(c), c.header.sample_time_ns)?;
+        self.command_effects.record(c.estimate_sequence, t_ns);
         self.last_command_sequence = c.header.sequence;
         self.last_command_snap = c.snap_command;
         Ok(())
@@ -447,6 +451,7 @@ pub fn fly<V: Vehicle>(
         last_command_sequence: NO_SEQUENCE,
         last_command_snap: [0.0; 3],
         previous_command_received_ns: 0,
+        command_effects: CommandEffects::new(plan.cycles),
     };
     // A failed loop still reports (its counts say how far it came), then fails.
     let (end, loop_allocations, error) = match lp.run_from_go(process.mode) {
@@ -484,6 +489,15 @@ pub fn fly<V: Vehicle>(
         },
     };
     process.write_report(&report).map_err(anyhow::Error::msg)?;
+    if let Some(report) = &process.report {
+        let path = report.with_file_name(command_effects::FILE_NAME);
+        if let Err(e) = std::fs::write(&path, lp.command_effects.to_csv()) {
+            eprintln!(
+                "plant: warning: {} not written ({e}): the run cannot be replayed bit for bit",
+                path.display()
+            );
+        }
+    }
     match error {
         Some(e) => Err(e),
         None => Ok(ExitCode::SUCCESS),

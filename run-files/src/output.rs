@@ -96,17 +96,19 @@ pub struct ExpectedSize {
     pub cycles: u64,
     pub csv_bytes: u64,
     pub mcap_bytes: u64,
-    /// `sample_times.csv` (`supervisor run` only).
+    /// `sample_times.csv` and the plant's `command_effects.csv` (`supervisor run`
+    /// only).
     pub sample_times_bytes: u64,
     /// The record the run keeps in memory until it ends.
     pub record_bytes: u64,
 }
 
 /// Bytes per cycle of each file: the most measured on the presets' runs, rounded up
-/// (trajectory.csv 667-682, run.mcap 925-973, sample_times.csv 27).
+/// (trajectory.csv 667-682, run.mcap 925-973, sample_times.csv 27-29 and
+/// command_effects.csv 15-17, whose numbers grow a digit or two on long runs).
 const CSV_BYTES_PER_CYCLE: u64 = 700;
 const MCAP_BYTES_PER_CYCLE: u64 = 1000;
-const SAMPLE_TIMES_BYTES_PER_CYCLE: u64 = 30;
+const SAMPLE_TIMES_BYTES_PER_CYCLE: u64 = 50;
 
 /// Above this, the run's expected size is said before it starts (a warning).
 pub const LARGE_OUTPUT_WARNING_BYTES: u64 = 100_000_000;
@@ -166,7 +168,11 @@ impl std::fmt::Display for ExpectedSize {
             size(self.mcap_bytes)
         )?;
         if self.sample_times_bytes > 0 {
-            write!(f, ", sample_times.csv {}", size(self.sample_times_bytes))?;
+            write!(
+                f,
+                ", sample_times.csv and command_effects.csv {}",
+                size(self.sample_times_bytes)
+            )?;
         }
         write!(
             f,
@@ -435,8 +441,9 @@ mod tests {
             .expect("warned");
         assert_eq!(
             warning,
-            "this run will write about 346 MB for 200000 cycles (trajectory.csv 140 MB, \
-             run.mcap 200 MB, sample_times.csv 6 MB) and hold a 59 MB record in memory"
+            "this run will write about 350 MB for 200000 cycles (trajectory.csv 140 MB, \
+             run.mcap 200 MB, sample_times.csv and command_effects.csv 10 MB) and hold a 59 MB \
+             record in memory"
         );
         let huge = ExpectedSize::of(10_000_000, false);
         let e = huge.check(false).expect_err("above the limit");

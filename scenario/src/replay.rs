@@ -18,6 +18,7 @@
 
 use std::path::{Path, PathBuf};
 
+use quadloop_core::command_effects::{self, CommandEffects};
 use serde::Serialize;
 
 use crate::validate::Scenario;
@@ -93,6 +94,9 @@ pub enum TimingFileError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordedTiming {
     samples: Vec<RecordedSample>,
+    /// The plant's own record of when each command took effect, or why the run can
+    /// not be replayed bit for bit.
+    effects: Result<CommandEffects, String>,
 }
 
 /// When one replayed cycle samples, and when its command takes effect.
@@ -100,14 +104,28 @@ pub struct RecordedTiming {
 pub struct ScheduledSample {
     /// Sample time, ns since the run's start.
     pub t_ns: u64,
-    /// From the sample to the command's arrival at the plant, ns (`None`: late, the
-    /// command takes effect at the next sample, after it was measured).
-    pub command_delay_ns: Option<u64>,
+    pub command: CommandArrival,
+}
+
+/// When a replayed cycle's command takes effect.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandArrival {
+    /// This long after the sample, ns, if that is before the next sample; otherwise
+    /// (`None`, or later) at the next sample, after it was measured: the recorded
+    /// timing's delay, which is all a replay at another rate or length can use.
+    AfterDelay(Option<u64>),
+    /// At this run time exactly, as the real plant applied it (`None`: it never did).
+    At(Option<u64>),
 }
 
 impl RecordedTiming {
+    /// `samples` without the plant's record (a recording made in memory): replayed
+    /// with the recorded delays, not bit for bit.
     pub fn new(samples: Vec<RecordedSample>) -> Self {
-        Self { samples }
+        Self {
+            samples,
+            effects: Err("the timing was given without its run's folder".to_owned()),
+        }
     }
 
     /// A recording made up rather than measured, for tests and benchmarks: `cycles`
@@ -136,7 +154,7 @@ impl RecordedTiming {
                 command_delay_ns: delay(k),
             });
         }
-        Self { samples }
+        Self::new(samples)
     }
 
     pub fn samples(&self) -> &[RecordedSample] {
@@ -161,7 +179,8 @@ impl RecordedTiming {
         text
     }
 
-    /// Reads `path`: a run's folder (its `sample_times.csv`) or the file itself.
+    /// Reads `path`: a run's folder (its `sample_times.csv`, and what the run's other
+    /// files say of a bit-for-bit replay: [`run_folder_effects`]) or the file itself.
     pub fn load(path: &Path) -> Result<Self, TimingFileError> {
         let file = if path.is_dir() {
             path.join(FILE_NAME)
@@ -172,7 +191,46 @@ impl RecordedTiming {
             path: file.clone(),
             source,
         })?;
-        Self::parse(&text, &file)
+        let mut timing = Self::parse(&text, &file)?;
+        if path.is_dir() {
+            let cycles = timing.samples.last().map_or(0, |s| s.cycle + 1);
+            timing.effects = run_folder_effects(path, cycles);
+        } else {
+            timing.effects = Err(format!(
+                "{} was given alone, without its run's folder (the plant's {})",
+                path.display(),
+                command_effects::FILE_NAME
+            ));
+        }
+        Ok(timing)
+    }
+
+    /// Whether `cycles` cycles of period `period_ns` on this timing replay its run
+    /// bit for bit, and if not, why.
+    pub fn bit_for_bit(&self, period_ns: u64, cycles: u64) -> Result<(), String> {
+        self.effects.as_ref().map_err(String::clone)?;
+        let own_length = usize::try_from(cycles).is_ok_and(|c| c == self.samples.len());
+        let every_cycle = self
+            .samples
+            .iter()
+            .enumerate()
+            .all(|(k, s)| s.cycle == k as u64);
+        if !own_length || !every_cycle {
+            return Err(format!(
+                "the replay's {cycles} cycles are not the recording's {} (a measurement the \
+                 supervisor missed, or a replay of another length)",
+                self.samples.len()
+            ));
+        }
+        let own_times = self
+            .legacy_schedule(period_ns, cycles)
+            .iter()
+            .zip(&self.samples)
+            .all(|(scheduled, recorded)| scheduled.t_ns == recorded.sample_time_ns);
+        if !own_times {
+            return Err("the replay's rate is not the recording's".to_owned());
+        }
+        Ok(())
     }
 
     /// Parses the file's text; `path` names it in errors.
@@ -215,12 +273,24 @@ impl RecordedTiming {
                 path: path.to_path_buf(),
             });
         }
-        Ok(Self { samples })
+        Ok(Self::new(samples))
     }
 
     /// The sample times of `cycles` cycles of period `period_ns` replayed on this
-    /// timing (the module's doc says how).
+    /// timing (the module's doc says how), each command at the moment the real plant
+    /// applied it where the replay is bit for bit ([`Self::bit_for_bit`]).
     pub fn schedule(&self, period_ns: u64, cycles: u64) -> Vec<ScheduledSample> {
+        let mut schedule = self.legacy_schedule(period_ns, cycles);
+        if let (Ok(()), Ok(effects)) = (self.bit_for_bit(period_ns, cycles), &self.effects) {
+            for (k, sample) in schedule.iter_mut().enumerate() {
+                sample.command = CommandArrival::At(effects.effect_ns(k as u64));
+            }
+        }
+        schedule
+    }
+
+    /// [`Self::schedule`] with the recorded delays.
+    fn legacy_schedule(&self, period_ns: u64, cycles: u64) -> Vec<ScheduledSample> {
         // (tick, sample) of every sample whose lateness is known, in order.
         let ticked: Vec<(u64, &RecordedSample)> = self
             .samples
@@ -255,7 +325,7 @@ impl RecordedTiming {
             };
             out.push(ScheduledSample {
                 t_ns,
-                command_delay_ns: recorded.command_delay_ns,
+                command: CommandArrival::AfterDelay(recorded.command_delay_ns),
             });
         }
         out
@@ -320,6 +390,49 @@ fn parse_row(line: &str, line_no: usize, path: &Path) -> Result<RecordedSample, 
     })
 }
 
+/// The plant's record of when its commands took effect in the run of `dir`
+/// (`cycles` cycles), or why that run cannot be replayed bit for bit: no record (a
+/// plant other than the built-in one, or a run before the record existed), a bridged
+/// vehicle (its physics are not the in-process plant's), injected faults, or an early
+/// end.
+pub fn run_folder_effects(dir: &Path, cycles: u64) -> Result<CommandEffects, String> {
+    let read_json = |name: &str| -> Option<serde_json::Value> {
+        let text = std::fs::read_to_string(dir.join(name)).ok()?;
+        serde_json::from_str(&text).ok()
+    };
+    if let Some(plant) = read_json("plant.json") {
+        // The process report holds its stage's fields at its top level.
+        if !plant["vehicle_link"].is_null() {
+            return Err(
+                "the plant role was a bridged vehicle, whose physics are not the \
+                        in-process plant's"
+                    .to_owned(),
+            );
+        }
+    }
+    if let Some(summary) = read_json("summary.json") {
+        let faults: Vec<&str> = summary["loop"]["faults"]
+            .as_array()
+            .map(|f| f.iter().filter_map(serde_json::Value::as_str).collect())
+            .unwrap_or_default();
+        if !faults.is_empty() {
+            return Err(format!("the run injected faults ({})", faults.join(", ")));
+        }
+        if let Some(status) = summary["status"].as_str().filter(|s| *s != "completed") {
+            return Err(format!("the run ended {status}, before its planned end"));
+        }
+    }
+    let path = dir.join(command_effects::FILE_NAME);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        format!(
+            "{} cannot be read ({e}): the run's plant was not the built-in one, or the run \
+             is older than that record",
+            path.display()
+        )
+    })?;
+    CommandEffects::parse(&text, cycles).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// The largest Lyapunov exponent of the sampled closed loop (chain, observer, outer
 /// law) over the intervals between the measurements this run really took, per second:
 /// negative, an error dies out under exactly this timing; positive, it grows.
@@ -380,6 +493,151 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_core::{RngCore, SeedableRng};
 
+    /// A run's folder holding `files` (name, text), removed when dropped.
+    struct RunFolder(std::path::PathBuf);
+
+    impl RunFolder {
+        fn with(tag: &str, files: &[(&str, String)]) -> Self {
+            let dir =
+                std::env::temp_dir().join(format!("quadloop-replay-{tag}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).expect("folder");
+            for (name, text) in files {
+                std::fs::write(dir.join(name), text).expect("written");
+            }
+            Self(dir)
+        }
+    }
+
+    impl Drop for RunFolder {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    /// A replay is bit for bit only of its own run's folder, at its rate and length,
+    /// with the plant's record, a simulated vehicle, no faults and a completed run;
+    /// otherwise it says why.
+    #[test]
+    fn a_run_folder_replays_bit_for_bit_only_when_nothing_says_otherwise() {
+        let period = 1_000_000;
+        let timing = RecordedTiming::synthetic(period, 5, 20_000, |k| 1_000 * k, |_| Some(300_000));
+        let mut effects = CommandEffects::new(5);
+        for k in 0..4 {
+            effects.record(k, k * period + 301_000 + 1_000 * k);
+        }
+        let sample_times = (FILE_NAME, timing.to_csv());
+        let record = (command_effects::FILE_NAME, effects.to_csv());
+        let completed = (
+            "summary.json",
+            r#"{"status": "completed", "loop": {"faults": []}}"#.to_owned(),
+        );
+        let plant = (
+            "plant.json",
+            r#"{"role": "plant", "commands_late": 2}"#.to_owned(),
+        );
+        let whole = RunFolder::with(
+            "whole",
+            &[
+                sample_times.clone(),
+                record.clone(),
+                completed.clone(),
+                plant,
+            ],
+        );
+        let loaded = RecordedTiming::load(&whole.0).expect("loads");
+        assert_eq!(loaded.bit_for_bit(period, 5), Ok(()));
+        let schedule = loaded.schedule(period, 5);
+        assert_eq!(
+            schedule[2].command,
+            CommandArrival::At(Some(2 * period + 303_000))
+        );
+        assert_eq!(
+            schedule[4].command,
+            CommandArrival::At(None),
+            "never applied"
+        );
+        for (k, s) in schedule.iter().enumerate() {
+            assert_eq!(s.t_ns, timing.samples()[k].sample_time_ns);
+        }
+        let not = |timing: &RecordedTiming, period_ns, cycles| {
+            timing
+                .bit_for_bit(period_ns, cycles)
+                .expect_err("not bit for bit")
+        };
+        assert!(not(&loaded, period / 2, 10).contains("not the recording's 5"));
+        assert!(not(&loaded, 2 * period, 5).contains("rate is not the recording's"));
+        assert!(matches!(
+            loaded.schedule(2 * period, 5)[1].command,
+            CommandArrival::AfterDelay(Some(300_000))
+        ));
+        let cases = [
+            (
+                "no-record",
+                vec![sample_times.clone(), completed.clone()],
+                "command_effects.csv cannot be read",
+            ),
+            (
+                "bridged",
+                vec![
+                    sample_times.clone(),
+                    record.clone(),
+                    ("plant.json", r#"{"vehicle_link": {"sent": 3}}"#.to_owned()),
+                ],
+                "a bridged vehicle",
+            ),
+            (
+                "faults",
+                vec![
+                    sample_times.clone(),
+                    record.clone(),
+                    (
+                        "summary.json",
+                        r#"{"status": "failsafe", "loop": {"faults": ["kill:controller:t=0.5"]}}"#
+                            .to_owned(),
+                    ),
+                ],
+                "the run injected faults (kill:controller:t=0.5)",
+            ),
+            (
+                "failsafe",
+                vec![
+                    sample_times.clone(),
+                    record.clone(),
+                    (
+                        "summary.json",
+                        r#"{"status": "failsafe", "loop": {"faults": []}}"#.to_owned(),
+                    ),
+                ],
+                "the run ended failsafe",
+            ),
+            (
+                "bad-record",
+                vec![
+                    sample_times.clone(),
+                    (
+                        command_effects::FILE_NAME,
+                        "cycle,effect_ns\n9,1\n".to_owned(),
+                    ),
+                ],
+                "cycle 9 is past the run's 5 cycles",
+            ),
+        ];
+        for (tag, files, says) in cases {
+            let folder = RunFolder::with(tag, &files);
+            let loaded = RecordedTiming::load(&folder.0).expect("loads");
+            let why = not(&loaded, period, 5);
+            assert!(why.contains(says), "{tag}: {why}");
+            assert!(matches!(
+                loaded.schedule(period, 5)[0].command,
+                CommandArrival::AfterDelay(_)
+            ));
+        }
+        let alone = RecordedTiming::load(&whole.0.join(FILE_NAME)).expect("loads");
+        assert!(not(&alone, period, 5).contains("was given alone"));
+        assert!(not(&timing, period, 5).contains("without its run's folder"));
+    }
+
     fn recording(
         period_ns: u64,
         cycles: u64,
@@ -424,7 +682,7 @@ mod tests {
             assert_eq!(schedule.len(), 2000);
             for (s, r) in schedule.iter().zip(timing.samples()) {
                 assert_eq!(s.t_ns, r.sample_time_ns, "seed {seed}, cycle {}", r.cycle);
-                assert_eq!(s.command_delay_ns, r.command_delay_ns);
+                assert_eq!(s.command, CommandArrival::AfterDelay(r.command_delay_ns));
             }
         }
     }

@@ -15,6 +15,7 @@
 //! at that tick, just after its measurement (the recording says only that it was
 //! late), and that measurement names the command before it as the one applied.
 
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use controller::{ControlOutput, FlatnessController};
@@ -28,7 +29,7 @@ use quadloop_core::RigidBodyState;
 use crate::record::{
     CycleRecord, Divergence, ObservedCycle, RecordContext, RunEnd, RunOutcome, RunStatistics,
 };
-use crate::replay::{GrowthRate, RecordedTiming, ScheduledSample};
+use crate::replay::{CommandArrival, GrowthRate, RecordedTiming, ScheduledSample};
 use crate::validate::Scenario;
 
 /// Plant, observer and controller of one scenario, stepped together.
@@ -42,6 +43,9 @@ pub struct InProcessLoop<'a> {
     held: HeldCommands,
 }
 
+/// Commands in flight a replay holds without allocating.
+const IN_FLIGHT: usize = 16;
+
 /// A command at the plant: what it applies, from when its thrust profile runs.
 #[derive(Debug, Clone, Copy)]
 struct AppliedCommand {
@@ -50,13 +54,15 @@ struct AppliedCommand {
     origin_ns: u64,
 }
 
-/// The plant's side of a replayed cycle: the command in effect, and the one sent but
+/// The plant's side of a replayed cycle: the command in effect, and those sent but
 /// not yet arrived.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct HeldCommands {
     current: AppliedCommand,
-    /// The next command and when it takes effect, ns.
-    pending: Option<(AppliedCommand, u64)>,
+    /// The commands sent, in the order they take effect, and when, ns. A replay with
+    /// the recorded delays holds one at most; a bit-for-bit one as many as the real
+    /// plant had in flight (room for [`IN_FLIGHT`] before any allocation).
+    pending: VecDeque<(AppliedCommand, u64)>,
     /// How far the plant has been integrated, ns.
     integrated_ns: u64,
     /// The previous sample's time, ns.
@@ -87,7 +93,7 @@ impl<'a> InProcessLoop<'a> {
                     snap: [0.0; 3],
                     origin_ns: 0,
                 },
-                pending: None,
+                pending: VecDeque::with_capacity(IN_FLIGHT),
                 integrated_ns: 0,
                 previous_sample_ns: None,
             },
@@ -119,19 +125,28 @@ impl<'a> InProcessLoop<'a> {
         next_ns: Option<u64>,
     ) -> Result<CycleRecord, Divergence> {
         let t_ns = sample.t_ns;
-        if let Some((arrived, at_ns)) = self.held.pending.take_if(|(_, at)| *at < t_ns) {
+        // What arrived before this sample drives the plant from its arrival (at the
+        // same nanosecond too: the real plant applies it before it samples).
+        let exact = matches!(sample.command, CommandArrival::At(_));
+        while let Some(&(arrived, at_ns)) = self.held.pending.front() {
+            if at_ns > t_ns || (!exact && at_ns == t_ns) {
+                break;
+            }
             self.advance_to(at_ns);
             self.held.current = arrived;
+            self.held.pending.pop_front();
         }
         self.advance_to(t_ns);
         let truth = self.plant.truth();
         let tau4 = self.plant.yaw_hold_torque();
         let y = self.plant.measure();
         let applied_snap = self.held.current.snap;
-        // A late command takes effect now, after the measurement that names the one
-        // before it.
-        if let Some((late, _)) = self.held.pending.take() {
-            self.held.current = late;
+        // With the recorded delays, a late command takes effect now, after the
+        // measurement that names the one before it.
+        if !exact {
+            if let Some((late, _)) = self.held.pending.pop_front() {
+                self.held.current = late;
+            }
         }
         let interval = self
             .held
@@ -141,17 +156,23 @@ impl<'a> InProcessLoop<'a> {
         let estimate = self.observer.step(y, interval, applied_snap)?;
         let reference = self.scenario.trajectory.sample(ns_to_s(t_ns));
         let out = self.controller.step(&reference, &estimate, interval)?;
-        let arrives_ns = match (sample.command_delay_ns, next_ns) {
-            (Some(d), Some(next)) if t_ns + d < next => t_ns + d,
-            (Some(d), None) => t_ns + d,
-            (_, next) => next.unwrap_or(u64::MAX),
+        let arrives_ns = match (sample.command, next_ns) {
+            (CommandArrival::At(at), _) => at,
+            (CommandArrival::AfterDelay(Some(d)), Some(next)) if t_ns + d < next => Some(t_ns + d),
+            (CommandArrival::AfterDelay(Some(d)), None) => Some(t_ns + d),
+            (CommandArrival::AfterDelay(_), next) => Some(next.unwrap_or(u64::MAX)),
         };
         let sent = AppliedCommand {
             command: out.command,
             snap: out.snap_command,
             origin_ns: t_ns,
         };
-        self.held.pending = Some((sent, arrives_ns));
+        if let Some(at_ns) = arrives_ns {
+            // Kept in the order they take effect: the real plant applied its commands
+            // in the order they arrived.
+            let k = self.held.pending.partition_point(|&(_, at)| at <= at_ns);
+            self.held.pending.insert(k, (sent, at_ns));
+        }
         observed(t_ns, truth, tau4, estimate, &out).record(&self.context)
     }
 
@@ -161,7 +182,8 @@ impl<'a> InProcessLoop<'a> {
         if t_ns <= h.integrated_ns {
             return;
         }
-        let max_substep = self.scenario.period_s / f64::from(self.plant.substeps());
+        // As the realtime plant's vehicle computes it, to the bit.
+        let max_substep = ns_to_s(self.scenario.period_ns) / f64::from(self.plant.substeps());
         let offset = ns_to_s(h.integrated_ns.saturating_sub(h.current.origin_ns));
         self.plant.advance(
             &h.current.command,
@@ -241,6 +263,13 @@ pub struct ReplayedTiming {
     pub repeated: bool,
     /// The sampled closed loop's growth rate over the replayed intervals, per second.
     pub growth_rate: Option<GrowthRate>,
+    /// Whether the replay reproduces its run bit for bit: the run's own sample times
+    /// and each command at the moment its plant applied it.
+    pub bit_for_bit: bool,
+    /// Why not, when not: then the sample times are the run's only where the rate and
+    /// length are, and every other column of `trajectory.csv` can differ.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_bit_for_bit: Option<String>,
 }
 
 /// Runs the scenario on `timing`, a real run's, at the scenario's own rate and
@@ -254,8 +283,11 @@ pub fn replay(
     let outcome = simulate_replayed(scenario, &schedule)?;
     let times: Vec<u64> = schedule.iter().map(|s| s.t_ns).collect();
     let span_ns = timing.span_ns();
+    let exact = timing.bit_for_bit(scenario.period_ns, scenario.cycles);
     Ok(Replay {
         timing: ReplayedTiming {
+            bit_for_bit: exact.is_ok(),
+            not_bit_for_bit: exact.err(),
             source,
             recorded_samples: timing.samples().len(),
             recorded_span_s: ns_to_s(span_ns),
@@ -307,5 +339,63 @@ fn run_cycles(
         wall_time_s: started.elapsed().as_secs_f64(),
         adaptive_eps: None,
         deadline_misses: Vec::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::replay::CommandArrival;
+
+    fn paper(duration_s: f64) -> Scenario {
+        let mut c = crate::config::preset("paper").expect("preset");
+        c.run.duration_s = Some(duration_s);
+        crate::validate::validate(c, false).expect("valid")
+    }
+
+    /// Each command in effect from its own sample on, at the nominal ticks: what the
+    /// lockstep loop does, and so what `simulate` computes, to the bit.
+    #[test]
+    fn commands_taking_effect_at_their_samples_replay_the_in_process_loop_bit_for_bit() {
+        let scenario = paper(0.5);
+        let schedule: Vec<ScheduledSample> = (0..scenario.cycles)
+            .map(|k| ScheduledSample {
+                t_ns: k * scenario.period_ns,
+                command: CommandArrival::At(Some(k * scenario.period_ns)),
+            })
+            .collect();
+        let replayed = simulate_replayed(&scenario, &schedule).expect("replays");
+        let simulated = simulate(&scenario).expect("simulates");
+        assert_eq!(replayed.end, RunEnd::Completed);
+        assert_eq!(replayed.rows.len(), simulated.rows.len());
+        for (k, (a, b)) in replayed.rows.iter().zip(&simulated.rows).enumerate() {
+            let (a, b): (Vec<f64>, Vec<f64>) = (a.csv_values().collect(), b.csv_values().collect());
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "cycle {k}");
+        }
+    }
+
+    /// A command the real plant applied only after later samples (a stall) drives
+    /// the plant from then, after the commands before it; one it never applied never
+    /// drives it. Either way the replay differs from the prompt one from that cycle on,
+    /// and not before.
+    #[test]
+    fn a_late_or_missing_command_changes_the_flight_from_its_cycle_on() {
+        let scenario = paper(0.3);
+        let period = scenario.period_ns;
+        let prompt: Vec<ScheduledSample> = (0..scenario.cycles)
+            .map(|k| ScheduledSample {
+                t_ns: k * period,
+                command: CommandArrival::At(Some(k * period + period / 2)),
+            })
+            .collect();
+        let base = simulate_replayed(&scenario, &prompt).expect("replays");
+        for (k, arrival) in [(100, Some(103 * period + 7)), (150, None)] {
+            let mut changed = prompt.clone();
+            changed[k].command = CommandArrival::At(arrival);
+            let other = simulate_replayed(&scenario, &changed).expect("replays");
+            assert_eq!(other.rows[..=k], base.rows[..=k], "cycle {k}: before it");
+            assert_ne!(other.rows[k + 1], base.rows[k + 1], "cycle {k}: after it");
+        }
     }
 }

@@ -201,6 +201,14 @@ pub(crate) fn print_summary(s: &Summary, dir: &Path) {
             r.recorded_span_s,
             if r.repeated { ", repeated" } else { "" }
         );
+        match &r.not_bit_for_bit {
+            None => stdout_line!(
+                "  bit for bit: the run's own sample times, each command when its plant applied it"
+            ),
+            Some(why) => stdout_line!(
+                "  not bit for bit: {why}; trajectory.csv's columns other than the sample times can differ from the run's"
+            ),
+        }
         if let Some(g) = &r.growth_rate {
             print_growth_rate(g);
         }
