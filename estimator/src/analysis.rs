@@ -57,10 +57,10 @@ pub fn observer_spectral_radius(observer: &HighGainObserver, h: f64) -> f64 {
     spectral_radius(&observer.update_for(h).f)
 }
 
-/// The sampled closed loop's growth rate over a real sequence of sample intervals: the
-/// largest Lyapunov exponent of the product of the per-sample maps, per second.
-/// Negative: any error, of the observer or of the tracking, dies out under exactly
-/// that timing; positive: it grows.
+/// The sampled closed loop's growth rate over a real sequence of sample intervals, per
+/// second: the largest Lyapunov exponent of the per-sample maps with the sequence
+/// repeated end to end ([`repeated_growth_rate`]). Negative: any error, of the observer
+/// or of the tracking, dies out under exactly that timing; positive: it grows.
 ///
 /// Sample `k` advances the chain by `intervals_s[k]`; the observer computes its matrices
 /// for the interval its policy gives (the measured one, or always `nominal_s`). With a
@@ -73,45 +73,120 @@ pub fn closed_loop_growth_rate(
     policy: IntervalPolicy,
     nominal_s: f64,
 ) -> Option<f64> {
+    repeated_growth_rate(intervals_s, |h| {
+        closed_loop_matrix(
+            &observer.update_for(observed(policy, h, nominal_s)),
+            gains_k,
+            h,
+        )
+    })
+}
+
+/// The observer's own growth rate over a sequence of sample intervals, per second: that
+/// of its estimation error as the observer propagates it (its error map `F` for the
+/// interval its policy gives, the plant taken to be its model), the sequence repeated
+/// end to end. The closed loop's rate ([`closed_loop_growth_rate`]) is its slowest
+/// mode's, the outer law's; this one is the observer's margin, hundreds per second at
+/// the paper's eps. With a constant interval `h` it is `ln(observer spectral radius) /
+/// h`: for the discrete observer, the continuous poles' rate, `max Re(p) / eps`.
+pub fn observer_growth_rate(
+    observer: &HighGainObserver,
+    intervals_s: &[f64],
+    policy: IntervalPolicy,
+    nominal_s: f64,
+) -> Option<f64> {
+    // In the observer's own scales of the chain's components, `eps^(i-1)`, its map has
+    // entries of order one, where in the chain's the jerk's are `eps^-3` times the
+    // position's: the rate is the same, the rounding (which a fourfold pole amplifies
+    // to its fourth root) far smaller.
+    let eps = observer.config().eps;
+    let scale = [1.0, eps, eps * eps, eps * eps * eps];
+    repeated_growth_rate(intervals_s, |h| {
+        let f = observer.update_for(observed(policy, h, nominal_s)).f;
+        Matrix4::from_fn(|i, j| f[(i, j)] * scale[i] / scale[j])
+    })
+}
+
+/// The interval the observer computes its matrices for under `policy`.
+fn observed(policy: IntervalPolicy, h: f64, nominal_s: f64) -> f64 {
+    match policy {
+        IntervalPolicy::Measured => h,
+        IntervalPolicy::Nominal => nominal_s,
+    }
+}
+
+/// The repeated sequence's total length over which the rate is taken, s: the power
+/// iteration converges to the product's dominant direction over the repetitions, and
+/// the rate is taken over the last one only, so that no transient of a short window
+/// (the growth a product of non-normal maps shows before it decays, which can have
+/// either sign) remains in it, and of a defective eigenvalue's polynomial factor (`m`
+/// its multiplicity) only about `(m - 1) / REPEATED_S` per second.
+const REPEATED_S: f64 = 200.0;
+
+/// The intervals a rate is taken over at most: a run's last ones (its maps are kept
+/// for the repetitions, up to 51 MB for the closed loop's).
+pub const MAX_RATE_INTERVALS: usize = 100_000;
+
+/// The largest Lyapunov exponent, per second, of the maps `map(h)` over `intervals_s`
+/// (the last [`MAX_RATE_INTERVALS`] of them) with the sequence repeated end to end
+/// forever: `ln(spectral radius of the whole product) / its duration`, which a run of
+/// that timing, however long, converges to. A power iteration applies the maps one by
+/// one (each map's rounding stays far below its slowest mode, as a product of many
+/// would not), over as many repetitions as [`REPEATED_S`] takes (at least 3, at most
+/// 10 million maps applied in all), and the
+/// rate is the growth over the last repetition. `None` for an empty or non-positive
+/// sequence; `+inf` where the maps overflow.
+pub fn repeated_growth_rate<const D: usize>(
+    intervals_s: &[f64],
+    mut map: impl FnMut(f64) -> SMatrix<f64, D, D>,
+) -> Option<f64> {
     if intervals_s.is_empty() || !intervals_s.iter().all(|h| *h > 0.0 && h.is_finite()) {
         return None;
     }
-    // Power iteration with renormalisation: the log of each step's growth of a generic
-    // vector adds up to the largest exponent times the time.
-    let mut v = nalgebra::SVector::<f64, 8>::from_fn(|i, _| 1.0 / (1.0 + i as f64));
-    v /= v.norm();
-    let (mut log_growth, mut time) = (0.0, 0.0);
+    let intervals = &intervals_s[intervals_s.len().saturating_sub(MAX_RATE_INTERVALS)..];
+    let time: f64 = intervals.iter().sum();
     // Consecutive equal intervals (every nominal sample) share one map.
-    let mut cached: Option<(f64, SMatrix<f64, 8, 8>)> = None;
-    for &h in intervals_s {
-        let m = match cached {
-            Some((ch, m)) if ch == h => m,
-            _ => {
-                let observed = match policy {
-                    IntervalPolicy::Measured => h,
-                    IntervalPolicy::Nominal => nominal_s,
-                };
-                let m = closed_loop_matrix(&observer.update_for(observed), gains_k, h);
-                cached = Some((h, m));
-                m
-            }
-        };
-        v = m * v;
-        let n = v.norm();
-        if !(n > 0.0 && n.is_finite()) {
-            return Some(f64::INFINITY);
+    let mut maps: Vec<SMatrix<f64, D, D>> = Vec::new();
+    let mut order: Vec<u32> = Vec::with_capacity(intervals.len());
+    let mut last_h = f64::NAN;
+    for &h in intervals {
+        if h != last_h {
+            maps.push(map(h));
+            last_h = h;
         }
-        log_growth += n.ln();
-        v /= n;
-        time += h;
+        order.push((maps.len() - 1) as u32);
     }
-    Some(log_growth / time)
+    // At least 3 repetitions, at most 10 million maps applied in all.
+    let repetitions = ((REPEATED_S / time).ceil() as usize)
+        .min(10_000_000 / order.len())
+        .max(3);
+    let mut v = nalgebra::SVector::<f64, D>::from_fn(|i, _| 1.0 / (1.0 + i as f64));
+    v /= v.norm();
+    let mut last = 0.0;
+    for _ in 0..repetitions {
+        last = 0.0;
+        for &k in &order {
+            v = maps[k as usize] * v;
+            let n = v.norm();
+            if n == 0.0 {
+                // Every direction died out: faster than any number can say.
+                return Some(f64::NEG_INFINITY);
+            }
+            if !n.is_finite() {
+                return Some(f64::INFINITY);
+            }
+            last += n.ln();
+            v /= n;
+        }
+    }
+    Some(last / time)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::{Discretization, ObserverConfig};
+    use quadloop_core::GainPolynomial;
 
     const PAPER_K: [f64; 4] = [625.0, 500.0, 150.0, 20.0];
 
@@ -136,14 +211,15 @@ mod tests {
             let rate = closed_loop_growth_rate(
                 &obs,
                 PAPER_K,
-                &vec![h; 200_000],
+                &vec![h; 2_000],
                 IntervalPolicy::Measured,
                 h,
             )
             .expect("rate");
             let expected = radius.ln() / h;
-            // Within 2%: a defective eigenvalue (the observer's repeated poles) adds a
-            // polynomial factor whose log fades only as ln(n) / n.
+            // Within 2%: a defective eigenvalue (the repeated poles) is placed, by the
+            // eigenvalue solver and by the iteration, only to about the fourth root of
+            // the rounding.
             assert!(
                 (rate - expected).abs() <= 0.02 * expected.abs() + 1e-3,
                 "{discretization:?} at h = {h}: {rate} against ln({radius}) / h = {expected}"
@@ -151,19 +227,104 @@ mod tests {
         }
     }
 
+    /// The discrete observer's error decays at its continuous poles' rate,
+    /// `max Re(root of G) / eps`, at any constant period: the exact discretization maps
+    /// each pole `p` to `exp(p h)`.
     #[test]
-    fn jittered_intervals_keep_the_discrete_loop_stable() {
-        // Intervals from 0.2 to 1.8 ms around a 1 ms period, in a fixed pseudo-random
-        // order, as a shared host's timer gives them.
+    fn the_discrete_observers_own_rate_at_a_constant_period_is_its_continuous_poles() {
+        // (s + 3)^4, the paper's (defective: one pole four times), and four distinct
+        // real roots, (s + 2)(s + 3)(s + 4)(s + 5).
+        // The slowest roots given, not computed: a root finder places a fourfold root
+        // only to about the fourth root of the rounding.
+        for (gains, slowest) in [
+            (GainPolynomial::repeated_pole(3.0), -3.0),
+            (GainPolynomial([14.0, 71.0, 154.0, 120.0]), -2.0),
+        ] {
+            for eps in [0.005, 0.01, 0.02] {
+                let config = ObserverConfig {
+                    gains_g: gains,
+                    eps,
+                    ..ObserverConfig::paper_corrected()
+                };
+                for h in [1e-3, 5e-4, 2e-4, 1e-4] {
+                    let obs = HighGainObserver::new(&config, h).expect("observer");
+                    let rate = observer_growth_rate(&obs, &[h; 400], IntervalPolicy::Measured, h)
+                        .expect("rate");
+                    let poles = slowest / eps;
+                    // To 0.5%: a fourfold pole is placed only to about the fourth root
+                    // of the rounding.
+                    assert!(
+                        (rate - poles).abs() <= 5e-3 * poles.abs(),
+                        "{gains:?}, eps {eps}, h {h}: {rate} /s against the poles' {poles} /s"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Forward Euler's observer keeps `ln|1 + p h / eps| / h` of its poles' rate, which
+    /// reaches zero where `p h / eps = -2`: at eps = 0.005, 300 Hz for the paper's poles.
+    #[test]
+    fn eulers_own_margin_goes_to_zero_at_its_boundary() {
+        let obs = observer(Discretization::Euler);
+        let rate_at = |h: f64| {
+            observer_growth_rate(&obs, &[h; 400], IntervalPolicy::Measured, h).expect("rate")
+        };
+        for h in [1e-4_f64, 1e-3, 2e-3, 3e-3, 1.0 / 310.0, 1.0 / 290.0, 4e-3] {
+            let expected = (1.0 - 600.0 * h).abs().ln() / h;
+            let rate = rate_at(h);
+            assert!(
+                (rate - expected).abs() <= 5e-3 * expected.abs() + 0.05,
+                "h {h}: {rate} against {expected}"
+            );
+        }
+        assert!(rate_at(1.0 / 310.0) < 0.0 && rate_at(1.0 / 290.0) > 0.0);
+    }
+
+    /// The rate is that of the timing repeated, so a window of it tells the sign a
+    /// longer window of the same timing does: a constant period gives the same number
+    /// over 50 samples as over 20,000, and a jittered sequence over its first tenth
+    /// nearly the whole one's (a finite product's own growth, which a short window's
+    /// power iteration measured, can have either sign).
+    #[test]
+    fn a_short_window_tells_the_rate_a_long_one_does() {
+        let obs = observer(Discretization::Discrete);
+        let rate = |intervals: &[f64]| {
+            closed_loop_growth_rate(&obs, PAPER_K, intervals, IntervalPolicy::Measured, 1e-3)
+                .expect("rate")
+        };
+        let (short, long) = (rate(&[1e-3; 50]), rate(&[1e-3; 20_000]));
+        assert!(
+            (short - long).abs() <= 1e-3 * long.abs(),
+            "{short} against {long}"
+        );
+        assert!(long < 0.0);
+        let jittered = jittered_intervals(20_000);
+        let (tenth, whole) = (rate(&jittered[..2_000]), rate(&jittered));
+        assert!(tenth < 0.0 && whole < 0.0, "{tenth}, {whole}");
+        assert!(
+            (tenth - whole).abs() <= 0.05 * whole.abs(),
+            "{tenth} against {whole}"
+        );
+    }
+
+    /// Intervals from 0.2 to 1.8 ms around a 1 ms period, in a fixed pseudo-random
+    /// order, as a shared host's timer gives them.
+    fn jittered_intervals(n: usize) -> Vec<f64> {
         let mut x: u64 = 0x2545_F491_4F6C_DD1D;
-        let intervals: Vec<f64> = (0..20_000)
+        (0..n)
             .map(|_| {
                 x ^= x << 13;
                 x ^= x >> 7;
                 x ^= x << 17;
                 2e-4 + 1.6e-3 * ((x >> 11) as f64 / (1u64 << 53) as f64)
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn jittered_intervals_keep_the_discrete_loop_stable() {
+        let intervals = jittered_intervals(20_000);
         let obs = observer(Discretization::Discrete);
         let measured =
             closed_loop_growth_rate(&obs, PAPER_K, &intervals, IntervalPolicy::Measured, 1e-3)

@@ -434,8 +434,11 @@ pub fn run_folder_effects(dir: &Path, cycles: u64) -> Result<CommandEffects, Str
 }
 
 /// The largest Lyapunov exponent of the sampled closed loop (chain, observer, outer
-/// law) over the intervals between the measurements this run really took, per second:
-/// negative, an error dies out under exactly this timing; positive, it grows.
+/// law) over the intervals between the measurements this run really took, per second,
+/// and the observer's own: negative, an error dies out under exactly this timing;
+/// positive, it grows. Each is the rate of this timing repeated end to end
+/// ([`estimator::analysis::repeated_growth_rate`]), so that a short run tells the sign
+/// a long run of the same timing would.
 #[derive(Debug, Clone, Serialize)]
 pub struct GrowthRate {
     /// Intervals it was taken over.
@@ -446,6 +449,10 @@ pub struct GrowthRate {
     pub measured_intervals_per_s: f64,
     /// The observer assuming the nominal period whatever passed.
     pub nominal_interval_per_s: f64,
+    /// The observer's own estimation error under these intervals, with the scenario's
+    /// interval policy: its margin, which the closed loop's rate (its slowest mode, the
+    /// outer law's) does not show.
+    pub observer_per_s: f64,
 }
 
 impl GrowthRate {
@@ -475,7 +482,14 @@ impl GrowthRate {
         };
         let measured = rate(estimator::IntervalPolicy::Measured)?;
         let nominal = rate(estimator::IntervalPolicy::Nominal)?;
+        let observer_per_s = estimator::analysis::observer_growth_rate(
+            &observer,
+            &intervals,
+            c.observer.interval,
+            scenario.period_s,
+        )?;
         Some(Self {
+            observer_per_s,
             intervals: intervals.len(),
             configured_per_s: match c.observer.interval {
                 estimator::IntervalPolicy::Measured => measured,

@@ -218,7 +218,7 @@ pub(crate) fn print_summary(s: &Summary, dir: &Path) {
 
 pub(crate) fn print_growth_rate(g: &scenario::replay::GrowthRate) {
     stdout_line!(
-        "  closed-loop growth rate under these {} intervals: {:.3} /s (observer on the nominal period instead: {:.3} /s; negative is stable)",
-        g.intervals, g.configured_per_s, g.nominal_interval_per_s
+        "  growth rate under these {} intervals, repeated: closed loop {:.3} /s (observer on the nominal period instead: {:.3} /s), the observer's own error {:.1} /s; negative is stable",
+        g.intervals, g.configured_per_s, g.nominal_interval_per_s, g.observer_per_s
     );
 }

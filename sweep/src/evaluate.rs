@@ -56,6 +56,9 @@ pub struct CellResult {
     pub growth_rate_per_s: Option<f64>,
     /// The adaptive eps at the end of the run (cells with an adaptive eps).
     pub eps_final: Option<f64>,
+    /// The observer's own estimation error's growth rate, per second: at the nominal
+    /// period in theory mode, under the cell's intervals in replay and real mode.
+    pub observer_growth_rate_per_s: Option<f64>,
 }
 
 impl CellResult {
@@ -115,6 +118,13 @@ pub fn spectral_radius(config: &ScenarioConfig) -> Result<f64, String> {
     ))
 }
 
+/// The observer's own growth rate for `config` at its nominal period, per second.
+pub fn observer_growth_rate(config: &ScenarioConfig) -> Option<f64> {
+    let period_s = ns_to_s(period_ns(config.run.rate_hz));
+    let observer = HighGainObserver::new(&config.observer, period_s).ok()?;
+    analysis::observer_growth_rate(&observer, &[period_s], config.observer.interval, period_s)
+}
+
 /// One cell of `plan`: its theory, and in replay mode its run on `timing`, in real
 /// mode its realtime run in `out/cells/<index>/`.
 pub fn evaluate(
@@ -147,6 +157,7 @@ pub fn evaluate(
         end_to_end_p99_us: None,
         growth_rate_per_s: None,
         eps_final: None,
+        observer_growth_rate_per_s: observer_growth_rate(&config),
     };
     if plan.mode == SweepMode::Theory {
         return result;
@@ -197,11 +208,9 @@ fn replay_cell(result: &mut CellResult, scenario: &Scenario, timing: &RecordedTi
         lateness.record_ns(t_ns.saturating_sub(k as u64 * scenario.period_ns));
     }
     result.tick_jitter_p99_us = Some(lateness.percentiles_us().p99_us);
-    result.growth_rate_per_s = replay
-        .timing
-        .growth_rate
-        .as_ref()
-        .map(|g| g.configured_per_s);
+    let growth = replay.timing.growth_rate.as_ref();
+    result.growth_rate_per_s = growth.map(|g| g.configured_per_s);
+    result.observer_growth_rate_per_s = growth.map(|g| g.observer_per_s);
 }
 
 /// A realtime multi-process run of the cell in `dir`.
@@ -237,7 +246,9 @@ fn run_cell(result: &mut CellResult, scenario: &Scenario, dir: &Path) {
     let timing = &run.report.timing;
     result.tick_jitter_p99_us = timing.tick_jitter.as_ref().map(|p| p.p99_us);
     result.end_to_end_p99_us = Some(timing.end_to_end.p99_us);
-    result.growth_rate_per_s = run.report.growth_rate.as_ref().map(|g| g.configured_per_s);
+    let growth = run.report.growth_rate.as_ref();
+    result.growth_rate_per_s = growth.map(|g| g.configured_per_s);
+    result.observer_growth_rate_per_s = growth.map(|g| g.observer_per_s);
 }
 
 /// What every run gives: its outcome, when it ended, its errors.
@@ -321,7 +332,7 @@ mod tests {
         let csv = super::super::csv(&results);
         let rows: Vec<&str> = csv.lines().collect();
         assert!(
-            rows[1].ends_with(",fixed,") && rows[2].contains(",adaptive,"),
+            rows[1].contains(",fixed,,") && rows[2].contains(",adaptive,"),
             "{csv}"
         );
     }

@@ -51,7 +51,7 @@ pub fn csv(results: &[CellResult]) -> String {
          theory,outcome,end_t_s,rms_tracking_m,max_err_position_m,max_err_velocity_mps,\
          max_err_acceleration_mps2,max_err_jerk_mps3,misses_stage_late,misses_host_stall,\
          misses_tick_late,misses_lost,tick_jitter_p99_us,end_to_end_p99_us,growth_rate_per_s,\
-         eps_policy,eps_final\n",
+         eps_policy,eps_final,observer_growth_rate_per_s\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
     for r in results {
@@ -94,6 +94,7 @@ pub fn csv(results: &[CellResult]) -> String {
             }
             .to_owned(),
             opt(r.eps_final),
+            opt(r.observer_growth_rate_per_s),
         ];
         out.push_str(&fields.join(","));
         out.push('\n');
