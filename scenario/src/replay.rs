@@ -19,7 +19,8 @@
 use std::path::{Path, PathBuf};
 
 use quadloop_core::command_effects::{self, CommandEffects};
-use serde::Serialize;
+use quadloop_core::outcome::RunStatus;
+use serde::{Deserialize, Serialize};
 
 use crate::validate::Scenario;
 
@@ -418,7 +419,8 @@ pub fn run_folder_effects(dir: &Path, cycles: u64) -> Result<CommandEffects, Str
         if !faults.is_empty() {
             return Err(format!("the run injected faults ({})", faults.join(", ")));
         }
-        if let Some(status) = summary["status"].as_str().filter(|s| *s != "completed") {
+        let status = RunStatus::deserialize(&summary["status"]).ok();
+        if let Some(status) = status.filter(|s| *s != RunStatus::Completed) {
             return Err(format!("the run ended {status}, before its planned end"));
         }
     }
