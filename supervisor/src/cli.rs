@@ -14,37 +14,9 @@ use scenario::sim;
 use scenario::validate::Scenario;
 
 use crate::args::{Cli, Command, ConfigCommand, RunArgs, SimArgs};
+use crate::failure::Failure;
 use crate::printer::{print_live, print_loop, print_summary};
 use crate::resolve::{load_scenario, run_dir, run_options, sweep_base};
-
-/// A failure with the exit code it maps to.
-#[derive(Debug)]
-pub(crate) struct Failure {
-    code: u8,
-    message: String,
-}
-
-impl Failure {
-    pub(crate) fn new(code: u8, e: impl std::fmt::Display) -> Self {
-        Self {
-            code,
-            message: e.to_string(),
-        }
-    }
-    pub(crate) fn config(e: impl std::fmt::Display) -> Self {
-        Self::new(exit::BAD_CONFIGURATION, e)
-    }
-    pub(crate) fn internal(e: impl std::fmt::Display) -> Self {
-        Self::new(exit::INTERNAL_ERROR, e)
-    }
-    pub(crate) fn bench(e: quadloop_bench::BenchError) -> Self {
-        Self::new(e.exit_code(), e)
-    }
-    #[cfg(test)]
-    pub(crate) fn message(&self) -> &str {
-        &self.message
-    }
-}
 
 fn run_sweep(command: &sweep::SweepCommand) -> Result<u8, Failure> {
     quadloop_console::signals::install();
@@ -248,8 +220,8 @@ pub fn main() -> ExitCode {
     let code = match run(cli) {
         Ok(code) => code,
         Err(f) => {
-            stderr_line!("error: {}", f.message);
-            f.code
+            stderr_line!("error: {}", f.message());
+            f.code()
         }
     };
     // The console's writer thread may still hold lines; a console nobody reads gets

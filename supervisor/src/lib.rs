@@ -7,5 +7,6 @@ extern crate quadloop_console;
 
 mod args;
 pub mod cli;
+mod failure;
 mod printer;
 mod resolve;

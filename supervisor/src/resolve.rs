@@ -10,7 +10,7 @@ use scenario::config::{self, ScenarioConfig};
 use scenario::validate::{self, Scenario};
 
 use crate::args::{RunArgs, ScenarioArgs};
-use crate::cli::Failure;
+use crate::failure::Failure;
 
 pub(crate) fn load_scenario(args: &ScenarioArgs) -> Result<Scenario, Failure> {
     let mut c: ScenarioConfig = match &args.config {
