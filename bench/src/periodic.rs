@@ -21,7 +21,7 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use bus::{now_ns, Input, Output};
+use bus::{now_ns, Input, LoopEnd, Output};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, MeasurementFrame, FLAG_FINAL, NO_SEQUENCE,
 };
@@ -242,7 +242,7 @@ enum Waited {
 pub(super) fn originate_on_clock(
     ports: Ports,
     clock: &Clock,
-) -> Result<(&'static str, u64, RoundTrips), BenchError> {
+) -> Result<(LoopEnd, u64, RoundTrips), BenchError> {
     let Ports {
         measurements,
         commands,
@@ -268,12 +268,16 @@ pub(super) fn originate_on_clock(
         let waited =
             await_answer_until(commands, control, &mut account, k, next_tick, &mut applied)?;
         if let Waited::Stopped = waited {
-            return Ok(("stopped", k + 1, with_periodic(account.finish(clock))));
+            return Ok((
+                LoopEnd::Stopped,
+                k + 1,
+                with_periodic(account.finish(clock)),
+            ));
         }
     }
     drain_until_final(commands, &mut account, clock.ticks.saturating_sub(1))?;
     Ok((
-        "completed",
+        LoopEnd::Completed,
         clock.ticks,
         with_periodic(account.finish(clock)),
     ))

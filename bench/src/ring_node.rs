@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use bus::{apply_scheduling, AllocationWindow, InputReport, Stage, StageLoop};
+use bus::{apply_scheduling, AllocationWindow, InputReport, LoopEnd, Stage, StageLoop};
 use bus::{now_ns, Bus, Input, Output, RunId, SupervisorWatch, Topic};
 use frames::{
     CommandFrame, ControlFrame, EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame,
@@ -98,9 +98,9 @@ struct RingNodeReport {
 /// How a node's run went: its report but for its role and scheduling.
 #[derive(Debug, Serialize)]
 struct NodeRun {
-    /// "completed", "stopped", "upstream-gone" (B and C: "failsafe" on a failsafe
-    /// command, which the bench does not send).
-    end: &'static str,
+    /// Completed, stopped, upstream gone (B and C: failsafe on a failsafe command,
+    /// which the bench does not send).
+    end: LoopEnd,
     /// Frames this node published.
     published: u64,
     #[serde(flatten)]
@@ -199,12 +199,12 @@ struct Forwarder<A> {
 
 impl<I: Frame, O: Frame, A: Fn(&I) -> O> Stage<I, O> for Forwarder<A> {
     type Error = BenchError;
-    const PRODUCER_GONE: &'static str = "upstream-gone";
+    const PRODUCER: &'static str = "upstream";
 
-    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<&'static str>, BenchError> {
+    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<LoopEnd>, BenchError> {
         output.publish(&mut (self.answer)(input))?;
         self.published += 1;
-        Ok((input.header().flags & FLAG_FINAL != 0).then_some("completed"))
+        Ok((input.header().flags & FLAG_FINAL != 0).then_some(LoopEnd::Completed))
     }
 
     fn idle(&mut self, running: bool) -> Result<(), BenchError> {
@@ -322,7 +322,7 @@ fn originator(
                 cycle_stalls: Some(StallCount::default().report()),
                 ..RoundTrips::none()
             };
-            ("stopped", 0, nothing, None)
+            (LoopEnd::Stopped, 0, nothing, None)
         };
     Ok(NodeRun {
         end,
@@ -372,7 +372,7 @@ fn originate(
     control: &mut Input<ControlFrame>,
     seconds: f64,
     warmup: u64,
-) -> Result<(&'static str, u64, RoundTrips), BenchError> {
+) -> Result<(LoopEnd, u64, RoundTrips), BenchError> {
     let window_ns = (seconds * 1e9) as u64;
     let mut rtt = LatencyHistogram::new();
     let mut sequence = 0u64;
@@ -391,7 +391,7 @@ fn originate(
             cycles.mark(sent);
         }
         let Some(command) = wait_for_answer(commands, control, sequence, sent)? else {
-            break ("stopped", sequence + 1);
+            break (LoopEnd::Stopped, sequence + 1);
         };
         let received = now_ns();
         applied = command.header.sequence;
@@ -402,7 +402,7 @@ fn originate(
         }
         sequence += 1;
         if last {
-            break ("completed", sequence);
+            break (LoopEnd::Completed, sequence);
         }
     };
     // `sequence`: the measurements answered.

@@ -52,7 +52,7 @@ pub use resources::{
 };
 pub use role::{Role, UnknownRole};
 pub use run_control::{
-    RunControl, RunControlOutput, SupervisorWatch, Turn, INPUT_WAIT, SUPERVISOR_CHECK_NS,
+    LoopEnd, RunControl, RunControlOutput, SupervisorWatch, Turn, INPUT_WAIT, SUPERVISOR_CHECK_NS,
     SUPERVISOR_GONE,
 };
 pub use scheduling::{apply_scheduling, core_exists, sleep_until_ns, Scheduling};

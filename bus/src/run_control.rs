@@ -24,14 +24,47 @@ pub enum Turn {
     Waiting,
     /// Running: read the input (it may have nothing, on a timeout).
     Input(Wake),
-    /// The run control says stop ("stopped" or "failsafe"), or the supervisor is
-    /// gone ([`SUPERVISOR_GONE`]).
-    End(&'static str),
+    /// The run control says stop or failsafe, or the supervisor is gone.
+    End(LoopEnd),
 }
 
 /// How a loop process's run ends when its supervisor is gone: it has no one to stop
-/// it, so it stops itself (the plant with its failsafe).
+/// it, so it stops itself (the plant with its failsafe). The word its report gives.
 pub const SUPERVISOR_GONE: &str = "supervisor-gone";
+
+/// How a loop process's loop ended: its report's `end`, in the words the reports
+/// have always carried (`Display`, and so serialized).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopEnd {
+    /// Its last frame (the final flag) answered.
+    Completed,
+    /// The run control said stop.
+    Stopped,
+    /// The run control said failsafe.
+    Failsafe,
+    /// Its supervisor is gone, and no one is left to stop it ([`SUPERVISOR_GONE`]).
+    SupervisorGone,
+    /// The producer of its input is gone: `<producer>-gone`.
+    ProducerGone(&'static str),
+}
+
+impl std::fmt::Display for LoopEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LoopEnd::Completed => f.write_str("completed"),
+            LoopEnd::Stopped => f.write_str("stopped"),
+            LoopEnd::Failsafe => f.write_str("failsafe"),
+            LoopEnd::SupervisorGone => f.write_str(SUPERVISOR_GONE),
+            LoopEnd::ProducerGone(producer) => write!(f, "{producer}-gone"),
+        }
+    }
+}
+
+impl serde::Serialize for LoopEnd {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
 
 /// How often a loop process looks whether its supervisor is still there: the bound,
 /// beyond one turn of its loop, on how long it runs on without one.
@@ -124,20 +157,20 @@ impl RunControl {
         }
     }
 
-    /// Reads the control frames received so far; `Some(end)` ("stopped" or "failsafe")
+    /// Reads the control frames received so far; `Some(end)` (stopped or failsafe)
     /// when the process must stop.
     pub fn update(
         &mut self,
         control: &mut Input<ControlFrame>,
-    ) -> Result<Option<&'static str>, BusError> {
+    ) -> Result<Option<LoopEnd>, BusError> {
         match control.latest_command()? {
             Some(RunCommand::Run) => {
                 self.running = true;
                 self.window.get_or_insert_with(AllocationWindow::open);
                 Ok(None)
             }
-            Some(RunCommand::Stop) => Ok(Some("stopped")),
-            Some(RunCommand::Failsafe) => Ok(Some("failsafe")),
+            Some(RunCommand::Stop) => Ok(Some(LoopEnd::Stopped)),
+            Some(RunCommand::Failsafe) => Ok(Some(LoopEnd::Failsafe)),
             _ => Ok(None),
         }
     }
@@ -152,7 +185,7 @@ impl RunControl {
         control: &mut Input<ControlFrame>,
     ) -> Result<Turn, BusError> {
         if self.supervisor.gone(now_ns()) {
-            return Ok(Turn::End(SUPERVISOR_GONE));
+            return Ok(Turn::End(LoopEnd::SupervisorGone));
         }
         if !self.running {
             // The go may have come before this process connected: the control keeps it.

@@ -6,8 +6,8 @@
 use frames::{ControlFrame, Frame, Tappable};
 
 use crate::{
-    Bus, BusError, Input, InputReport, Mode, Output, ProcessReport, Role, RunControl, Scheduling,
-    SupervisorWatch, Topic, Turn,
+    Bus, BusError, Input, InputReport, LoopEnd, Mode, Output, ProcessReport, Role, RunControl,
+    Scheduling, SupervisorWatch, Topic, Turn,
 };
 
 /// What a stage makes of its input frames (`I`) and publishes (`O`);
@@ -16,13 +16,13 @@ use crate::{
 pub trait Stage<I: Frame, O: Frame> {
     type Error: From<BusError>;
 
-    /// How the run ends when the input's producer is gone ("plant-gone", ...).
-    const PRODUCER_GONE: &'static str;
+    /// The input's producer, whose going ends the run ([`LoopEnd::ProducerGone`]).
+    const PRODUCER: &'static str;
 
     /// Answers one accepted input frame, publishing on `output` (or not: a dropped
     /// frame, a stage that has stopped computing). `Some(end)`: the stage is done; the
     /// loop answers the rest of this turn's frames, then ends with `end`.
-    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<&'static str>, Self::Error>;
+    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<LoopEnd>, Self::Error>;
 
     /// A turn that brought no frame, before the go (`running` false) or after it:
     /// where a stage gives up on a silent run, with an error. By default it waits on.
@@ -76,11 +76,10 @@ impl<I: Frame, O: Frame> StageLoop<I, O> {
         }
     }
 
-    /// Runs `stage` from the go to the end: "stopped" or "failsafe" (the run control),
-    /// [`crate::SUPERVISOR_GONE`], [`Stage::PRODUCER_GONE`], or what [`Stage::step`]
-    /// ended with. A stage's tap
-    /// sends what it holds whenever a wake-up brings no data.
-    pub fn run<S: Stage<I, O>>(&mut self, stage: &mut S) -> Result<&'static str, S::Error> {
+    /// Runs `stage` from the go to the end: stopped or failsafe (the run control), its
+    /// supervisor or its producer gone, or what [`Stage::step`] ended with. A stage's
+    /// tap sends what it holds whenever a wake-up brings no data.
+    pub fn run<S: Stage<I, O>>(&mut self, stage: &mut S) -> Result<LoopEnd, S::Error> {
         loop {
             let wake = match self
                 .run_control
@@ -108,9 +107,9 @@ impl<I: Frame, O: Frame> StageLoop<I, O> {
             if wake.producer_gone && self.input.producer_gone() {
                 // Gone because the supervisor is, when it is: its children all end.
                 return Ok(if self.run_control.supervisor_gone_now() {
-                    crate::SUPERVISOR_GONE
+                    LoopEnd::SupervisorGone
                 } else {
-                    S::PRODUCER_GONE
+                    LoopEnd::ProducerGone(S::PRODUCER)
                 });
             }
             if !answered {
@@ -130,7 +129,7 @@ impl<I: Frame, O: Frame> StageLoop<I, O> {
         &self,
         role: Role,
         mode: Mode,
-        end: &str,
+        end: LoopEnd,
         faults_applied: Vec<(String, u64)>,
         scheduling: Scheduling,
         stage: S,
@@ -138,7 +137,7 @@ impl<I: Frame, O: Frame> StageLoop<I, O> {
         ProcessReport {
             role,
             mode,
-            end: end.to_owned(),
+            end: end.to_string(),
             samples_sent: self.output.samples_sent(),
             loop_allocations: self.loop_allocations(),
             faults_applied,

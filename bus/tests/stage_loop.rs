@@ -4,7 +4,7 @@
 
 mod common;
 
-use bus::{Bus, BusError, Mode, Output, Stage, StageLoop, Topic};
+use bus::{Bus, BusError, LoopEnd, Mode, Output, Stage, StageLoop, Topic};
 use frames::{
     EstimateFrame, Frame, FrameHeader, FrameKind, MeasurementFrame, RunCommand, FLAG_FINAL,
     NO_SEQUENCE,
@@ -36,12 +36,12 @@ struct Forward<A> {
 
 impl<I: Frame, O: Frame, A: Fn(&I) -> O> Stage<I, O> for Forward<A> {
     type Error = Ended;
-    const PRODUCER_GONE: &'static str = "upstream-gone";
+    const PRODUCER: &'static str = "upstream";
 
-    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<&'static str>, Ended> {
+    fn step(&mut self, input: &I, output: &Output<O>) -> Result<Option<LoopEnd>, Ended> {
         output.publish(&mut (self.answer)(input))?;
         self.answered.push(input.header().sequence);
-        Ok((input.header().flags & FLAG_FINAL != 0).then_some("completed"))
+        Ok((input.header().flags & FLAG_FINAL != 0).then_some(LoopEnd::Completed))
     }
 
     fn idle(&mut self, running: bool) -> Result<(), Ended> {
@@ -98,7 +98,10 @@ fn a_stage_answers_every_frame_and_ends_on_its_final_one() {
                 .expect("publish");
         }
         let mut stage = forward(100);
-        assert_eq!(stage_loop.run(&mut stage).expect("run"), "completed");
+        assert_eq!(
+            stage_loop.run(&mut stage).expect("run").to_string(),
+            "completed"
+        );
         assert_eq!(stage.answered, vec![0, 1, 2]);
         let mut answers = Vec::new();
         while let Some(e) = estimates.receive().expect("receive") {
@@ -136,7 +139,10 @@ fn a_stage_answers_what_came_then_ends_when_its_producer_is_gone() {
             }
         }
         let mut stage = forward(100);
-        assert_eq!(stage_loop.run(&mut stage).expect("run"), "upstream-gone");
+        assert_eq!(
+            stage_loop.run(&mut stage).expect("run").to_string(),
+            "upstream-gone"
+        );
         assert_eq!(stage.answered, vec![0, 1]);
     });
 }
@@ -166,6 +172,9 @@ fn silent_turns_before_and_after_the_go_reach_the_stage() {
         assert_eq!(running.idle.last(), Some(&true));
         // The run control ends the loop: stop.
         control.send(RunCommand::Stop).expect("stop");
-        assert_eq!(stage_loop.run(&mut forward(100)).expect("run"), "stopped");
+        assert_eq!(
+            stage_loop.run(&mut forward(100)).expect("run").to_string(),
+            "stopped"
+        );
     });
 }

@@ -66,13 +66,13 @@ struct Control {
 
 impl Stage<EstimateFrame, CommandFrame> for Control {
     type Error = BusError;
-    const PRODUCER_GONE: &'static str = "estimator-gone";
+    const PRODUCER: &'static str = "estimator";
 
     fn step(
         &mut self,
         e: &EstimateFrame,
         commands: &Output<CommandFrame>,
-    ) -> Result<Option<&'static str>, BusError> {
+    ) -> Result<Option<bus::LoopEnd>, BusError> {
         if self.infeasible.is_some() {
             return Ok(None);
         }

@@ -63,13 +63,13 @@ struct Estimation {
 
 impl Stage<MeasurementFrame, EstimateFrame> for Estimation {
     type Error = BusError;
-    const PRODUCER_GONE: &'static str = "plant-gone";
+    const PRODUCER: &'static str = "plant";
 
     fn step(
         &mut self,
         m: &MeasurementFrame,
         estimates: &Output<EstimateFrame>,
-    ) -> Result<Option<&'static str>, BusError> {
+    ) -> Result<Option<bus::LoopEnd>, BusError> {
         let interval = self
             .previous_ns
             .map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
