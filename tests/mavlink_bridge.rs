@@ -57,27 +57,7 @@ fn the_bridge_flies_the_paper_scenario_against_the_emulator_over_loopback() {
     assert_flown_over_the_link(&s);
     // Its replay in process cannot be the run bit for bit (the emulator's physics are
     // not the in-process plant's), and says so.
-    let replayed = scratch.path("bridge-replayed");
-    let o = supervisor(&[
-        "sim",
-        "--config",
-        scratch
-            .0
-            .join("scenario-without-miss-failsafe.toml")
-            .to_str()
-            .expect("utf8"),
-        "--duration",
-        "2",
-        "--no-plots",
-        "--replay-timing",
-        scratch.path("bridge").to_str().expect("utf8"),
-        "--out",
-        replayed.to_str().expect("utf8"),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
-    let timing = &summary(&replayed)["replayed_timing"];
-    assert_eq!(timing["bit_for_bit"], false, "{timing}");
-    let why = timing["not_bit_for_bit"].as_str().unwrap_or_default();
+    let why = not_bit_for_bit(&replay_of_run(&scratch, "bridge", "2"));
     assert!(why.contains("a bridged vehicle"), "{why}");
     // ODOMETRY carries float32 positions, whose rounding the small-eps observer
     // amplifies as it would measurement noise (docs/bridge.md, MAVLink): over the

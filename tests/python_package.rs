@@ -135,6 +135,10 @@ fn the_python_example_plant_flies_the_paper_scenario_in_real_time_as_the_built_i
         );
     }
     assert_no_resources_left(&s);
+    // The Python plant leaves no record of when its commands took effect: its replay
+    // is not bit for bit, and says why.
+    let why = not_bit_for_bit(&replay_of_run(&scratch, "python", "2"));
+    assert!(why.contains("command_effects.csv cannot be read"), "{why}");
 }
 
 #[test]

@@ -159,6 +159,33 @@ pub fn run_scenario(
     (o.status.code(), s)
 }
 
+/// The run of `scratch`'s `name` (the scenario without the miss failsafe, `seconds`
+/// long) replayed in process on its own folder: the replay's `replayed_timing`.
+pub fn replay_of_run(scratch: &Scratch, name: &str, seconds: &str) -> serde_json::Value {
+    let replayed = scratch.path(&format!("{name}-replayed"));
+    let o = Command::new(SUPERVISOR)
+        .args(["sim", "--duration", seconds, "--no-plots", "--config"])
+        .arg(scratch.0.join("scenario-without-miss-failsafe.toml"))
+        .arg("--replay-timing")
+        .arg(scratch.path(name))
+        .arg("--out")
+        .arg(&replayed)
+        .output()
+        .expect("supervisor runs");
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    summary(&replayed)["replayed_timing"].clone()
+}
+
+/// Why the replay `timing` ([`replay_of_run`]) is not bit for bit, asserting that it
+/// is not.
+pub fn not_bit_for_bit(timing: &serde_json::Value) -> String {
+    assert_eq!(timing["bit_for_bit"], false, "{timing}");
+    timing["not_bit_for_bit"]
+        .as_str()
+        .unwrap_or_default()
+        .to_owned()
+}
+
 /// A plant started as `role_cmd` (`--role-cmd`) and killed 1 s into a 2 s run: a
 /// death, exit 4 and SIGKILL, as for the supervisor's own plant.
 pub fn assert_killed_plant_is_a_death(scratch: &Scratch, role_cmd: &str) {
