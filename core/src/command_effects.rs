@@ -69,11 +69,6 @@ impl CommandEffects {
             .and_then(|k| self.effect_ns.get(k).copied().flatten())
     }
 
-    /// Cycles the table has room for.
-    pub fn cycles(&self) -> u64 {
-        self.effect_ns.len() as u64
-    }
-
     pub fn to_csv(&self) -> String {
         let mut text = format!("{HEADER}\n");
         for (k, t) in self.effect_ns.iter().enumerate() {

@@ -309,17 +309,11 @@ fn run_with_bus(
         silence_watch,
         growth_rate: GrowthRate::of_run(scenario, &timing),
     };
-    Ok(write_results(
-        scenario,
-        options,
-        &mut flight,
-        timing,
-        report,
-    ))
+    Ok(take_results(scenario, options, &mut flight, timing, report))
 }
 
 /// The run's outcome and its timing files, taken from its watch.
-fn write_results(
+fn take_results(
     scenario: &Scenario,
     options: &RunOptions,
     flight: &mut Flight<'_>,

@@ -209,6 +209,12 @@ impl RecordedTiming {
     /// Whether `cycles` cycles of period `period_ns` on this timing replay its run
     /// bit for bit, and if not, why.
     pub fn bit_for_bit(&self, period_ns: u64, cycles: u64) -> Result<(), String> {
+        self.replay_schedule(period_ns, cycles).1
+    }
+
+    /// Whether `legacy`, this timing's schedule of `cycles` cycles with the recorded
+    /// delays, can take each command at the moment its plant applied it.
+    fn exactness(&self, legacy: &[ScheduledSample], cycles: u64) -> Result<(), String> {
         self.effects.as_ref().map_err(String::clone)?;
         let own_length = usize::try_from(cycles).is_ok_and(|c| c == self.samples.len());
         let every_cycle = self
@@ -223,8 +229,7 @@ impl RecordedTiming {
                 self.samples.len()
             ));
         }
-        let own_times = self
-            .legacy_schedule(period_ns, cycles)
+        let own_times = legacy
             .iter()
             .zip(&self.samples)
             .all(|(scheduled, recorded)| scheduled.t_ns == recorded.sample_time_ns);
@@ -281,13 +286,23 @@ impl RecordedTiming {
     /// timing (the module's doc says how), each command at the moment the real plant
     /// applied it where the replay is bit for bit ([`Self::bit_for_bit`]).
     pub fn schedule(&self, period_ns: u64, cycles: u64) -> Vec<ScheduledSample> {
+        self.replay_schedule(period_ns, cycles).0
+    }
+
+    /// [`Self::schedule`] and [`Self::bit_for_bit`], computed once.
+    pub fn replay_schedule(
+        &self,
+        period_ns: u64,
+        cycles: u64,
+    ) -> (Vec<ScheduledSample>, Result<(), String>) {
         let mut schedule = self.legacy_schedule(period_ns, cycles);
-        if let (Ok(()), Ok(effects)) = (self.bit_for_bit(period_ns, cycles), &self.effects) {
+        let exact = self.exactness(&schedule, cycles);
+        if let (Ok(()), Ok(effects)) = (&exact, &self.effects) {
             for (k, sample) in schedule.iter_mut().enumerate() {
                 sample.command = CommandArrival::At(effects.effect_ns(k as u64));
             }
         }
-        schedule
+        (schedule, exact)
     }
 
     /// [`Self::schedule`] with the recorded delays.

@@ -279,11 +279,10 @@ pub fn replay(
     timing: &RecordedTiming,
     source: Option<String>,
 ) -> Result<Replay, FieldErrors> {
-    let schedule = timing.schedule(scenario.period_ns, scenario.cycles);
+    let (schedule, exact) = timing.replay_schedule(scenario.period_ns, scenario.cycles);
     let outcome = simulate_replayed(scenario, &schedule)?;
     let times: Vec<u64> = schedule.iter().map(|s| s.t_ns).collect();
     let span_ns = timing.span_ns();
-    let exact = timing.bit_for_bit(scenario.period_ns, scenario.cycles);
     Ok(Replay {
         timing: ReplayedTiming {
             bit_for_bit: exact.is_ok(),
