@@ -225,3 +225,42 @@ fn with_closed_stdout(args: &[&str]) {
     assert_eq!(status.code(), Some(0), "{args:?}: {err}");
     assert!(!err.contains("panicked"), "{args:?}: {err}");
 }
+
+#[test]
+fn a_kick_is_refused_on_another_role_twice_or_with_an_adaptive_eps() {
+    let run = |extra: &[&'static str]| -> Vec<&'static str> {
+        let mut args = vec!["run", "--duration", "0.1", "--no-rt", "--no-plots"];
+        args.extend(extra);
+        args
+    };
+    refused(
+        &run(&["--fault", "kick:plant:t=1:m=0.001"]),
+        &[
+            "kick:plant:t=1:m=0.001",
+            "role must be estimator, not plant",
+            "accepted:",
+        ],
+    );
+    refused(
+        &run(&["--fault", "kick:estimator:t=1:m=abc"]),
+        &["`m=abc` must be a finite number of metres other than 0"],
+    );
+    refused(
+        &run(&[
+            "--fault",
+            "kick:estimator:t=0.05:m=0.001",
+            "--fault",
+            "kick:estimator:t=0.06:m=0.001",
+        ]),
+        &["2 kicks", "give one"],
+    );
+    refused(
+        &run(&[
+            "--preset",
+            "noisy-adaptive",
+            "--fault",
+            "kick:estimator:t=0.05:m=0.001",
+        ]),
+        &["[observer.adaptive_eps]", "remove one of the two"],
+    );
+}

@@ -412,6 +412,71 @@ fn run_lockstep(out: &Path, duration: &str, faults: &[&str]) -> (Option<i32>, se
     (o.status.code(), summary(out))
 }
 
+/// A kick's error dies out at the rate the observer's error maps predict: in lockstep
+/// (a constant period) for the discrete observer and forward Euler, each at its own
+/// rate (-600 and -916 /s at eps = 0.005, 1 kHz), and on the real loop within 10% of
+/// the maps over the intervals it really had. The kick moves the vehicle too (the
+/// controller acts on the kicked estimate), so every run's error levels off some
+/// decades down, where the fit stops.
+#[test]
+fn a_kicked_estimate_dies_out_at_the_rate_its_error_maps_predict() {
+    let _serial = serial();
+    let scratch = Scratch::new("kick");
+    let euler = scratch.path("euler.toml");
+    let shown = supervisor(&["config", "show", "paper"]);
+    let toml = text(&shown.stdout).replace(
+        "discretization = \"discrete\"",
+        "discretization = \"euler\"",
+    );
+    assert!(toml.contains("discretization = \"euler\""));
+    std::fs::write(&euler, toml).expect("write scenario");
+    let kick = "kick:estimator:t=1.5:m=0.0001";
+    // Euler's own truncation error of the true motion is its floor, a decade and a
+    // half below the kick at 1 kHz: it is fitted over fewer decades.
+    let euler_rate = (1.0f64 - 0.6).ln() / 1e-3;
+    for (name, mode, config, theory, tolerance, decades) in [
+        ("discrete", "lockstep", None, -600.0, 0.02, 3.0),
+        ("euler", "lockstep", Some(&euler), euler_rate, 0.02, 1.0),
+        ("realtime", "realtime", None, -600.0, 0.10, 3.0),
+    ] {
+        let out = scratch.path(name);
+        let mut args = vec!["run", "--mode", mode, "--no-plots", "--duration", "2"];
+        if let Some(c) = config {
+            args.extend(["--config", c.to_str().expect("utf8")]);
+        }
+        args.extend(["--fault", kick, "--out", out.to_str().expect("utf8")]);
+        let o = supervisor(&args);
+        let s = summary(&out);
+        assert_eq!(o.status.code(), Some(0), "{name}: {s}");
+        let k = &s["kick"];
+        eprintln!("{name}: {k}");
+        assert_eq!(num(k, "/cycle"), 1500.0, "{name}");
+        let measured = num(k, "/measured_per_s");
+        let predicted = num(k, "/predicted_same_intervals_per_s");
+        assert!(
+            (measured / predicted - 1.0).abs() <= tolerance,
+            "{name}: measured {measured} /s against {predicted} /s"
+        );
+        // Over that many decades at least, from the kick on.
+        let (from, to) = (num(k, "/fit/from"), num(k, "/fit/to"));
+        assert!((from / to).log10() > decades, "{name}: {from} to {to}");
+        if mode == "lockstep" {
+            // A constant period: the maps' rate is the mode's own.
+            assert!(
+                (predicted / theory - 1.0).abs() <= 1e-3,
+                "{name}: {predicted} against {theory}"
+            );
+            assert!(
+                (num(k, "/predicted_constant_period_per_s") / theory - 1.0).abs() <= 1e-3,
+                "{name}"
+            );
+        }
+        let csv = std::fs::read_to_string(out.join("kick_response.csv")).expect("csv");
+        assert!(csv.starts_with("t_since_kick_s,error_measured,error_predicted\n"));
+        assert_no_resources_left(&s);
+    }
+}
+
 #[test]
 fn lockstep_kills_and_freezes_fire_in_simulated_time() {
     let _serial = serial();

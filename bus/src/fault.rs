@@ -15,6 +15,11 @@
 //!   cycle k with k periods >= `<s>`), however fast the machine runs the loop: a
 //!   supervisor acting on the cycles it has seen comes too late there, since a lockstep
 //!   loop can finish a whole short run before the supervisor's next look.
+//! - `kick:estimator:t=<s>:m=<metres>`: at the cycle sampled at `<s>` (the first cycle k
+//!   with k periods >= `<s>`, in both modes) the estimator adds a known error to its
+//!   state, `<metres>` of position on every axis with the derivatives along the
+//!   observer's slowest error mode, and the supervisor measures how fast it dies out
+//!   (docs/stability.md, The observer's convergence on the real loop).
 
 use std::time::Duration;
 
@@ -55,11 +60,16 @@ pub enum Fault {
         role: Role,
         at_s: f64,
     },
+    /// The estimator's state is moved by a known error at the cycle sampled at `at_s`.
+    Kick {
+        at_s: f64,
+        metres: f64,
+    },
 }
 
 /// A spec that could not be read: names the spec, the part and what is accepted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("fault `{spec}`: {problem}; accepted: delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>, corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>, freeze:<role>:t=<s> with <role> plant, estimator or controller")]
+#[error("fault `{spec}`: {problem}; accepted: delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>, corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>, freeze:<role>:t=<s>, kick:estimator:t=<s>:m=<metres> with <role> plant, estimator or controller")]
 pub struct FaultSpecError {
     pub spec: String,
     pub problem: String,
@@ -123,6 +133,13 @@ impl Fault {
                 role,
                 at_s: seconds(keyed(parts.get(2), "t")?)?,
             }),
+            (Some("kick"), 4) if role != Role::Estimator => Err(err(format!(
+                "a kick moves the estimator's state: its role must be estimator, not {role}"
+            ))),
+            (Some("kick"), 4) => Ok(Fault::Kick {
+                at_s: seconds(keyed(parts.get(2), "t")?)?,
+                metres: kick_metres(keyed(parts.get(3), "m")?).map_err(err)?,
+            }),
             _ => Err(err("unknown kind or wrong number of parts".to_owned())),
         }
     }
@@ -134,6 +151,7 @@ impl Fault {
             | Fault::Corrupt { role, .. }
             | Fault::Kill { role, .. }
             | Fault::Freeze { role, .. } => *role,
+            Fault::Kick { .. } => Role::Estimator,
         }
     }
 
@@ -141,8 +159,19 @@ impl Fault {
     /// supervisor applies): every fault but kill and freeze, and those too in lockstep.
     pub fn applied_by_process(&self, mode: Mode) -> bool {
         match self {
-            Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. } => true,
+            Fault::Delay { .. }
+            | Fault::Drop { .. }
+            | Fault::Corrupt { .. }
+            | Fault::Kick { .. } => true,
             Fault::Kill { .. } | Fault::Freeze { .. } => mode == Mode::Lockstep,
+        }
+    }
+
+    /// A kick's cycle (at `period_ns`) and size, m (`None` for the other faults).
+    pub fn kick(&self, period_ns: u64) -> Option<(u64, f64)> {
+        match self {
+            Fault::Kick { at_s, metres } => Some((lockstep_cycle(*at_s, period_ns), *metres)),
+            _ => None,
         }
     }
 
@@ -156,7 +185,7 @@ impl Fault {
     }
 }
 
-/// The cycle a lockstep kill or freeze at `at_s` falls on: the first one sampled at or
+/// The cycle a lockstep kill or freeze, or a kick, at `at_s` falls on: the first one sampled at or
 /// after it (cycle k at k periods of `period_ns`).
 pub fn lockstep_cycle(at_s: f64, period_ns: u64) -> u64 {
     // at_s is finite and >= 0 (Fault::parse); the product saturates past u64::MAX.
@@ -184,6 +213,7 @@ impl std::fmt::Display for Fault {
             }
             Fault::Kill { role, at_s } => write!(f, "kill:{role}:t={at_s}"),
             Fault::Freeze { role, at_s } => write!(f, "freeze:{role}:t={at_s}"),
+            Fault::Kick { at_s, metres } => write!(f, "kick:estimator:t={at_s}:m={metres}"),
         }
     }
 }
@@ -195,6 +225,14 @@ fn delay(ms: &str) -> Result<Duration, String> {
         .filter(|m| m.is_finite() && *m > 0.0)
         .map(|m| Duration::from_secs_f64(m / 1e3))
         .ok_or_else(|| format!("delay `{ms}` must be a number of ms > 0"))
+}
+
+/// A kick's `<metres>`; the problem's text if it is not a finite number other than 0.
+fn kick_metres(m: String) -> Result<f64, String> {
+    m.parse::<f64>()
+        .ok()
+        .filter(|m| m.is_finite() && *m != 0.0)
+        .ok_or_else(|| format!("`m={m}` must be a finite number of metres other than 0"))
 }
 
 /// A corrupt spec's kind; the problem's text if it is none of them.
@@ -288,6 +326,21 @@ impl FaultPlan {
         dropped
     }
 
+    /// The kick (metres) to add to the state at cycle `k`: each once, at the first cycle
+    /// at or after its own (a realtime estimator may never see the very cycle).
+    pub fn kick(&mut self, k: u64, period_ns: u64) -> Option<f64> {
+        let mut metres = None;
+        for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
+            if let Some((cycle, m)) = f.kick(period_ns) {
+                if *n == 0 && k >= cycle {
+                    *n += 1;
+                    metres = Some(metres.unwrap_or(0.0) + m);
+                }
+            }
+        }
+        metres
+    }
+
     /// The corruption to publish before cycle `k`'s good frame.
     pub fn corrupt(&mut self, k: u64) -> Option<Corruption> {
         for (f, n) in self.faults.iter().zip(self.applied.iter_mut()) {
@@ -376,6 +429,8 @@ mod tests {
             "corrupt:controller:sequence:at=3",
             "kill:plant:t=2.5",
             "freeze:estimator:t=0",
+            "kick:estimator:t=1.5:m=0.0001",
+            "kick:estimator:t=0:m=-2",
         ] {
             let fault = Fault::parse(spec).expect("a valid spec");
             assert_eq!(fault.to_string(), spec);
@@ -434,6 +489,17 @@ mod tests {
             ("drop:plant:every=0", "every=0"),
             ("corrupt:plant:garbage:at=3", "corruption `garbage`"),
             ("explode:plant:t=1", "unknown kind"),
+            (
+                "kick:plant:t=1:m=0.001",
+                "role must be estimator, not plant",
+            ),
+            ("kick:estimator:t=1:m=0", "`m=0` must be a finite number"),
+            ("kick:estimator:t=1:m=inf", "`m=inf` must be"),
+            ("kick:estimator:t=-1:m=0.1", "`t=-1`"),
+            (
+                "kick:estimator:t=1",
+                "unknown kind or wrong number of parts",
+            ),
         ] {
             let e = Fault::parse(bad).expect_err(bad).to_string();
             assert!(e.contains(needle) && e.contains("accepted:"), "{bad}: {e}");
@@ -456,6 +522,21 @@ mod tests {
         let mut c = FaultPlan::for_role(&specs, Role::Controller, Mode::Realtime, 1_000_000)
             .expect("valid");
         assert!(c.drop(100) && !c.drop(101));
+    }
+
+    #[test]
+    fn a_kick_acts_once_at_the_first_cycle_at_or_after_its_own() {
+        let specs = vec!["kick:estimator:t=0.0015:m=0.25".to_owned()];
+        let mut p =
+            FaultPlan::for_role(&specs, Role::Estimator, Mode::Realtime, 1_000_000).expect("valid");
+        assert_eq!(p.kick(1, 1_000_000), None);
+        // Cycle 2 never arrived: the kick comes with the first one after it, once.
+        assert_eq!(p.kick(3, 1_000_000), Some(0.25));
+        assert_eq!(p.kick(4, 1_000_000), None);
+        assert_eq!(p.applied, vec![1]);
+        let others =
+            FaultPlan::for_role(&specs, Role::Plant, Mode::Lockstep, 1_000_000).expect("valid");
+        assert!(others.faults.is_empty());
     }
 
     #[test]

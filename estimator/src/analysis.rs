@@ -2,10 +2,10 @@
 //! at a given sample interval. Its spectral radius below 1 is the stability check that
 //! catches forward Euler at low rates and the held-measurement exponential at any rate.
 
-use nalgebra::{Matrix4, SMatrix, Vector4};
+use nalgebra::{Complex, Matrix3, Matrix4, SMatrix, Vector3, Vector4};
 
 use crate::discrete::{chain_input, Toeplitz4};
-use crate::{HighGainObserver, IntervalPolicy, ObserverUpdate};
+use crate::{Discretization, HighGainObserver, IntervalPolicy, ObserverUpdate};
 
 /// The 8x8 map of `[s; s_hat]` over one sample for one axis, with the outer law
 /// `v = -(K1 s_hat1 + K2 s_hat2 + K3 s_hat3 + K4 s_hat4)` (zero reference) held over the
@@ -105,6 +105,61 @@ pub fn observer_growth_rate(
         let f = observer.update_for(observed(policy, h, nominal_s)).f;
         Matrix4::from_fn(|i, j| f[(i, j)] * scale[i] / scale[j])
     })
+}
+
+/// The observer's slowest error mode at a constant interval `h`: the direction of the
+/// estimation error (per axis, the chain's `[position, velocity, acceleration, jerk]`)
+/// that its error map `F(h)` shrinks least, scaled to a position of 1, and the rate it
+/// decays at, `ln|mu| / h` per second for its eigenvalue `mu`.
+///
+/// An error on this direction dies out at that one rate from its first sample on, where
+/// any other shows the transient of the faster modes, and with the paper's fourfold pole
+/// (a defective eigenvalue) a polynomial factor that takes tens of percent off the
+/// rate a fit over a few decades measures. The eigenvalue is the slowest root `r` of
+/// the gain polynomial mapped as the discretization maps it (`exp(h r / eps)`, or
+/// `1 + h r / eps` for Euler); the direction solves `(F - mu I) v = 0` with `v1 = 1` in
+/// the observer's own scales (`eps^(i-1)`, as [`observer_growth_rate`]). For a complex
+/// root, the real part of its direction (an error that decays at `Re r / eps` while it
+/// turns). `None` if the direction cannot be solved for.
+pub fn slowest_error_mode(observer: &HighGainObserver, h: f64) -> Option<([f64; 4], f64)> {
+    let config = observer.config();
+    let eps = config.eps;
+    let mapped = |r: Complex<f64>| -> Complex<f64> {
+        let z = r * (h / eps);
+        match config.discretization {
+            Discretization::Euler => Complex::new(1.0, 0.0) + z,
+            Discretization::Discrete | Discretization::HeldExp => z.exp(),
+        }
+    };
+    let mu = config
+        .gains_g
+        .roots()
+        .into_iter()
+        .map(mapped)
+        .max_by(|a, b| a.norm().total_cmp(&b.norm()))?;
+    let scale = [1.0, eps, eps * eps, eps * eps * eps];
+    let f = observer.update_for(h).f;
+    let shifted = |i: usize, j: usize| -> Complex<f64> {
+        let fs = Complex::new(f[(i, j)] * scale[i] / scale[j], 0.0);
+        if i == j {
+            fs - mu
+        } else {
+            fs
+        }
+    };
+    // Rows 1-3 of (F - mu I) v = 0 with v1 = 1: the fourth holds once mu is an
+    // eigenvalue.
+    let minor = Matrix3::from_fn(|i, j| shifted(i, j + 1));
+    let rhs = Vector3::from_fn(|i, _| -shifted(i, 0));
+    let w = minor.lu().solve(&rhs)?;
+    let v = [
+        1.0,
+        w[0].re / eps,
+        w[1].re / (eps * eps),
+        w[2].re / (eps * eps * eps),
+    ];
+    let rate = mu.norm().ln() / h;
+    (v.iter().all(|x| x.is_finite()) && rate.is_finite()).then_some((v, rate))
 }
 
 /// The interval the observer computes its matrices for under `policy`.
@@ -320,6 +375,86 @@ mod tests {
                 2e-4 + 1.6e-3 * ((x >> 11) as f64 / (1u64 << 53) as f64)
             })
             .collect()
+    }
+
+    /// The slowest mode is the error map's eigenvector, at every discretization, eps and
+    /// rate: an error on it keeps its direction and shrinks by the same factor every
+    /// sample, `exp(rate h)`, where an error on the position alone (the fourfold pole's
+    /// polynomial transient) decays far slower over the first decades.
+    #[test]
+    fn an_error_on_the_slowest_mode_decays_at_its_rate_from_the_first_sample() {
+        let mut checked = 0;
+        for discretization in [
+            Discretization::Discrete,
+            Discretization::Euler,
+            Discretization::HeldExp,
+        ] {
+            for gains in [
+                GainPolynomial::repeated_pole(3.0),
+                GainPolynomial([14.0, 71.0, 154.0, 120.0]),
+            ] {
+                for eps in [0.005, 0.01, 0.02] {
+                    for h in [1e-3, 5e-4, 2e-4, 1e-4] {
+                        let config = ObserverConfig {
+                            gains_g: gains,
+                            eps,
+                            discretization,
+                            ..ObserverConfig::paper_corrected()
+                        };
+                        let obs = HighGainObserver::new(&config, h).expect("observer");
+                        let (v, rate) = slowest_error_mode(&obs, h).expect("mode");
+                        assert_eq!(v[0], 1.0);
+                        let scale = [1.0, eps, eps * eps, eps * eps * eps];
+                        let scaled = |e: &Vector4<f64>| {
+                            (0..4)
+                                .map(|i| (e[i] * scale[i]).powi(2))
+                                .sum::<f64>()
+                                .sqrt()
+                        };
+                        let f = obs.update_for(h).f;
+                        let mut e = Vector4::from(v);
+                        let start = scaled(&e);
+                        for _ in 0..20 {
+                            e = f * e;
+                        }
+                        let measured = (scaled(&e) / start).ln() / (20.0 * h);
+                        assert!(
+                            (measured - rate).abs() <= 1e-3 * rate.abs(),
+                            "{discretization:?} {gains:?} eps {eps} h {h}: {measured} against {rate}"
+                        );
+                        // To 1e-4 in the observer's scales: a fourfold pole's four
+                        // eigenvectors lie that close together.
+                        let along = e / e[0];
+                        for i in 0..4 {
+                            assert!(
+                                ((along[i] - v[i]) * scale[i]).abs() <= 1e-4,
+                                "{discretization:?} eps {eps} h {h}: component {i} off by {}",
+                                ((along[i] - v[i]) * scale[i]).abs()
+                            );
+                        }
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(checked, 72);
+        // The position alone: the discrete observer's error over the same 20 samples
+        // decays at less than 80% of the rate (t^3 exp(-600 t) at eps = 0.005, 1 kHz).
+        let obs = observer(Discretization::Discrete);
+        let f = obs.update_for(1e-3).f;
+        let mut e = Vector4::new(1.0, 0.0, 0.0, 0.0);
+        let eps: f64 = 0.005;
+        let norm = |e: &Vector4<f64>| {
+            (0..4)
+                .map(|i| (e[i] * eps.powi(i as i32)).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        for _ in 0..20 {
+            e = f * e;
+        }
+        let position_only = norm(&e).ln() / 20e-3;
+        assert!(position_only > 0.8 * -600.0, "{position_only}");
     }
 
     #[test]

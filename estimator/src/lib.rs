@@ -246,6 +246,22 @@ impl HighGainObserver {
         Ok(self.estimate)
     }
 
+    /// Adds a known error to the estimate: `metres` of position on every axis, its
+    /// derivatives along the observer's slowest error mode at the nominal period
+    /// ([`analysis::slowest_error_mode`]), so that it dies out at that mode's rate from
+    /// the next sample on. Returns the error added per axis (`None`: the mode could not
+    /// be solved for, nothing is added).
+    pub fn kick(&mut self, metres: f64) -> Option<[f64; 4]> {
+        let (mode, _) = analysis::slowest_error_mode(self, self.nominal_period_s)?;
+        let error = mode.map(|c| c * metres);
+        for axis in &mut self.estimate.axes {
+            for (s, e) in axis.iter_mut().zip(error) {
+                *s += e;
+            }
+        }
+        Some(error)
+    }
+
     pub fn estimate(&self) -> &FlatState {
         &self.estimate
     }

@@ -46,15 +46,30 @@ pub struct EstimatorReport {
     /// Measurements the observer refused (non-increasing sample time).
     pub refused_samples: u64,
     pub measurement_input: InputReport,
+    /// The kicks applied (`kick:estimator:...` faults): the cycle and the error added to
+    /// each axis's `[position, velocity, acceleration, jerk]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub kicks: Vec<AppliedKick>,
     /// What the adaptive eps did (absent: eps is fixed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_eps: Option<crate::adaptive::AdaptiveEpsTrace>,
+}
+
+/// A kick as the estimator applied it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AppliedKick {
+    /// The measurement whose estimate carries it.
+    pub cycle: u64,
+    /// The error added to each axis, chain units (m, m/s, m/s^2, m/s^3).
+    pub error: [f64; 4],
 }
 
 /// The estimator's part of the stage loop: one observer step per measurement.
 struct Estimation {
     observer: HighGainObserver,
     faults: FaultPlan,
+    period_ns: u64,
+    kicks: Vec<AppliedKick>,
     /// The sample time of the last measurement the observer took.
     previous_ns: Option<u64>,
     published: u64,
@@ -83,6 +98,16 @@ impl Stage<MeasurementFrame, EstimateFrame> for Estimation {
             return Ok(None);
         };
         self.previous_ns = Some(m.header.sample_time_ns);
+        let k = m.header.sequence;
+        let estimate = match self.faults.kick(k, self.period_ns) {
+            Some(metres) => {
+                if let Some(error) = self.observer.kick(metres) {
+                    self.kicks.push(AppliedKick { cycle: k, error });
+                }
+                *self.observer.estimate()
+            }
+            None => estimate,
+        };
         let mut frame = EstimateFrame {
             header: FrameHeader::new(
                 FrameKind::Estimate,
@@ -120,6 +145,8 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut estimation = Estimation {
         observer,
         faults: process.fault_plan(role, scenario.resolved.period_ns)?,
+        period_ns: scenario.resolved.period_ns,
+        kicks: Vec::new(),
         previous_ns: None,
         published: 0,
         refused: 0,
@@ -131,6 +158,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let stage = EstimatorReport {
         estimates_published: estimation.published,
         refused_samples: estimation.refused,
+        kicks: estimation.kicks,
         measurement_input: InputReport::from(&ports.input.counters),
         adaptive_eps: estimation.observer.adaptive_eps(),
     };

@@ -79,6 +79,7 @@ use std::path::PathBuf;
 mod draw;
 mod errors;
 mod flight;
+mod kick;
 mod latency;
 mod series;
 mod sweep_map;
@@ -87,6 +88,7 @@ pub mod test_support;
 
 pub use errors::write_error_figures;
 pub use flight::write_flight_figures;
+pub use kick::{write_kick_figure, KickCurves};
 pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
 pub use series::MAX_POINTS_PER_SERIES;
 pub use sweep_map::{write_sweep_maps, MapCell};

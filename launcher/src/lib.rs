@@ -36,6 +36,7 @@ use crate::children::Children;
 use handshake::NotConnected;
 use quadloop_console::files::WriteError;
 pub use report::{DeathReport, InjectedFault, LoopReport, SilenceWatchReport};
+use scenario::record::kick::{AppliedKickAt, KickResponse, KickWatch};
 use scenario::record::{RecordContext, RunEnd, RunOutcome};
 use scenario::replay::{GrowthRate, RecordedTiming};
 use scenario::validate::Scenario;
@@ -325,6 +326,7 @@ fn take_results(
         .estimator
         .as_ref()
         .and_then(|r| r.stage.adaptive_eps);
+    let kick = kick_response(scenario, &report, flight.supervision.watch.kick.as_ref());
     let watch = &mut flight.supervision.watch;
     let outcome = RunOutcome {
         end: flight.end.clone(),
@@ -333,6 +335,7 @@ fn take_results(
         wall_time_s: flight.wall_time_s,
         adaptive_eps,
         deadline_misses: watch.miss_times(),
+        kick,
     };
     let title = format!(
         "{} - {} Hz, {}",
@@ -345,6 +348,42 @@ fn take_results(
         report,
         timing_files: TimingFiles::take(watch, timing, flight.started_at, title),
     }
+}
+
+/// How the estimate came back after the run's kick, from what the supervisor recorded
+/// around it and the kick the estimator reports it applied; `None` without a kick.
+fn kick_response(
+    scenario: &Scenario,
+    report: &LoopReport,
+    watch: Option<&KickWatch>,
+) -> Option<KickResponse> {
+    let watch = watch?;
+    let observer =
+        estimator::HighGainObserver::new(&scenario.config.observer, scenario.period_s).ok()?;
+    let applied = report
+        .processes
+        .estimator
+        .as_ref()
+        .and_then(|r| r.stage.kicks.first())
+        .map(|k| AppliedKickAt {
+            cycle: k.cycle,
+            metres: k.error[0],
+            error: k.error,
+            period_s: scenario.period_s,
+        });
+    Some(match applied {
+        Some(applied) => watch.response(
+            &applied,
+            &observer,
+            scenario.config.observer.interval,
+            report.growth_rate.as_ref().map(|g| g.observer_per_s),
+        ),
+        None => KickResponse::not_applied(
+            watch.metres(),
+            "the estimator did not report applying the kick (it ended first, or it is not \
+             the built-in estimator)",
+        ),
+    })
 }
 
 /// A run from the go to its end: the supervisor's watch of it and how it ended.
@@ -380,6 +419,18 @@ fn fly<'a>(
     );
     if let Some(feed) = &options.live {
         watch.set_live(feed.clone());
+    }
+    if let Some((cycle, metres)) = options
+        .faults
+        .iter()
+        .find_map(|f| f.kick(scenario.period_ns))
+    {
+        watch.kick = Some(KickWatch::new(
+            cycle,
+            metres,
+            scenario.period_s,
+            scenario.config.observer.eps,
+        ));
     }
     ports.control.send(RunCommand::Run)?;
     // The run's wall time starts at the go, when the processes do.

@@ -16,6 +16,7 @@ use quadloop_core::{ActuatorCommand, FlatState, RigidBodyState};
 use timing::histogram::{LatencyHistogram, Percentiles, StallCount, StallReport};
 use viewer::live::LiveFeed;
 
+use scenario::record::kick::KickWatch;
 use scenario::record::{ObservedCycle, RecordContext, RunEnd, RunStatistics, TrajectoryRow};
 use scenario::replay::{RecordedSample, RecordedTiming};
 use timing::deadline::{
@@ -163,6 +164,8 @@ pub struct Watch<'a> {
     latest_truth: Option<u64>,
     /// The live view, if one is served: handed each row and each miss kept, as they come.
     live: Option<LiveFeed>,
+    /// The estimation error around a kick, if the run has one.
+    pub kick: Option<KickWatch>,
 }
 
 /// Whether a cycle's timing can be accounted yet.
@@ -248,6 +251,7 @@ impl<'a> Watch<'a> {
             final_seen_ns: None,
             latest_truth: None,
             live: None,
+            kick: None,
         }
     }
 
@@ -354,6 +358,9 @@ impl<'a> Watch<'a> {
             match observed.record(&self.context) {
                 Ok(record) => {
                     self.statistics.add(&record);
+                    if let Some(kick) = self.kick.as_mut() {
+                        kick.add(k as u64, &record);
+                    }
                     if let Some(live) = self.live.as_mut() {
                         live.row(&record.row);
                     }

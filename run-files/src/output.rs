@@ -289,6 +289,13 @@ pub fn write_run(
     let csv = dir.join("trajectory.csv");
     let result = write_csv(&csv, rows);
     keep(csv, result);
+    if let Some(kick) = outcome.kick.as_ref().filter(|k| !k.series.is_empty()) {
+        let path = dir.join("kick_response.csv");
+        let result = fs::write(&path, kick.to_csv())
+            .map_err(WriteError::at(&path))
+            .map_err(OutputError::from);
+        keep(path, result);
+    }
     let mcap = dir.join("run.mcap");
     let record = viewer::mcap_log::McapRecord {
         rows,
@@ -306,7 +313,22 @@ pub fn write_run(
         let ending = run_ending(summary);
         let flight = figures::write_flight_figures(dir, rows, &title, ending);
         let errors = figures::write_error_figures(dir, rows, &title, ending);
-        for figures in [flight, errors] {
+        let kick = outcome
+            .kick
+            .as_ref()
+            .filter(|k| !k.series.is_empty())
+            .map(|k| {
+                let curves = figures::KickCurves {
+                    series: &k.series,
+                    run_rate_per_s: k.predicted_run_per_s,
+                    fitted: k.fit.map(|f| (f.rate_per_s, f.cycles)),
+                    fit_stop: k
+                        .fit
+                        .map(|f| f.floor * scenario::record::kick::FLOOR_MARGIN),
+                };
+                figures::write_kick_figure(dir, &curves, &title)
+            });
+        for figures in [flight, errors].into_iter().chain(kick) {
             match figures {
                 Ok(paths) => written.extend(paths),
                 Err(e) => {
@@ -361,6 +383,7 @@ mod tests {
             wall_time_s: 0.0,
             adaptive_eps: None,
             deadline_misses: Vec::new(),
+            kick: None,
         }
     }
 

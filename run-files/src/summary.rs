@@ -38,6 +38,9 @@ pub struct Summary {
     pub forced_checks: Vec<String>,
     pub tracking: Tracking,
     pub estimation: Estimation,
+    /// How the estimate came back after a kick (`--fault kick:estimator:...` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kick: Option<scenario::record::kick::KickResponse>,
     pub inputs: Inputs,
     pub saturation: Saturation,
     pub performance: Performance,
@@ -367,6 +370,7 @@ impl Summary {
                 cycles_after_settle: s.cycles_after_settle(),
                 max_abs_after_s: AxisChains { x, y, z },
             },
+            kick: outcome.kick.clone(),
             inputs: Inputs {
                 max_abs: s.max_inputs(),
             },

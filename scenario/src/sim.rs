@@ -338,6 +338,7 @@ fn run_cycles(
         wall_time_s: started.elapsed().as_secs_f64(),
         adaptive_eps: None,
         deadline_misses: Vec::new(),
+        kick: None,
     }
 }
 

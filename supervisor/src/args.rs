@@ -138,7 +138,8 @@ pub(crate) struct RunArgs {
     pub(crate) allow_large_output: bool,
     /// Inject a fault (repeatable): delay:<role>:<ms>:every=<n>, drop:<role>:every=<n>,
     /// corrupt:<role>:<nan|version|sequence>:at=<k>, kill:<role>:t=<s>,
-    /// freeze:<role>:t=<s>; <role> is plant, estimator or controller. Added to the
+    /// freeze:<role>:t=<s>, kick:estimator:t=<s>:m=<metres> (a known estimation error,
+    /// whose decay the run measures); <role> is plant, estimator or controller. Added to the
     /// configuration's own `[faults] inject = [...]`.
     #[arg(long)]
     pub(crate) fault: Vec<String>,

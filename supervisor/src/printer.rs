@@ -182,6 +182,9 @@ pub(crate) fn print_summary(s: &Summary, dir: &Path) {
         );
         stdout_line!("    x {}  y {}  z {}", chain(e.x), chain(e.y), chain(e.z));
     }
+    if let Some(k) = &s.kick {
+        print_kick(k);
+    }
     if let Some(a) = &s.observer.adaptive_eps_result {
         stdout_line!(
             "  adaptive eps: {:.4} at the end (from {:.4} to {:.4}, {} changes), measured noise {}",
@@ -214,6 +217,31 @@ pub(crate) fn print_summary(s: &Summary, dir: &Path) {
         }
     }
     stdout_line!("  wrote {}", dir.display());
+}
+
+fn print_kick(k: &scenario::record::kick::KickResponse) {
+    let rate = |r: Option<f64>| r.map_or("-".to_owned(), |r| format!("{r:.1} /s"));
+    match (&k.fit, &k.not_fitted) {
+        (Some(fit), _) => stdout_line!(
+            "  kick of {} m at cycle {}: the estimation error decayed at {} over {} cycles ({:.2e} to {:.2e}{}); predicted over the same intervals {}, the run's observer rate {}, at the nominal period {}; measured / predicted {}",
+            k.metres,
+            k.cycle,
+            rate(Some(fit.rate_per_s)),
+            fit.cycles,
+            fit.from,
+            fit.to,
+            if fit.reached_floor { ", two decades above its floor" } else { ", the record's end" },
+            rate(k.predicted_same_intervals_per_s),
+            rate(k.predicted_run_per_s),
+            rate(k.predicted_constant_period_per_s),
+            k.measured_over_predicted.map_or("-".to_owned(), |r| format!("{r:.3}"))
+        ),
+        (None, why) => stdout_line!(
+            "  kick of {} m: no decay rate measured: {}",
+            k.metres,
+            why.as_deref().unwrap_or("no reason recorded")
+        ),
+    }
 }
 
 pub(crate) fn print_growth_rate(g: &scenario::replay::GrowthRate) {

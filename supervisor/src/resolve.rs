@@ -121,6 +121,23 @@ pub(crate) fn run_options(args: &RunArgs, scenario: &Scenario) -> Result<RunOpti
         .map(|spec| bus::fault::Fault::parse(spec))
         .collect::<Result<_, _>>()
         .map_err(Failure::config)?;
+    let kicks = options
+        .faults
+        .iter()
+        .filter(|f| f.kick(1).is_some())
+        .count();
+    if kicks > 1 {
+        return Err(Failure::config(format!(
+            "{kicks} kicks (`kick:estimator:...`) given: a run measures one kick's decay, give one"
+        )));
+    }
+    if kicks == 1 && scenario.config.observer.adaptive_eps.is_some() {
+        return Err(Failure::config(
+            "a kick (`kick:estimator:...`) with `[observer.adaptive_eps]`: its decay is measured \
+             against a fixed eps's rate, and the adaptive eps moves it; remove one of the two"
+                .to_owned(),
+        ));
+    }
     options.plots = !args.no_plots;
     Ok(options)
 }

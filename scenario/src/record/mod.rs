@@ -3,6 +3,7 @@
 //! multi-process run) and the run's files all depend on this module, and it on none
 //! of them.
 
+pub mod kick;
 mod observed;
 mod statistics;
 
@@ -108,4 +109,7 @@ pub struct RunOutcome {
     /// class; none in process, where
     /// nothing has a deadline.
     pub deadline_misses: Vec<(f64, MissClass)>,
+    /// How the estimate came back after a kick (`kick:estimator:...`; multi-process
+    /// runs only).
+    pub kick: Option<kick::KickResponse>,
 }
