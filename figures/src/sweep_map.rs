@@ -43,6 +43,9 @@ pub struct MapCell {
     pub theory_stable: Option<bool>,
     /// Largest position-estimation error after settling, m (None: not measured).
     pub max_position_error_m: Option<f64>,
+    /// The observer's own growth rate, per second (negative: its error dies out; None:
+    /// not computed).
+    pub observer_growth_rate_per_s: Option<f64>,
 }
 
 /// Writes one heat map per (discretization, interval, noise, mass) group of
@@ -69,13 +72,24 @@ pub fn write_sweep_maps(cells: &[MapCell], dir: &Path) -> Result<Vec<PathBuf>, P
     let eps = distinct_sorted(cells.iter().map(|c| c.eps).filter(|v| v.is_finite()));
     let suffixed = distinct_sorted(cells.iter().map(|c| c.noise_std_m)).len() > 1
         || distinct_sorted(cells.iter().map(|c| c.mass_scale)).len() > 1;
-    let scale = LogScale::over(cells);
+    // The observer's rate gets maps of its own where the sweep computed it.
+    let values: Vec<MapValue> = [MapValue::PositionError, MapValue::ObserverRate]
+        .into_iter()
+        .filter(|v| *v == MapValue::PositionError || cells.iter().any(|c| v.of(c).is_some()))
+        .collect();
     // The title goes into each figure's heading, so the writer adds none.
     let mut writer = FigureWriter::create(dir, "")?;
-    for group in groups(cells) {
-        let figure = MapFigure::new(&rates, &eps, &group.cells, scale);
-        let key = &group.key;
-        writer.write(&key.stem(suffixed), &key.title(suffixed), &figure)?;
+    for value in values {
+        let scale = LogScale::over(cells, value);
+        for group in groups(cells) {
+            let figure = MapFigure::new(&rates, &eps, &group.cells, scale, value);
+            let key = &group.key;
+            writer.write(
+                &format!("{}{}", value.stem_prefix(), key.stem(suffixed)),
+                &key.title(suffixed),
+                &figure,
+            )?;
+        }
     }
     Ok(writer.written)
 }
@@ -276,13 +290,13 @@ struct LogScale {
 }
 
 impl LogScale {
-    /// The scale over every measured, finite, positive error of the sweep, so that
-    /// all its maps share it; a single value gets a decade around it. None without
-    /// such errors.
-    fn over(cells: &[MapCell]) -> Option<Self> {
+    /// The scale over every finite, positive `value` of the sweep's cells, so that all
+    /// its maps share it; a single value gets a decade around it. None without such
+    /// values.
+    fn over(cells: &[MapCell], value: MapValue) -> Option<Self> {
         let logs = cells
             .iter()
-            .filter_map(|c| c.max_position_error_m)
+            .filter_map(|c| value.magnitude(c))
             .filter(|v| v.is_finite() && *v > 0.0)
             .map(f64::log10);
         let (lo, hi) = logs.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
@@ -541,18 +555,68 @@ impl PlotRect {
     }
 }
 
-/// The two panels.
+/// The two panels: the outcome, and a value of the cells.
 #[derive(Clone, Copy, PartialEq)]
 enum Panel {
     Outcome,
-    Error,
+    Value,
 }
 
-impl Panel {
+/// What a map's right panel shows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum MapValue {
+    /// The largest position-estimation error after settling (`map_*`).
+    PositionError,
+    /// The observer's own growth rate (`observer_rate_map_*`): coloured by how fast its
+    /// error dies out, red where it grows.
+    ObserverRate,
+}
+
+impl MapValue {
+    /// The cell's value.
+    fn of(self, cell: &MapCell) -> Option<f64> {
+        match self {
+            MapValue::PositionError => cell.max_position_error_m,
+            MapValue::ObserverRate => cell.observer_growth_rate_per_s,
+        }
+    }
+
+    /// What the colour scale is of: the error, or the rate at which the error dies
+    /// out (None for a rate at which it grows, which has no place on it).
+    fn magnitude(self, cell: &MapCell) -> Option<f64> {
+        let v = self.of(cell)?;
+        match self {
+            MapValue::PositionError => Some(v),
+            MapValue::ObserverRate => (v < 0.0).then_some(-v),
+        }
+    }
+
     fn caption(self) -> &'static str {
         match self {
-            Panel::Outcome => "outcome",
-            Panel::Error => "max position estimation error after settling",
+            MapValue::PositionError => "max position estimation error after settling",
+            MapValue::ObserverRate => "observer's own growth rate [1/s]",
+        }
+    }
+
+    fn stem_prefix(self) -> &'static str {
+        match self {
+            MapValue::PositionError => "",
+            MapValue::ObserverRate => "observer_rate_",
+        }
+    }
+
+    /// The colour bar's description.
+    fn scale_label(self) -> &'static str {
+        match self {
+            MapValue::PositionError => "error [m], log scale",
+            MapValue::ObserverRate => "decay rate [1/s], log scale (red: grows)",
+        }
+    }
+
+    fn text(self, v: f64) -> String {
+        match self {
+            MapValue::PositionError => format!("{v:.1e}"),
+            MapValue::ObserverRate => format!("{v:.0}"),
         }
     }
 }
@@ -564,6 +628,7 @@ struct MapFigure<'a> {
     /// The group's cell at each grid point, row-major from the bottom row.
     grid: Vec<Option<&'a MapCell>>,
     scale: Option<LogScale>,
+    value: MapValue,
 }
 
 impl<'a> MapFigure<'a> {
@@ -572,6 +637,7 @@ impl<'a> MapFigure<'a> {
         eps: &'a [f64],
         cells: &[&'a MapCell],
         scale: Option<LogScale>,
+        value: MapValue,
     ) -> Self {
         let index_of = |axis: &[f64], v: f64| axis.iter().position(|&a| same(a, v));
         let mut grid = vec![None; rates.len() * eps.len()];
@@ -589,6 +655,7 @@ impl<'a> MapFigure<'a> {
             eps,
             grid,
             scale,
+            value,
         }
     }
 
@@ -619,9 +686,9 @@ impl Figure for MapFigure<'_> {
             return super::draw::draw_note(&panels, "no finite grid points");
         };
         self.draw_panel(&left, left_rect, Panel::Outcome)?;
-        self.draw_panel(&right, right_rect, Panel::Error)?;
+        self.draw_panel(&right, right_rect, Panel::Value)?;
         draw_outcome_legend(&legend, &legend_styles(self.cells()))?;
-        draw_colour_bar(&bar, right_rect, self.scale)?;
+        draw_colour_bar(&bar, right_rect, self.scale, self.value)?;
         let hatched = self.cells().any(|c| outcome_style(c).hatch.is_some());
         draw_boundary_note(&note, hatched)
     }
@@ -636,8 +703,12 @@ impl MapFigure<'_> {
         panel: Panel,
     ) -> DrawResult<DB> {
         let mid = (rect.x0 + rect.x1) / 2;
+        let caption = match panel {
+            Panel::Outcome => "outcome",
+            Panel::Value => self.value.caption(),
+        };
         area.draw(&Text::new(
-            panel.caption(),
+            caption,
             (mid, 10),
             font(CAPTION_FONT).pos(Pos::new(HPos::Center, VPos::Top)),
         ))?;
@@ -646,7 +717,7 @@ impl MapFigure<'_> {
             let corners = rect.cell(k % rect.cols, k / rect.cols);
             match panel {
                 Panel::Outcome => draw_swatch(area, corners, &outcome_style(cell))?,
-                Panel::Error => draw_error_cell(area, corners, cell, self.scale)?,
+                Panel::Value => draw_value_cell(area, corners, cell, self.scale, self.value)?,
             }
         }
         let frame = [(rect.x0, rect.y0), (rect.x1, rect.y1)];
@@ -715,20 +786,29 @@ fn hatch_lines(
     lines
 }
 
-/// Fills an error cell with the scale's colour and writes the value in if it fits;
-/// a cell without a value stays white with a "-".
-fn draw_error_cell<DB: DrawingBackend>(
+/// A cell whose observer error grows.
+const GROWS: RGBColor = RGBColor(214, 39, 40);
+
+/// Fills a value's cell with the scale's colour (an observer rate at which the error
+/// grows: red) and writes the value in if it fits; a cell without a value stays white
+/// with a "-".
+fn draw_value_cell<DB: DrawingBackend>(
     area: &Area<DB>,
     corners: [(i32, i32); 2],
     cell: &MapCell,
     scale: Option<LogScale>,
+    shown: MapValue,
 ) -> DrawResult<DB> {
     let corners = inset(corners);
     let [(x0, y0), (x1, y1)] = corners;
     let center = ((x0 + x1) / 2, (y0 + y1) / 2);
     let centered = Pos::new(HPos::Center, VPos::Center);
-    let value = cell.max_position_error_m;
-    let t = value.and_then(|v| scale.and_then(|s| s.position(v)));
+    let value = shown.of(cell);
+    let grows = shown == MapValue::ObserverRate && value.is_some_and(|v| v >= 0.0);
+    let t = shown
+        .magnitude(cell)
+        .and_then(|v| scale.and_then(|s| s.position(v)))
+        .or(grows.then_some(1.0));
     let (Some(value), Some(t)) = (value, t) else {
         area.draw(&Rectangle::new(
             corners,
@@ -737,10 +817,11 @@ fn draw_error_cell<DB: DrawingBackend>(
         let style = font(CAPTION_FONT).color(&MISSING_VALUE_COLOR).pos(centered);
         return area.draw(&Text::new("-", center, style));
     };
-    area.draw(&Rectangle::new(corners, viridis(t).filled()))?;
+    let fill = if grows { GROWS } else { viridis(t) };
+    area.draw(&Rectangle::new(corners, fill.filled()))?;
     // Dark text on the bright end of viridis, white on the dark end.
-    let ink = if t > 0.6 { BLACK } else { WHITE };
-    let text = format!("{value:.1e}");
+    let ink = if t > 0.6 && !grows { BLACK } else { WHITE };
+    let text = shown.text(value);
     let style = font(VALUE_FONT).color(&ink).pos(centered);
     let (tw, th) = area.estimate_text_size(&text, &style)?;
     let fits = i64::from(tw) + 6 < i64::from(x1 - x0) && i64::from(th) + 4 < i64::from(y1 - y0);
@@ -850,6 +931,7 @@ fn draw_colour_bar<DB: DrawingBackend>(
     area: &Area<DB>,
     rect: PlotRect,
     scale: Option<LogScale>,
+    value: MapValue,
 ) -> DrawResult<DB> {
     let (x0, x1, top, bottom) = (rect.x0, rect.x1, 14, 40);
     let mid = (x0 + x1) / 2;
@@ -893,7 +975,8 @@ fn draw_colour_bar<DB: DrawingBackend>(
         area.draw(&Text::new(compact(10f64.powf(v)), (x, bottom + 8), style))?;
     }
     let range = format!(
-        "error [m], log scale: {} to {} m",
+        "{}: {} to {}",
+        value.scale_label(),
         compact(10f64.powf(scale.lo)),
         compact(10f64.powf(scale.hi))
     );
@@ -937,6 +1020,7 @@ mod tests {
             outcome: CellOutcome::Run(RunStatus::Completed),
             theory_stable: Some(true),
             max_position_error_m: Some(eps * 1e-3 * 250.0 / rate_hz),
+            observer_growth_rate_per_s: None,
         }
     }
 
@@ -1095,6 +1179,38 @@ mod tests {
         assert!(svg.contains("no finite grid points"));
     }
 
+    /// With the observer's rate, each group gets a second map of it: cells coloured by
+    /// how fast the error dies out, the one where it grows red with its value.
+    #[test]
+    fn the_observers_rate_gets_maps_of_its_own_with_growth_in_red() {
+        let dir = TempDir::new("sweep-map-observer");
+        let mut cells = grid(Discretization::Euler);
+        for c in &mut cells {
+            // Euler's own margin at eps = 0.005: ln|1 - 3h / eps| / h.
+            let h = 1.0 / c.rate_hz;
+            c.observer_growth_rate_per_s = Some((1.0 - 3.0 * h / c.eps).abs().ln() / h);
+        }
+        let written = write_sweep_maps(&cells, &dir.0).expect("maps");
+        assert_eq!(
+            names(&written),
+            [
+                "map_euler_measured.png",
+                "map_euler_measured.svg",
+                "observer_rate_map_euler_measured.png",
+                "observer_rate_map_euler_measured.svg",
+            ]
+        );
+        let svg = std::fs::read_to_string(&written[3]).expect("the SVG is readable");
+        assert!(svg.contains("observer&apos;s own growth rate"));
+        assert!(svg.contains("decay rate [1/s], log scale (red: grows)"));
+        // 250 Hz at eps = 0.005: 1 - 2.4 = -1.4, |.| > 1: grows at +84 /s.
+        assert!(svg.contains("\n84\n") && svg.contains("#D62728"));
+        assert!(svg.contains("\n-916\n"), "1 kHz at eps = 0.005");
+        // Without it, no such map.
+        let plain = write_sweep_maps(&grid(Discretization::Euler), &dir.0).expect("maps");
+        assert_eq!(plain.len(), 2);
+    }
+
     #[test]
     fn numbers_are_labelled_short_and_file_safe() {
         let rates: Vec<String> = [250.0, 1000.0, 2500.0, 10_000.0, 2e6]
@@ -1119,11 +1235,11 @@ mod tests {
         for c in &mut cells {
             c.max_position_error_m = None;
         }
-        assert_eq!(LogScale::over(&cells), None);
+        assert_eq!(LogScale::over(&cells, MapValue::PositionError), None);
         cells[0].max_position_error_m = Some(1e-4);
         cells[1].max_position_error_m = Some(1e-1);
         cells[2].max_position_error_m = Some(f64::NAN);
-        let scale = LogScale::over(&cells).expect("a scale");
+        let scale = LogScale::over(&cells, MapValue::PositionError).expect("a scale");
         assert!((scale.lo + 4.0).abs() < 1e-12 && (scale.hi + 1.0).abs() < 1e-12);
         assert_eq!(scale.position(1e-4), Some(0.0));
         assert_eq!(scale.position(1e-1), Some(1.0));
@@ -1135,7 +1251,7 @@ mod tests {
         assert_eq!(viridis(f64::NAN), RGBColor(68, 1, 84));
         // A single value gets a decade around it.
         cells[0].max_position_error_m = None;
-        let scale = LogScale::over(&cells).expect("a scale");
+        let scale = LogScale::over(&cells, MapValue::PositionError).expect("a scale");
         assert!((scale.lo + 1.5).abs() < 1e-12 && (scale.hi + 0.5).abs() < 1e-12);
     }
 }

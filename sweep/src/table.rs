@@ -41,6 +41,7 @@ fn map_cell(r: &CellResult) -> MapCell {
         outcome: r.outcome,
         theory_stable: r.theory.map(|t| t == Theory::Stable),
         max_position_error_m: r.max_estimation_error.map(|e| e[0]),
+        observer_growth_rate_per_s: r.observer_growth_rate_per_s,
     }
 }
 
