@@ -1,24 +1,12 @@
 //! The bare ring on a clock (`ring-node --rate`): A starts each round trip on
 //! an absolute-clock tick, as the realtime plant does (`bus::sleep_until_ns`), waits for
-//! the answer until the next tick, and every cycle is judged by the loop's own rule
-//! ([`DeadlineMonitor`], with the `[deadlines]` every preset uses), from the same stamps
-//! the supervisor reads off the loop's frames:
-//!
-//! - measurement k's publication, and how late A's tick k woke (every late wake-up
-//!   beyond the stall threshold is a host stall, as the plant's are: the ring has no
-//!   supervisor whose own wake-ups would see the others);
-//! - the estimate's publication, which C carries to A in the command
-//!   (`carry_estimate_stamp`), and the command's;
-//! - the command's receipt by A, when it came before the next tick (else the cycle is
-//!   "lost" for the rule, as the plant flags it).
-//!
-//! A cycle is judged once A's next tick has woken and its command has come (or a later
-//! one has: it was dropped), and at the end with what it has; the last cycle is not
-//! judged and the first ones, inside `deadlines.warmup_ms`, neither: as the supervisor
-//! does. The round trip of a cycle whose answer came after the next tick counts up to
-//! the command's publication, a lower bound, as the loop's end-to-end latency does.
+//! the answer until the next tick, and every cycle is judged by the loop's own rule, as
+//! [`timing::periodic::PeriodicAccount`] does from the same stamps the supervisor reads
+//! off the loop's frames (every late wake-up beyond the stall threshold is a host stall,
+//! as the plant's are: the ring has no supervisor whose own wake-ups would see the
+//! others). C carries the estimate's publication stamp to A in the command
+//! (`carry_estimate_stamp`).
 
-use std::collections::VecDeque;
 use std::time::Duration;
 
 use bus::{now_ns, Input, LoopEnd, Output};
@@ -28,8 +16,7 @@ use frames::{
 
 use super::trips::{stop_requested, PeriodicTrips, RoundTrips, ANSWER_TIMEOUT};
 use super::BenchError;
-use timing::deadline::{CycleTiming, DeadlineConfig, DeadlineMonitor};
-use timing::histogram::LatencyHistogram;
+use timing::periodic::{Answer, PeriodicAccount, PeriodicResult};
 
 /// C's command answering estimate `e`, carrying `e`'s publication stamp (ns) in
 /// `tau1_dot`, a field the bare ring leaves unused; an f64 holds it to the nanosecond
@@ -53,173 +40,40 @@ pub(super) struct Clock {
     pub(super) warmup_cycles: u64,
 }
 
-/// A cycle waiting for its verdict.
-#[derive(Debug, Clone, Copy)]
-struct Pending {
-    timing: CycleTiming,
-    /// Its command came while A waited for it (as the plant's `FLAG_COMMAND_LATE` is
-    /// clear): the deadline rule's "not lost".
-    answered_in_time: bool,
+/// The account's answer for command `c` (the estimate's stamp it carries).
+fn answer_of(c: &CommandFrame) -> Answer {
+    Answer {
+        cycle: c.estimate_sequence,
+        estimate_published: carried_estimate_stamp(c),
+        command_published: c.header.publish_time_ns,
+    }
 }
 
-/// A's accounting of a periodic ring (pure: stamps in, verdicts and histograms out).
-pub(super) struct PeriodicAccount {
-    monitor: DeadlineMonitor,
-    warmup_cycles: u64,
-    pending: VecDeque<Pending>,
-    /// The latest tick that has woken.
-    latest_tick: Option<u64>,
-    /// The latest cycle whose command came.
-    latest_answered: Option<u64>,
-    latency: LatencyHistogram,
-    jitter: LatencyHistogram,
-    /// The first judged measurement's publication and the latest measurement's.
-    first_judged_ns: Option<u64>,
-    latest_published_ns: u64,
-}
-
-impl PeriodicAccount {
-    pub(super) fn new(period_ns: u64, warmup_cycles: u64) -> Self {
-        Self {
-            monitor: DeadlineMonitor::new(&DeadlineConfig::default(), period_ns),
-            warmup_cycles,
-            pending: VecDeque::with_capacity(4096),
-            latest_tick: None,
-            latest_answered: None,
-            latency: LatencyHistogram::new(),
-            jitter: LatencyHistogram::new(),
-            first_judged_ns: None,
-            latest_published_ns: 0,
-        }
-    }
-
-    /// Tick `k`, meant for `intended_ns`, woke at `woke_ns` (tick 0 is the start: no
-    /// wake-up).
-    pub(super) fn ticked(&mut self, k: u64, intended_ns: u64, woke_ns: u64) {
-        if k > 0 {
-            self.jitter.record_ns(woke_ns.saturating_sub(intended_ns));
-            if woke_ns > intended_ns {
-                self.monitor.observe_wakeup(intended_ns, woke_ns);
-            }
-        }
-        self.latest_tick = Some(k);
-        self.judge_ready();
-    }
-
-    /// Measurement `k` was published at `published_ns`, its tick `lateness_ns` late.
-    pub(super) fn published(&mut self, k: u64, published_ns: u64, lateness_ns: u64) {
-        self.latest_published_ns = published_ns;
-        if k < self.warmup_cycles {
-            return;
-        }
-        self.first_judged_ns.get_or_insert(published_ns);
-        self.pending.push_back(Pending {
-            timing: CycleTiming {
-                cycle: k,
-                measurement_published: published_ns,
-                tick_lateness: lateness_ns,
-                ..CycleTiming::default()
-            },
-            answered_in_time: false,
-        });
-    }
-
-    /// Command `c` came at `received_ns` while A waited for the answer to measurement
-    /// `current` (none: `None`); whether it is that answer.
-    pub(super) fn answer(
-        &mut self,
-        c: &CommandFrame,
-        received_ns: u64,
-        current: Option<u64>,
-    ) -> bool {
-        let cycle = c.estimate_sequence;
-        let in_time = current == Some(cycle);
-        self.latest_answered = self.latest_answered.max(Some(cycle));
-        let front = self.pending.front().map(|p| p.timing.cycle);
-        let slot = front
-            .and_then(|f| cycle.checked_sub(f))
-            .and_then(|i| self.pending.get_mut(i as usize));
-        if let Some(p) = slot.filter(|p| p.timing.cycle == cycle) {
-            p.timing.estimate_published = carried_estimate_stamp(c);
-            p.timing.command_published = Some(c.header.publish_time_ns);
-            if in_time {
-                p.timing.command_received = Some(received_ns);
-                p.answered_in_time = true;
-            }
-        }
-        self.judge_ready();
-        in_time
-    }
-
-    /// Whether the command answering `cycle`, or a later one, has come.
-    fn answered_up_to(&self, cycle: u64) -> bool {
-        self.latest_answered.is_some_and(|a| a >= cycle)
-    }
-
-    /// Judges, in order, every cycle whose next tick has woken and whose command has
-    /// come (or a later one has).
-    fn judge_ready(&mut self) {
-        while let Some(p) = self.pending.front().copied() {
-            let next_tick_woke = self.latest_tick.is_some_and(|t| t > p.timing.cycle);
-            let answer_known = p.timing.command_published.is_some()
-                || self.latest_answered.is_some_and(|a| a > p.timing.cycle);
-            if !(next_tick_woke && answer_known) {
-                return;
-            }
-            self.pending.pop_front();
-            self.judge(&p);
-        }
-    }
-
-    fn judge(&mut self, p: &Pending) {
-        self.monitor.observe(&p.timing, !p.answered_in_time);
-        let t = &p.timing;
-        let round_trip = t.end_to_end().or_else(|| {
-            t.command_published
-                .map(|c| c.saturating_sub(t.measurement_published))
-        });
-        if let Some(ns) = round_trip {
-            self.latency.record_ns(ns);
-        }
-    }
-
-    /// Judges every cycle left but the last tick's, with what it has, and gives A's
-    /// numbers.
-    pub(super) fn finish(mut self, clock: &Clock) -> (RoundTrips, PeriodicTrips) {
-        while let Some(p) = self.pending.pop_front() {
-            if self.latest_tick.is_some_and(|t| t > p.timing.cycle) {
-                self.judge(&p);
-            }
-        }
-        let misses = *self.monitor.counts();
-        // From the first judged measurement to the last one published: one period per
-        // judged cycle.
-        let measured_s = self.first_judged_ns.map_or(0.0, |f| {
-            self.latest_published_ns.saturating_sub(f) as f64 / 1e9
-        });
-        let trips = RoundTrips {
-            warmup_round_trips: clock.warmup_cycles.min(clock.ticks),
-            round_trips: misses.cycles_checked,
-            measured_s,
-            round_trips_per_s: if measured_s > 0.0 {
-                misses.cycles_checked as f64 / measured_s
-            } else {
-                0.0
-            },
-            rtt: self.latency.percentiles_us(),
-            cycle_stalls: None,
-            periodic: None,
-        };
-        let periodic = PeriodicTrips {
-            rate_hz: clock.rate_hz,
-            period_ns: clock.period_ns,
-            ticks: self.latest_tick.map_or(0, |t| t + 1),
-            warmup_cycles: clock.warmup_cycles,
-            misses,
-            tick_jitter_us: self.jitter.percentiles_us(),
-        };
-        (trips, periodic)
-    }
+/// A's numbers from its account.
+fn trips_of(result: PeriodicResult, clock: &Clock) -> (RoundTrips, PeriodicTrips) {
+    let misses = result.misses;
+    let trips = RoundTrips {
+        warmup_round_trips: clock.warmup_cycles.min(clock.ticks),
+        round_trips: misses.cycles_checked,
+        measured_s: result.measured_s,
+        round_trips_per_s: if result.measured_s > 0.0 {
+            misses.cycles_checked as f64 / result.measured_s
+        } else {
+            0.0
+        },
+        rtt: result.latency.percentiles_us(),
+        cycle_stalls: None,
+        periodic: None,
+    };
+    let periodic = PeriodicTrips {
+        rate_hz: clock.rate_hz,
+        period_ns: clock.period_ns,
+        ticks: result.ticks,
+        warmup_cycles: clock.warmup_cycles,
+        misses,
+        tick_jitter_us: result.tick_jitter.percentiles_us(),
+    };
+    (trips, periodic)
 }
 
 /// A's ports, as the periodic loop uses them.
@@ -271,7 +125,7 @@ pub(super) fn originate_on_clock(
             return Ok((
                 LoopEnd::Stopped,
                 k + 1,
-                with_periodic(account.finish(clock)),
+                with_periodic(trips_of(account.finish(), clock)),
             ));
         }
     }
@@ -279,7 +133,7 @@ pub(super) fn originate_on_clock(
     Ok((
         LoopEnd::Completed,
         clock.ticks,
-        with_periodic(account.finish(clock)),
+        with_periodic(trips_of(account.finish(), clock)),
     ))
 }
 
@@ -305,7 +159,7 @@ fn await_answer_until(
         while let Some(c) = commands.receive()? {
             let received = now_ns();
             *applied = c.header.sequence;
-            answered |= account.answer(&c, received, Some(k));
+            answered |= account.answer(answer_of(&c), received, Some(k));
         }
         if wake.control && stop_requested(control)? {
             return Ok(Waited::Stopped);
@@ -332,7 +186,7 @@ fn drain_until_final(
     let since = now_ns();
     loop {
         while let Some(c) = commands.receive()? {
-            account.answer(&c, now_ns(), None);
+            account.answer(answer_of(&c), now_ns(), None);
         }
         if account.answered_up_to(last) {
             return Ok(());
@@ -355,6 +209,7 @@ fn drain_until_final(
 mod tests {
     use super::*;
     use frames::{FrameHeader, FrameKind};
+    use std::collections::VecDeque;
     use timing::deadline::MissCounts;
 
     const US: u64 = 1_000;
@@ -422,13 +277,13 @@ mod tests {
             wait_end = (tick + PERIOD).max(m + US);
             while let Some((at, c)) = on_the_way.front().copied().filter(|f| f.0 < wait_end) {
                 on_the_way.pop_front();
-                a.answer(&c, at, Some(k));
+                a.answer(answer_of(&c), at, Some(k));
             }
         }
         for (at, c) in on_the_way {
-            a.answer(&c, at, None);
+            a.answer(answer_of(&c), at, None);
         }
-        a.finish(&Clock { ticks: n, ..CLOCK })
+        trips_of(a.finish(), &Clock { ticks: n, ..CLOCK })
     }
 
     fn add_up(m: &MissCounts) -> u64 {
@@ -516,14 +371,17 @@ mod tests {
             a.published(k, tick, 0);
             if k != 1 {
                 let c = command(k, tick + 10 * US, tick + 20 * US);
-                a.answer(&c, tick + 30 * US, Some(k));
+                a.answer(answer_of(&c), tick + 30 * US, Some(k));
             }
         }
-        let (trips, p) = a.finish(&Clock {
-            ticks: 4,
-            warmup_cycles: 0,
-            ..CLOCK
-        });
+        let (trips, p) = trips_of(
+            a.finish(),
+            &Clock {
+                ticks: 4,
+                warmup_cycles: 0,
+                ..CLOCK
+            },
+        );
         let m = p.misses;
         assert_eq!((m.cycles_checked, m.on_time, m.lost), (3, 2, 1));
         // The dropped one has no round trip.

@@ -52,16 +52,23 @@ pub struct ControllerReport {
 
 /// The controller's part of the stage loop: one command per estimate.
 struct Control {
+    commander: Commander,
+    faults: FaultPlan,
+    published: u64,
+}
+
+/// The controller role without a transport: the command answering each estimate
+/// (what the `controller` process publishes; the peer runtimes' controllers in
+/// `peers/` call it too).
+pub struct Commander {
     controller: FlatnessController,
     trajectory: Trajectory,
-    faults: FaultPlan,
     /// The thrust the compensator started from: the command held if the first
     /// estimate is already infeasible.
     initial_thrust_n: f64,
     last_good: Option<CommandFrame>,
     /// Why the controller stopped computing, if it did.
     infeasible: Option<String>,
-    published: u64,
 }
 
 impl Stage<EstimateFrame, CommandFrame> for Control {
@@ -73,11 +80,11 @@ impl Stage<EstimateFrame, CommandFrame> for Control {
         e: &EstimateFrame,
         commands: &Output<CommandFrame>,
     ) -> Result<Option<bus::LoopEnd>, BusError> {
-        if self.infeasible.is_some() {
+        if self.commander.infeasible.is_some() {
             return Ok(None);
         }
         let begun = bus::now_ns();
-        let mut frame = self.command(e);
+        let mut frame = self.commander.command(e);
         let computed = bus::now_ns();
         // The supervisor's compute-time histogram is built from this.
         frame.header.set_compute_ns(computed - begun);
@@ -90,17 +97,45 @@ impl Stage<EstimateFrame, CommandFrame> for Control {
             return Ok(None);
         }
         self.published += 1;
-        if frame.status == COMMAND_OK {
-            self.last_good = Some(frame);
-        }
         Ok(None)
     }
 }
 
-impl Control {
+impl Commander {
+    /// For `vehicle`'s nominal model flying `trajectory`, its thrust compensator
+    /// starting from `initial_thrust_n`.
+    pub fn new(
+        config: &ControllerConfig,
+        vehicle: &VehicleParams,
+        trajectory: Trajectory,
+        initial_thrust_n: f64,
+    ) -> Result<Self, quadloop_core::field::FieldErrors> {
+        Ok(Self {
+            controller: FlatnessController::new(config, vehicle, initial_thrust_n)?,
+            trajectory,
+            initial_thrust_n,
+            last_good: None,
+            infeasible: None,
+        })
+    }
+
+    /// Why the controller stopped computing, if it did: from then on each command is
+    /// the last good one, marked infeasible.
+    pub fn infeasible(&self) -> Option<&str> {
+        self.infeasible.as_deref()
+    }
+
     /// The command answering `e`; if the controller cannot compute one, the last good
     /// command marked infeasible (and the controller computes nothing more).
-    fn command(&mut self, e: &EstimateFrame) -> CommandFrame {
+    pub fn command(&mut self, e: &EstimateFrame) -> CommandFrame {
+        let frame = self.computed(e);
+        if frame.status == COMMAND_OK {
+            self.last_good = Some(frame);
+        }
+        frame
+    }
+
+    fn computed(&mut self, e: &EstimateFrame) -> CommandFrame {
         let reference = self.trajectory.sample(ns_to_s(e.header.sample_time_ns));
         let header = FrameHeader::new(
             FrameKind::Command,
@@ -159,17 +194,16 @@ fn run() -> anyhow::Result<ExitCode> {
         .trajectory
         .build("trajectory")
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let initial = scenario.resolved.initial_thrust_n;
-    let controller = FlatnessController::new(&scenario.controller, &scenario.vehicle, initial)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-
-    let mut control = Control {
-        controller,
+    let commander = Commander::new(
+        &scenario.controller,
+        &scenario.vehicle,
         trajectory,
+        scenario.resolved.initial_thrust_n,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut control = Control {
+        commander,
         faults: process.fault_plan(role, scenario.resolved.period_ns)?,
-        initial_thrust_n: initial,
-        last_good: None,
-        infeasible: None,
         published: 0,
     };
     let run = RunId::new(&process.run_id)?;
@@ -178,7 +212,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let end = ports.run(&mut control)?;
     let stage = ControllerReport {
         commands_published: control.published,
-        infeasible: control.infeasible,
+        infeasible: control.commander.infeasible,
         estimate_input: InputReport::from(&ports.input.counters),
     };
     let faults = control.faults.report();

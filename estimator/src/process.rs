@@ -66,14 +66,66 @@ pub struct AppliedKick {
 
 /// The estimator's part of the stage loop: one observer step per measurement.
 struct Estimation {
-    observer: HighGainObserver,
+    estimator: Estimator,
     faults: FaultPlan,
     period_ns: u64,
     kicks: Vec<AppliedKick>,
-    /// The sample time of the last measurement the observer took.
-    previous_ns: Option<u64>,
     published: u64,
     refused: u64,
+}
+
+/// The estimator role without a transport: the estimate answering each measurement,
+/// the observer integrated over the real interval since the previous one (what the
+/// `estimator` process publishes; the peer runtimes' estimators in `peers/` call it
+/// too).
+pub struct Estimator {
+    observer: HighGainObserver,
+    /// The sample time of the last measurement the observer took.
+    previous_ns: Option<u64>,
+}
+
+impl Estimator {
+    pub fn new(observer: HighGainObserver) -> Self {
+        Self {
+            observer,
+            previous_ns: None,
+        }
+    }
+
+    pub fn observer(&self) -> &HighGainObserver {
+        &self.observer
+    }
+
+    /// The estimate answering `m` (`None`: the observer refused it, a sample time that
+    /// does not increase).
+    pub fn answer(&mut self, m: &MeasurementFrame) -> Option<EstimateFrame> {
+        let interval = self
+            .previous_ns
+            .map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
+        let estimate = self
+            .observer
+            .step(m.position, interval, m.applied_snap_command)
+            .ok()?;
+        self.previous_ns = Some(m.header.sample_time_ns);
+        Some(EstimateFrame {
+            header: FrameHeader::new(
+                FrameKind::Estimate,
+                m.header.sequence,
+                m.header.sample_time_ns,
+                m.header.flags,
+            ),
+            chains: estimate.axes,
+            measurement_sequence: m.header.sequence,
+            interval_s: interval,
+        })
+    }
+
+    /// Kicks the observer ([`HighGainObserver::kick`]) and `frame`'s estimate with it.
+    fn kick(&mut self, metres: f64, frame: &mut EstimateFrame) -> Option<[f64; 4]> {
+        let error = self.observer.kick(metres)?;
+        frame.chains = self.observer.estimate().axes;
+        Some(error)
+    }
 }
 
 impl Stage<MeasurementFrame, EstimateFrame> for Estimation {
@@ -85,45 +137,24 @@ impl Stage<MeasurementFrame, EstimateFrame> for Estimation {
         m: &MeasurementFrame,
         estimates: &Output<EstimateFrame>,
     ) -> Result<Option<bus::LoopEnd>, BusError> {
-        let interval = self
-            .previous_ns
-            .map_or(0.0, |p| ns_to_s(m.header.sample_time_ns.saturating_sub(p)));
         let begun = bus::now_ns();
-        let stepped = self
-            .observer
-            .step(m.position, interval, m.applied_snap_command);
+        let answered = self.estimator.answer(m);
         let computed = bus::now_ns();
-        let Ok(estimate) = stepped else {
+        let Some(mut frame) = answered else {
             self.refused += 1;
             return Ok(None);
         };
-        self.previous_ns = Some(m.header.sample_time_ns);
         let k = m.header.sequence;
-        let estimate = match self.faults.kick(k, self.period_ns) {
-            Some(metres) => {
-                if let Some(error) = self.observer.kick(metres) {
-                    self.kicks.push(AppliedKick { cycle: k, error });
-                }
-                *self.observer.estimate()
+        if let Some(metres) = self.faults.kick(k, self.period_ns) {
+            if let Some(error) = self.estimator.kick(metres, &mut frame) {
+                self.kicks.push(AppliedKick { cycle: k, error });
             }
-            None => estimate,
-        };
-        let mut frame = EstimateFrame {
-            header: FrameHeader::new(
-                FrameKind::Estimate,
-                m.header.sequence,
-                m.header.sample_time_ns,
-                m.header.flags,
-            ),
-            chains: estimate.axes,
-            measurement_sequence: m.header.sequence,
-            interval_s: interval,
-        };
+        }
         // The supervisor's compute-time histogram is built from this.
         frame.header.set_compute_ns(computed - begun);
         if self
             .faults
-            .publish(estimates, &mut frame, m.header.sequence, computed, |f| {
+            .publish(estimates, &mut frame, k, computed, |f| {
                 f.chains[0][1] = f64::NAN
             })?
         {
@@ -143,11 +174,10 @@ fn run() -> anyhow::Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let mut estimation = Estimation {
-        observer,
+        estimator: Estimator::new(observer),
         faults: process.fault_plan(role, scenario.resolved.period_ns)?,
         period_ns: scenario.resolved.period_ns,
         kicks: Vec::new(),
-        previous_ns: None,
         published: 0,
         refused: 0,
     };
@@ -160,7 +190,7 @@ fn run() -> anyhow::Result<ExitCode> {
         refused_samples: estimation.refused,
         kicks: estimation.kicks,
         measurement_input: InputReport::from(&ports.input.counters),
-        adaptive_eps: estimation.observer.adaptive_eps(),
+        adaptive_eps: estimation.estimator.observer().adaptive_eps(),
     };
     let faults = estimation.faults.report();
     let report = ports.report(role, process.mode, end, faults, scheduling, stage);

@@ -102,7 +102,8 @@ pub struct PlantReport {
     pub error: Option<String>,
 }
 
-fn actuator(c: &CommandFrame) -> ActuatorCommand {
+/// What command `c` asks of the actuators.
+pub fn actuator(c: &CommandFrame) -> ActuatorCommand {
     ActuatorCommand {
         tau1: c.tau1,
         tau1_dot: c.tau1_dot,

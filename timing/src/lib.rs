@@ -4,4 +4,6 @@
 
 pub mod deadline;
 pub mod histogram;
+pub mod periodic;
+pub mod stats;
 pub mod steal;
