@@ -75,6 +75,26 @@ pub fn write_latency_figures(
     Ok(figures.written)
 }
 
+/// Writes `<stem>.png` and `.svg` into `dir`: the percentile distributions of
+/// `histograms` on one nines axis, as `latency_percentiles` draws a run's stages (the
+/// peer runtimes' bench draws each runtime's loop latency so); `deadline_us` dashed
+/// when positive. Returns the two paths, PNG first.
+pub fn write_percentile_figure(
+    dir: &Path,
+    stem: &str,
+    histograms: &[NamedHistogram<'_>],
+    deadline_us: f64,
+    title: &str,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let mut figures = FigureWriter::create(dir, title)?;
+    figures.write(
+        stem,
+        "Latency percentiles",
+        &PercentileFigure::new(histograms, deadline_us),
+    )?;
+    Ok(figures.written)
+}
+
 const NS_PER_US: f64 = 1000.0;
 
 /// Percentile steps per half distance to 100 %, as HdrHistogram's default output.
@@ -809,6 +829,26 @@ mod tests {
         let mark = format!("failsafe at {end_s:.3} s");
         assert_eq!(timeline.matches(&mark).count(), 2, "{mark}");
         assert!(TimelineFigure::new(&series).time.range.1 >= end_s);
+    }
+
+    #[test]
+    fn the_percentile_figure_alone_draws_each_histogram_under_its_stem() {
+        let tmp = TempDir::new("percentiles-alone");
+        let a = lognormal_histogram(3, 5_000, 90.0, 0.3);
+        let b = lognormal_histogram(4, 5_000, 180.0, 0.8);
+        let histograms = [named("quadloop", &a), named("zenoh", &b)];
+        let written =
+            write_percentile_figure(&tmp.0, "latency_1000hz", &histograms, 1000.0, "1000 Hz")
+                .expect("figure");
+        check_files(
+            &tmp.0,
+            &written,
+            &["latency_1000hz.png", "latency_1000hz.svg"],
+            "1000 Hz",
+        );
+        let svg = std::fs::read_to_string(&written[1]).expect("svg");
+        assert!(svg.contains("quadloop: p50") && svg.contains("zenoh: p50"));
+        assert!(svg.contains("deadline 1000 us"));
     }
 
     #[test]

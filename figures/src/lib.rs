@@ -89,7 +89,7 @@ pub mod test_support;
 pub use errors::write_error_figures;
 pub use flight::write_flight_figures;
 pub use kick::{write_kick_figure, KickCurves};
-pub use latency::{write_latency_figures, LatencySeries, NamedHistogram};
+pub use latency::{write_latency_figures, write_percentile_figure, LatencySeries, NamedHistogram};
 pub use series::MAX_POINTS_PER_SERIES;
 pub use sweep_map::{write_sweep_maps, MapCell};
 

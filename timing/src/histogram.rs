@@ -228,9 +228,74 @@ pub fn write_hlog(
     std::fs::write(path, out)
 }
 
+/// Every interval of a `.hlog` [`write_hlog`] wrote, added into one histogram.
+pub fn read_hlog(path: &Path) -> std::io::Result<LatencyHistogram> {
+    use base64::Engine;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+    let text = std::fs::read(path)?;
+    let mut total = LatencyHistogram::new();
+    let mut deserializer = Deserializer::new();
+    for entry in IntervalLogIterator::new(&text) {
+        let entry =
+            entry.map_err(|e| std::io::Error::other(format!("{}: {e:?}", path.display())))?;
+        if let LogEntry::Interval(interval) = entry {
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(interval.encoded_histogram())
+                .map_err(|e| std::io::Error::other(format!("{}: {e}", path.display())))?;
+            let h: hdrhistogram::Histogram<u64> =
+                deserializer
+                    .deserialize(&mut bytes.as_slice())
+                    .map_err(|e| std::io::Error::other(format!("{}: {e:?}", path.display())))?;
+            total
+                .0
+                .add(&h)
+                .map_err(|e| std::io::Error::other(format!("{}: {e:?}", path.display())))?;
+        }
+    }
+    Ok(total)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_interval_log_read_back_holds_every_interval_recorded() {
+        let mut a = LatencyHistogram::new();
+        let mut b = LatencyHistogram::new();
+        for v in [10_000u64, 20_000, 30_000] {
+            a.record_ns(v);
+        }
+        b.record_ns(5_000_000);
+        let dir = std::env::temp_dir().join(format!("quadloop-hlog-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("t.hlog");
+        let intervals = [
+            LogInterval {
+                start_s: 0.0,
+                duration_s: 1.0,
+                histogram: a.inner(),
+            },
+            LogInterval {
+                start_s: 1.0,
+                duration_s: 1.0,
+                histogram: b.inner(),
+            },
+        ];
+        write_hlog(
+            &path,
+            std::time::SystemTime::UNIX_EPOCH,
+            "end-to-end",
+            &intervals,
+        )
+        .expect("written");
+        let back = read_hlog(&path).expect("read");
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(back.inner().len(), 4);
+        assert_eq!(back.inner().max(), b.inner().max());
+        assert_eq!(back.inner().min(), a.inner().min());
+    }
 
     #[test]
     fn stalls_are_the_cycles_over_1_ms_and_leave_the_rate_of_the_others() {
