@@ -261,43 +261,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn an_interval_log_read_back_holds_every_interval_recorded() {
-        let mut a = LatencyHistogram::new();
-        let mut b = LatencyHistogram::new();
-        for v in [10_000u64, 20_000, 30_000] {
-            a.record_ns(v);
-        }
-        b.record_ns(5_000_000);
-        let dir = std::env::temp_dir().join(format!("quadloop-hlog-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("dir");
-        let path = dir.join("t.hlog");
-        let intervals = [
-            LogInterval {
-                start_s: 0.0,
-                duration_s: 1.0,
-                histogram: a.inner(),
-            },
-            LogInterval {
-                start_s: 1.0,
-                duration_s: 1.0,
-                histogram: b.inner(),
-            },
-        ];
-        write_hlog(
-            &path,
-            std::time::SystemTime::UNIX_EPOCH,
-            "end-to-end",
-            &intervals,
-        )
-        .expect("written");
-        let back = read_hlog(&path).expect("read");
-        let _ = std::fs::remove_dir_all(&dir);
-        assert_eq!(back.inner().len(), 4);
-        assert_eq!(back.inner().max(), b.inner().max());
-        assert_eq!(back.inner().min(), a.inner().min());
-    }
-
-    #[test]
     fn stalls_are_the_cycles_over_1_ms_and_leave_the_rate_of_the_others() {
         let mut count = StallCount::default();
         let mut t = 5_000u64;
@@ -362,7 +325,12 @@ mod tests {
         )
         .expect("written");
         let bytes = std::fs::read(&path).expect("read");
+        // Read back whole by read_hlog: every interval's every value.
+        let back = read_hlog(&path).expect("read back");
         let _ = std::fs::remove_file(&path);
+        assert_eq!(back.inner().len(), 1001);
+        assert_eq!(back.inner().max(), b.inner().max());
+        assert_eq!(back.inner().min(), a.inner().min());
         let text = String::from_utf8_lossy(&bytes);
         assert!(text.contains("#[StartTime: "), "{text}");
         let mut counts = Vec::new();

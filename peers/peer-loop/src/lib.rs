@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 use controller::process::Commander;
 use estimator::process::Estimator;
 use estimator::HighGainObserver;
-use frames::{CommandFrame, MeasurementFrame, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE};
+use frames::{
+    CommandFrame, EstimateFrame, Frame, MeasurementFrame, FLAG_FINAL, FLAG_LOCKSTEP, NO_SEQUENCE,
+};
 use plant::vehicle::{SimulatedVehicle, Vehicle};
 use plant::Plant;
 use quadloop_core::clock::ns_to_s;
@@ -52,6 +54,72 @@ pub fn commander(scenario: &Scenario) -> anyhow::Result<Commander> {
         scenario.initial_thrust_n,
     )
     .map_err(|e| anyhow!("{e}"))
+}
+
+/// How the estimator and the controller talk: the next frame in, one frame out.
+pub trait StageLink {
+    /// The next frame, waiting at most `wait` (`None`: none came).
+    fn receive<F: Frame>(&mut self, wait: std::time::Duration) -> anyhow::Result<Option<F>>;
+    /// Sends `frame`, whose `header.publish_time_ns` the role has stamped.
+    fn send<F: Frame>(&mut self, frame: &F) -> anyhow::Result<()>;
+}
+
+/// How long a role waits for an input before it gives up (also the lockstep plant
+/// for its command).
+pub const PATIENCE: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// A stage whose input has flowed and then stops for this long takes the run as over:
+/// the plant sends every period, and a final frame a runtime did not deliver before
+/// its sender closed must not leave the stage waiting for [`PATIENCE`].
+pub const QUIET_END: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The stage's next input: `None` when the run is over (its final frame was missed,
+/// and the input has been quiet for [`QUIET_END`]); an error when nothing ever came.
+fn next_input<F: Frame>(link: &mut impl StageLink, flowed: bool) -> anyhow::Result<Option<F>> {
+    let wait = if flowed { QUIET_END } else { PATIENCE };
+    match link.receive(wait)? {
+        Some(f) => Ok(Some(f)),
+        None if flowed => Ok(None),
+        None => Err(anyhow!("nothing received within {PATIENCE:?}")),
+    }
+}
+
+/// The estimator role over `link`: an estimate for each measurement, until the final
+/// one.
+pub fn estimate(scenario: &Scenario, link: &mut impl StageLink) -> anyhow::Result<()> {
+    let mut estimator = estimator(scenario)?;
+    let mut flowed = false;
+    loop {
+        let Some(m) = next_input::<MeasurementFrame>(link, flowed)? else {
+            return Ok(());
+        };
+        flowed = true;
+        if let Some(mut e) = estimator.answer(&m) {
+            e.header.publish_time_ns = bus::now_ns();
+            link.send(&e)?;
+        }
+        if m.header.flags & FLAG_FINAL != 0 {
+            return Ok(());
+        }
+    }
+}
+
+/// The controller role over `link`: a command for each estimate, until the final one.
+pub fn control(scenario: &Scenario, link: &mut impl StageLink) -> anyhow::Result<()> {
+    let mut commander = commander(scenario)?;
+    let mut flowed = false;
+    loop {
+        let Some(e) = next_input::<EstimateFrame>(link, flowed)? else {
+            return Ok(());
+        };
+        flowed = true;
+        let mut c = commander.command(&e);
+        c.header.publish_time_ns = bus::now_ns();
+        link.send(&c)?;
+        if e.header.flags & FLAG_FINAL != 0 {
+            return Ok(());
+        }
+    }
 }
 
 /// How the plant talks to the estimator and hears the controller.
@@ -199,6 +267,20 @@ pub fn fly(
         tick_jitter: result.tick_jitter.percentiles_us(),
         tracking_rms_m: sum_sq.map(|s| (s / n).sqrt()),
     })
+}
+
+/// Writes the plant's report to `path`, or prints it without one.
+pub fn write_report(report: &PeerReport, path: Option<&std::path::Path>) -> anyhow::Result<()> {
+    let text = serde_json::to_string(report)?;
+    match path {
+        Some(path) => {
+            std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+        }
+        None => {
+            println!("{text}");
+            Ok(())
+        }
+    }
 }
 
 /// The scenario a peer role was started for: `--rate` and `--duration`.

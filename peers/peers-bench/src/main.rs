@@ -35,9 +35,37 @@ struct Args {
     /// The product's supervisor (default: ../target/release/supervisor beside peers/).
     #[arg(long)]
     supervisor: Option<PathBuf>,
+    /// The peer runtimes to fly beside quadloop.
+    #[arg(long, value_delimiter = ',', default_values_t = [Peer::Zenoh, Peer::Dora])]
+    peers: Vec<Peer>,
+    /// The dora CLI (default: the one `peers/run` installs).
+    #[arg(long, default_value = "target/dora-venv/bin/dora")]
+    dora: PathBuf,
     /// Where the runs, bench.json, peers.md and the figures go.
     #[arg(long, default_value = "target/peers-bench")]
     out: PathBuf,
+}
+
+/// A peer runtime.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+enum Peer {
+    Zenoh,
+    Dora,
+}
+
+impl Peer {
+    fn name(self) -> &'static str {
+        match self {
+            Peer::Zenoh => "zenoh",
+            Peer::Dora => "dora",
+        }
+    }
+}
+
+impl std::fmt::Display for Peer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The two ways a loop runs.
@@ -81,14 +109,29 @@ struct Usage {
 }
 
 /// Waits for `child` (the kernel's rusage of it and its reaped descendants, as
-/// `wait4` gives it).
-fn wait_with_usage(child: &Child) -> anyhow::Result<Usage> {
+/// `wait4` gives it); after `within`, if given, the child is killed and counted as
+/// having ended well (the bench ends the stages of a loop whose plant is done).
+fn wait_with_usage(child: &Child, within: Option<std::time::Duration>) -> anyhow::Result<Usage> {
     let pid = libc::pid_t::try_from(child.id())?;
     let mut status = 0;
-    // SAFETY: wait4 fills the status and the rusage it is given.
+    // SAFETY: wait4 fills the status and the rusage it is given; kill has no
+    // preconditions.
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut u) };
-    if waited != pid {
+    let mut reaped = false;
+    let mut killed = false;
+    if let Some(within) = within {
+        let until = std::time::Instant::now() + within;
+        while !reaped {
+            reaped = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut u) } == pid;
+            if !reaped && std::time::Instant::now() >= until {
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+                killed = true;
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+    }
+    if !reaped && unsafe { libc::wait4(pid, &mut status, 0, &mut u) } != pid {
         bail!(
             "waiting for process {pid}: {}",
             std::io::Error::last_os_error()
@@ -96,7 +139,7 @@ fn wait_with_usage(child: &Child) -> anyhow::Result<Usage> {
     }
     let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
     Ok(Usage {
-        success: libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+        success: killed || (libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0),
         cpu_s: s(u.ru_utime) + s(u.ru_stime),
         max_rss_mib: u.ru_maxrss as f64 / 1024.0,
     })
@@ -116,6 +159,7 @@ struct Bench {
     args: Args,
     supervisor: PathBuf,
     zenoh_loop: PathBuf,
+    dora_loop: PathBuf,
     runs: PathBuf,
 }
 
@@ -129,7 +173,7 @@ impl Bench {
     ) -> anyhow::Result<RunFigures> {
         let out = self
             .runs
-            .join(format!("quadloop-{mode:?}-{rate_hz}-{round}"));
+            .join(format!("quadloop-{mode:?}-{rate_hz}hz-{seconds}s-{round}"));
         let _ = std::fs::remove_dir_all(&out);
         let mode_flag = match mode {
             Mode::Realtime => "realtime",
@@ -149,7 +193,7 @@ impl Bench {
             .stderr(Stdio::null())
             .spawn()
             .with_context(|| format!("starting {}", self.supervisor.display()))?;
-        let usage = wait_with_usage(&child)?;
+        let usage = wait_with_usage(&child, None)?;
         let text = std::fs::read_to_string(out.join("summary.json"))
             .with_context(|| format!("the run in {} wrote no summary", out.display()))?;
         let s: Value = serde_json::from_str(&text)?;
@@ -189,10 +233,12 @@ impl Bench {
         seconds: f64,
         round: usize,
     ) -> anyhow::Result<RunFigures> {
-        let id = format!("b{}-{round}-{}", std::process::id(), rate_hz as u64);
-        let report = self
-            .runs
-            .join(format!("zenoh-{mode:?}-{rate_hz}-{round}.json"));
+        let id = format!(
+            "{}-{mode:?}-{}hz-{seconds}s-{round}",
+            std::process::id(),
+            rate_hz as u64
+        );
+        let report = self.runs.join(format!("zenoh-{id}.json"));
         let role = |role: &str| -> anyhow::Result<Child> {
             let log = std::fs::File::create(self.runs.join(format!("zenoh-{id}-{role}.log")))?;
             let mut c = Command::new(&self.zenoh_loop);
@@ -210,14 +256,19 @@ impl Bench {
             c.spawn()
                 .with_context(|| format!("starting {}", self.zenoh_loop.display()))
         };
-        let children = [role("controller")?, role("estimator")?, role("plant")?];
+        let [controller, estimator, plant] =
+            [role("controller")?, role("estimator")?, role("plant")?];
         let mut failed = Vec::new();
         let (mut cpu_s, mut rss) = (0.0, 0.0f64);
-        for (name, child) in ["controller", "estimator", "plant"]
-            .into_iter()
-            .zip(&children)
-        {
-            let usage = wait_with_usage(child)?;
+        // The plant's report is the run: once it is done, the stages get a moment to
+        // end on the final frame, then are ended (a final frame that zenoh did not
+        // deliver before its sender closed would leave them waiting).
+        for (name, child, within) in [
+            ("plant", &plant, None),
+            ("controller", &controller, Some(STAGE_GRACE)),
+            ("estimator", &estimator, Some(STAGE_GRACE)),
+        ] {
+            let usage = wait_with_usage(child, within)?;
             cpu_s += usage.cpu_s;
             rss = rss.max(usage.max_rss_mib);
             if !usage.success {
@@ -231,28 +282,124 @@ impl Bench {
                 self.runs.display()
             );
         }
-        let r: PeerReport = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
-        let mut histogram = LatencyHistogram::new();
-        for ns in &r.latency_ns {
-            histogram.record_ns(*ns);
-        }
-        Ok(RunFigures {
-            runtime: "zenoh",
-            mode,
-            rate_hz,
-            round,
-            cycles: r.cycles,
-            wall_s: r.wall_s,
-            cycles_checked: r.cycles_checked,
-            missed: r.missed,
-            latency: r.latency,
-            cpu_s,
-            cpu_us_per_cycle: f64::NAN,
-            max_rss_mib: rss,
-            tracking_rms_m: r.tracking_rms_m,
-            histogram,
-        })
+        peer_figures("zenoh", mode, round, &report, cpu_s, rss)
     }
+
+    /// The dataflow of three `dora-loop` nodes for one run, started by `dora run`.
+    fn dora(
+        &self,
+        mode: Mode,
+        rate_hz: f64,
+        seconds: f64,
+        round: usize,
+    ) -> anyhow::Result<RunFigures> {
+        let name = format!("dora-{mode:?}-{rate_hz}hz-{seconds}s-{round}");
+        let report = self.runs.join(format!("{name}.json"));
+        let _ = std::fs::remove_file(&report);
+        let lockstep = if mode == Mode::Lockstep {
+            " --lockstep"
+        } else {
+            ""
+        };
+        let common = format!("--rate {rate_hz} --duration {seconds}{lockstep}");
+        let path = self.dora_loop.display();
+        let node = |id: &str, input: &str, source: &str, out: &str, extra: &str| {
+            format!(
+                "  - id: {id}\n    path: {path}\n    args: {id} {common}{extra}\n    inputs:\n      {input}: {source}\n    outputs: [{out}]\n"
+            )
+        };
+        let plant_report = format!(" --report {}", report.display());
+        let yaml = format!(
+            "nodes:\n{}{}{}",
+            node(
+                "plant",
+                "command",
+                "controller/command",
+                "measurement",
+                &plant_report
+            ),
+            node(
+                "estimator",
+                "measurement",
+                "plant/measurement",
+                "estimate",
+                ""
+            ),
+            node(
+                "controller",
+                "estimate",
+                "estimator/estimate",
+                "command",
+                ""
+            ),
+        );
+        let dataflow = self.runs.join(format!("{name}.yml"));
+        std::fs::write(&dataflow, yaml)?;
+        let log_path = self.runs.join(format!("{name}.log"));
+        let log = std::fs::File::create(&log_path)?;
+        let child = Command::new(&self.args.dora)
+            .arg("run")
+            .arg(&dataflow)
+            .current_dir(&self.runs)
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {}", self.args.dora.display()))?;
+        let usage = wait_with_usage(&child, None)?;
+        if !usage.success || !report.is_file() {
+            bail!(
+                "dora run ({mode:?}, {rate_hz} Hz) failed (its log: {})",
+                log_path.display()
+            );
+        }
+        peer_figures("dora", mode, round, &report, usage.cpu_s, usage.max_rss_mib)
+    }
+
+    fn peer(
+        &self,
+        peer: Peer,
+        mode: Mode,
+        rate_hz: f64,
+        seconds: f64,
+        round: usize,
+    ) -> anyhow::Result<RunFigures> {
+        match peer {
+            Peer::Zenoh => self.zenoh(mode, rate_hz, seconds, round),
+            Peer::Dora => self.dora(mode, rate_hz, seconds, round),
+        }
+    }
+}
+
+/// A peer loop's figures from its plant's report.
+fn peer_figures(
+    runtime: &'static str,
+    mode: Mode,
+    round: usize,
+    report: &std::path::Path,
+    cpu_s: f64,
+    max_rss_mib: f64,
+) -> anyhow::Result<RunFigures> {
+    let r: PeerReport = serde_json::from_str(&std::fs::read_to_string(report)?)?;
+    let mut histogram = LatencyHistogram::new();
+    for ns in &r.latency_ns {
+        histogram.record_ns(*ns);
+    }
+    Ok(RunFigures {
+        runtime,
+        mode,
+        rate_hz: r.rate_hz,
+        round,
+        cycles: r.cycles,
+        wall_s: r.wall_s,
+        cycles_checked: r.cycles_checked,
+        missed: r.missed,
+        latency: r.latency,
+        cpu_s,
+        cpu_us_per_cycle: f64::NAN,
+        max_rss_mib,
+        tracking_rms_m: r.tracking_rms_m,
+        histogram,
+    })
 }
 
 /// A figure of a runtime over the rounds, against quadloop's in the same rounds.
@@ -334,7 +481,7 @@ fn ratios(runs: &[RunFigures], runtime: &'static str, mode: Mode, rate_hz: f64) 
 
 fn table(ratios: &[Ratio]) -> String {
     let mut out = String::from(
-        "| mode | rate | figure | quadloop | zenoh | zenoh / quadloop (median of rounds, 95% interval) |\n|---|---|---|---|---|---|\n",
+        "| mode | rate | figure | quadloop | peer | peer's | peer / quadloop (median of rounds, 95% interval) |\n|---|---|---|---|---|---|---|\n",
     );
     let short = |v: f64| {
         if v != 0.0 && (v.abs() < 1e-2 || v.abs() >= 1e5) {
@@ -350,11 +497,12 @@ fn table(ratios: &[Ratio]) -> String {
             (None, _) => "-".to_owned(),
         };
         out.push_str(&format!(
-            "| {:?} | {} Hz | {} | {} | {} | {ratio} |\n",
+            "| {:?} | {} Hz | {} | {} | {} | {} | {ratio} |\n",
             r.mode,
             r.rate_hz,
             r.figure,
             short(r.quadloop),
+            r.runtime,
             short(r.peer)
         ));
     }
@@ -375,6 +523,9 @@ fn pooled(runs: &[RunFigures], runtime: &str, mode: Mode, rate_hz: f64) -> Laten
     }
     total
 }
+
+/// How long the stages of a peer loop may take to end after its plant.
+const STAGE_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// The length of the run whose CPU is taken as start-up and end, s.
 const SHORT_S: f64 = 0.1;
@@ -402,10 +553,16 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let exe = std::env::current_exe()?;
     let zenoh_loop = exe.with_file_name("zenoh-loop");
-    if !zenoh_loop.is_file() {
+    let dora_loop = exe.with_file_name("dora-loop");
+    for (peer, node) in [(Peer::Zenoh, &zenoh_loop), (Peer::Dora, &dora_loop)] {
+        if args.peers.contains(&peer) && !node.is_file() {
+            bail!("no {} (cargo build --release in peers/)", node.display());
+        }
+    }
+    if args.peers.contains(&Peer::Dora) && !args.dora.is_file() {
         bail!(
-            "no zenoh-loop beside {} (cargo build --release in peers/)",
-            exe.display()
+            "no dora CLI at {} (`peers/run` installs it: pip install dora-rs-cli==1.1.0 into target/dora-venv; or give --dora)",
+            args.dora.display()
         );
     }
     if args.rounds == 0 || args.rates.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
@@ -413,60 +570,104 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let runs_dir = args.out.join("runs");
     std::fs::create_dir_all(&runs_dir)?;
+    let mut args = args;
+    // Absolute: `dora run` starts in the runs' folder.
+    if let Ok(dora) = std::fs::canonicalize(&args.dora) {
+        args.dora = dora;
+    }
     let bench = Bench {
         supervisor,
         zenoh_loop,
-        runs: runs_dir,
+        dora_loop,
+        runs: std::fs::canonicalize(&runs_dir)?,
         args,
     };
     let a = &bench.args;
     let mut runs = Vec::new();
+    // A peer's run that fails is kept with its error and the bench goes on: how often
+    // a runtime fails to fly the loop is a result too.
+    let mut failures: Vec<String> = Vec::new();
+    let mut kept = |result: anyhow::Result<RunFigures>, into: &mut Vec<RunFigures>| match result {
+        Ok(r) => into.push(r),
+        Err(e) => {
+            eprintln!("peers-bench: {e:#}");
+            failures.push(format!("{e:#}"));
+        }
+    };
     for round in 0..a.rounds {
         let mut this_round = Vec::new();
         // What starting and ending cost, once per runtime and mode: a 0.1 s run.
         let mut short = Vec::new();
         for mode in [Mode::Realtime, Mode::Lockstep] {
             short.push(bench.quadloop(mode, 1000.0, SHORT_S, round)?);
-            short.push(bench.zenoh(mode, 1000.0, SHORT_S, round)?);
+            for &peer in &a.peers {
+                kept(bench.peer(peer, mode, 1000.0, SHORT_S, round), &mut short);
+            }
         }
         for &rate in &a.rates {
             eprintln!("round {} of {}: {rate} Hz", round + 1, a.rounds);
             this_round.push(bench.quadloop(Mode::Realtime, rate, a.seconds, round)?);
-            this_round.push(bench.zenoh(Mode::Realtime, rate, a.seconds, round)?);
+            for &peer in &a.peers {
+                kept(
+                    bench.peer(peer, Mode::Realtime, rate, a.seconds, round),
+                    &mut this_round,
+                );
+            }
         }
         eprintln!("round {} of {}: lockstep", round + 1, a.rounds);
         this_round.push(bench.quadloop(Mode::Lockstep, 1000.0, a.lockstep_seconds, round)?);
-        this_round.push(bench.zenoh(Mode::Lockstep, 1000.0, a.lockstep_seconds, round)?);
+        for &peer in &a.peers {
+            kept(
+                bench.peer(peer, Mode::Lockstep, 1000.0, a.lockstep_seconds, round),
+                &mut this_round,
+            );
+        }
         for r in &mut this_round {
             r.cpu_us_per_cycle = loop_cpu_per_cycle(r, &short);
         }
         runs.extend(this_round);
     }
     let mut all = Vec::new();
-    for &rate in &a.rates {
-        all.extend(ratios(&runs, "zenoh", Mode::Realtime, rate));
+    for &peer in &a.peers {
+        for &rate in &a.rates {
+            all.extend(ratios(&runs, peer.name(), Mode::Realtime, rate));
+        }
+        all.extend(ratios(&runs, peer.name(), Mode::Lockstep, 1000.0));
     }
-    all.extend(ratios(&runs, "zenoh", Mode::Lockstep, 1000.0));
     let text = table(&all);
     print!("{text}");
+    let text = if failures.is_empty() {
+        text
+    } else {
+        let listed: Vec<String> = failures.iter().map(|f| format!("- {f}")).collect();
+        format!(
+            "{text}\n{} peer runs failed (not in the figures):\n{}\n",
+            failures.len(),
+            listed.join("\n")
+        )
+    };
+    if !failures.is_empty() {
+        eprintln!("{} peer runs failed; listed in peers.md", failures.len());
+    }
     std::fs::write(a.out.join("peers.md"), &text)?;
     std::fs::write(
         a.out.join("bench.json"),
-        serde_json::to_string_pretty(&serde_json::json!({ "runs": runs, "ratios": all }))?,
+        serde_json::to_string_pretty(
+            &serde_json::json!({ "runs": runs, "ratios": all, "failures": failures }),
+        )?,
     )?;
     for &rate in &a.rates {
-        let q = pooled(&runs, "quadloop", Mode::Realtime, rate);
-        let z = pooled(&runs, "zenoh", Mode::Realtime, rate);
-        let named = [
-            figures::NamedHistogram {
-                label: "quadloop",
-                histogram: q.inner(),
-            },
-            figures::NamedHistogram {
-                label: "zenoh",
-                histogram: z.inner(),
-            },
-        ];
+        let pooled_by: Vec<(&str, LatencyHistogram)> = std::iter::once("quadloop")
+            .chain(a.peers.iter().map(|p| p.name()))
+            .map(|name| (name, pooled(&runs, name, Mode::Realtime, rate)))
+            .collect();
+        let named: Vec<figures::NamedHistogram<'_>> = pooled_by
+            .iter()
+            .map(|(label, h)| figures::NamedHistogram {
+                label,
+                histogram: h.inner(),
+            })
+            .collect();
         let stem = format!("latency_{}hz", rate as u64);
         figures::write_percentile_figure(
             &a.out,
@@ -537,6 +738,6 @@ mod tests {
         assert!(i.low <= 2.03 && i.high >= 2.02);
         // Equal figures: ratio 1 everywhere.
         assert_eq!(r[4].ratio, Some(1.0));
-        assert!(table(&r).contains("| Realtime | 1000 Hz | latency p50 (us) | 103.00 |"));
+        assert!(table(&r).contains("| Realtime | 1000 Hz | latency p50 (us) | 103.00 | zenoh |"));
     }
 }

@@ -7,8 +7,8 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, Context};
-use clap::{Parser, ValueEnum};
+use anyhow::{anyhow, bail};
+use clap::Parser;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
@@ -17,27 +17,9 @@ use zenoh::shm::{
 };
 use zenoh::{Config, Session, Wait};
 
-use frames::{CommandFrame, EstimateFrame, Frame, MeasurementFrame, FLAG_FINAL};
-use peer_loop::{wire, LoopArgs, PlantLink};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Role {
-    Plant,
-    Estimator,
-    Controller,
-}
-
-impl Role {
-    const ALL: [Role; 3] = [Role::Plant, Role::Estimator, Role::Controller];
-
-    fn name(self) -> &'static str {
-        match self {
-            Role::Plant => "plant",
-            Role::Estimator => "estimator",
-            Role::Controller => "controller",
-        }
-    }
-}
+use bus::Role;
+use frames::{CommandFrame, Frame, MeasurementFrame};
+use peer_loop::{wire, LoopArgs, PlantLink, StageLink, PATIENCE};
 
 #[derive(Parser)]
 #[command(
@@ -56,18 +38,15 @@ struct Args {
     report: Option<PathBuf>,
 }
 
-/// How long a role waits for the others: to connect, and (in lockstep) for an answer.
-const PATIENCE: Duration = Duration::from_secs(10);
-
 fn socket(id: &str, role: Role) -> String {
     format!(
         "unixsock-stream//tmp/quadloop-zenoh-{id}-{}.sock",
-        role.name()
+        role.as_str()
     )
 }
 
 fn session(id: &str, role: Role) -> anyhow::Result<Session> {
-    let _ = std::fs::remove_file(format!("/tmp/quadloop-zenoh-{id}-{}.sock", role.name()));
+    let _ = std::fs::remove_file(format!("/tmp/quadloop-zenoh-{id}-{}.sock", role.as_str()));
     let others: Vec<String> = Role::ALL
         .iter()
         .filter(|r| **r != role)
@@ -93,7 +72,7 @@ fn session(id: &str, role: Role) -> anyhow::Result<Session> {
     set(&mut c, "transport/shared_memory/enabled", "true")?;
     zenoh::open(c)
         .wait()
-        .map_err(|e| anyhow!("zenoh session of the {}: {e}", role.name()))
+        .map_err(|e| anyhow!("zenoh session of the {}: {e}", role.as_str()))
 }
 
 fn key(id: &str, topic: &str) -> String {
@@ -169,12 +148,23 @@ fn frame_of<F: Frame>(sample: &Sample) -> anyhow::Result<F> {
     wire::frame(&sample.payload().to_bytes()).map_err(|e| anyhow!("{e}"))
 }
 
-/// The next frame, waiting up to `patience`; an error if none comes.
-fn next<F: Frame>(subscriber: &FrameSubscriber, patience: Duration) -> anyhow::Result<F> {
-    match subscriber.recv_timeout(patience) {
-        Ok(Some(sample)) => frame_of(&sample),
-        Ok(None) => bail!("nothing received within {patience:?}"),
-        Err(e) => bail!("receive: {e}"),
+/// The estimator's or the controller's ports.
+struct ZenohStage<'a> {
+    input: FrameSubscriber,
+    output: FramePublisher<'a>,
+}
+
+impl StageLink for ZenohStage<'_> {
+    fn receive<F: Frame>(&mut self, wait: Duration) -> anyhow::Result<Option<F>> {
+        match self.input.recv_timeout(wait) {
+            Ok(Some(sample)) => frame_of(&sample).map(Some),
+            Ok(None) => Ok(None),
+            Err(e) => bail!("receive: {e}"),
+        }
+    }
+
+    fn send<F: Frame>(&mut self, frame: &F) -> anyhow::Result<()> {
+        self.output.publish(frame)
     }
 }
 
@@ -217,41 +207,28 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let id = &args.id;
     // Placed first: zenoh's own threads, started with the session, inherit the core
     // and the priority, as everything of a quadloop process runs on its loop's core.
-    args.run.place(args.role.name());
+    args.run.place(args.role.as_str());
     let session = session(id, args.role)?;
     // Each role subscribes only once its own output has a subscriber, so that when the
     // plant's measurements have one the whole chain is routed.
+    let stage = |input: &str, output: &str, awaited: &str| -> anyhow::Result<ZenohStage<'_>> {
+        let output = FramePublisher::declare(&session, key(id, output))?;
+        output.await_subscriber(awaited)?;
+        let input = subscribe(&session, key(id, input))?;
+        Ok(ZenohStage { input, output })
+    };
     match args.role {
+        // The stage's publisher lives through the linger: undeclared at once, it could
+        // take the final frame with it unsent.
         Role::Controller => {
-            let mut commander = peer_loop::commander(&scenario)?;
-            let commands = FramePublisher::declare(&session, key(id, "command"))?;
-            commands.await_subscriber("plant")?;
-            let estimates = subscribe(&session, key(id, "estimate"))?;
-            loop {
-                let e: EstimateFrame = next(&estimates, PATIENCE)?;
-                let mut c = commander.command(&e);
-                c.header.publish_time_ns = bus::now_ns();
-                commands.publish(&c)?;
-                if e.header.flags & FLAG_FINAL != 0 {
-                    return linger(&session);
-                }
-            }
+            let mut link = stage("estimate", "command", "plant")?;
+            peer_loop::control(&scenario, &mut link)?;
+            linger(&session)
         }
         Role::Estimator => {
-            let mut estimator = peer_loop::estimator(&scenario)?;
-            let estimates = FramePublisher::declare(&session, key(id, "estimate"))?;
-            estimates.await_subscriber("controller")?;
-            let measurements = subscribe(&session, key(id, "measurement"))?;
-            loop {
-                let m: MeasurementFrame = next(&measurements, PATIENCE)?;
-                if let Some(mut e) = estimator.answer(&m) {
-                    e.header.publish_time_ns = bus::now_ns();
-                    estimates.publish(&e)?;
-                }
-                if m.header.flags & FLAG_FINAL != 0 {
-                    return linger(&session);
-                }
-            }
+            let mut link = stage("measurement", "estimate", "controller")?;
+            peer_loop::estimate(&scenario, &mut link)?;
+            linger(&session)
         }
         Role::Plant => {
             let commands = subscribe(&session, key(id, "command"))?;
@@ -265,13 +242,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 commands,
             };
             let report = peer_loop::fly("zenoh", &scenario, args.run.lockstep, &mut link)?;
-            let text = serde_json::to_string(&report)?;
-            match &args.report {
-                Some(path) => std::fs::write(path, text)
-                    .with_context(|| format!("writing {}", path.display()))?,
-                None => println!("{text}"),
-            }
-            Ok(())
+            peer_loop::write_report(&report, args.report.as_deref())
         }
     }
 }
@@ -282,12 +253,12 @@ fn main() -> std::process::ExitCode {
     let _ = std::fs::remove_file(format!(
         "/tmp/quadloop-zenoh-{}-{}.sock",
         args.id,
-        args.role.name()
+        args.role.as_str()
     ));
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("zenoh-loop {}: {e:#}", args.role.name());
+            eprintln!("zenoh-loop {}: {e:#}", args.role.as_str());
             std::process::ExitCode::FAILURE
         }
     }
