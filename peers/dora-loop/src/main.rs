@@ -4,7 +4,6 @@
 //! dora starts its threads, and the plant writes the run's numbers as JSON
 //! (`peer_loop::PeerReport`).
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{anyhow, bail};
@@ -25,9 +24,6 @@ struct Args {
     role: Role,
     #[command(flatten)]
     run: LoopArgs,
-    /// Where the plant writes its report (JSON).
-    #[arg(long)]
-    report: Option<PathBuf>,
 }
 
 /// The role's output, as the dataflow names it.
@@ -165,7 +161,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             std::thread::sleep(Duration::from_secs(1));
             let mut link = DoraPlant::new(node, events, output);
             let report = peer_loop::fly("dora", &scenario, args.run.lockstep, &mut link)?;
-            peer_loop::write_report(&report, args.report.as_deref())
+            peer_loop::write_report(&report, args.run.report.as_deref())
         }
     }
 }

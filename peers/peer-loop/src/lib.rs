@@ -284,7 +284,7 @@ pub fn write_report(report: &PeerReport, path: Option<&std::path::Path>) -> anyh
 }
 
 /// The scenario a peer role was started for: `--rate` and `--duration`.
-#[derive(Debug, Clone, Copy, clap::Args)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct LoopArgs {
     /// Control rate, Hz.
     #[arg(long, default_value_t = 1000.0)]
@@ -301,6 +301,9 @@ pub struct LoopArgs {
     /// SCHED_FIFO priority (0: none).
     #[arg(long, default_value_t = 80)]
     pub rt_priority: i32,
+    /// Where the plant writes its report (JSON; default: printed).
+    #[arg(long)]
+    pub report: Option<std::path::PathBuf>,
 }
 
 impl LoopArgs {

@@ -4,7 +4,6 @@
 //! connected to the other two (peers do not relay since zenoh 1.9), multicast scouting
 //! off. The plant writes the run's numbers as JSON (`peer_loop::PeerReport`).
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail};
@@ -33,9 +32,6 @@ struct Args {
     /// The run's name: its sockets and key expressions are named after it.
     #[arg(long, default_value = "run")]
     id: String,
-    /// Where the plant writes its report (JSON).
-    #[arg(long)]
-    report: Option<PathBuf>,
 }
 
 fn socket(id: &str, role: Role) -> String {
@@ -242,7 +238,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 commands,
             };
             let report = peer_loop::fly("zenoh", &scenario, args.run.lockstep, &mut link)?;
-            peer_loop::write_report(&report, args.report.as_deref())
+            peer_loop::write_report(&report, args.run.report.as_deref())
         }
     }
 }
