@@ -175,6 +175,11 @@ impl Fault {
         }
     }
 
+    /// Whether it is a kick.
+    pub fn is_kick(&self) -> bool {
+        matches!(self, Fault::Kick { .. })
+    }
+
     /// A kill's or a freeze's time and signal (`None` for the other faults).
     pub fn signal(&self) -> Option<(f64, i32)> {
         match self {

@@ -99,8 +99,7 @@ pub fn observer_growth_rate(
     // entries of order one, where in the chain's the jerk's are `eps^-3` times the
     // position's: the rate is the same, the rounding (which a fourfold pole amplifies
     // to its fourth root) far smaller.
-    let eps = observer.config().eps;
-    let scale = [1.0, eps, eps * eps, eps * eps * eps];
+    let scale = observer_scales(observer.config().eps);
     repeated_growth_rate(intervals_s, |h| {
         let f = observer.update_for(observed(policy, h, nominal_s)).f;
         Matrix4::from_fn(|i, j| f[(i, j)] * scale[i] / scale[j])
@@ -137,7 +136,7 @@ pub fn slowest_error_mode(observer: &HighGainObserver, h: f64) -> Option<([f64; 
         .into_iter()
         .map(mapped)
         .max_by(|a, b| a.norm().total_cmp(&b.norm()))?;
-    let scale = [1.0, eps, eps * eps, eps * eps * eps];
+    let scale = observer_scales(eps);
     let f = observer.update_for(h).f;
     let shifted = |i: usize, j: usize| -> Complex<f64> {
         let fs = Complex::new(f[(i, j)] * scale[i] / scale[j], 0.0);
@@ -160,6 +159,13 @@ pub fn slowest_error_mode(observer: &HighGainObserver, h: f64) -> Option<([f64; 
     ];
     let rate = mu.norm().ln() / h;
     (v.iter().all(|x| x.is_finite()) && rate.is_finite()).then_some((v, rate))
+}
+
+/// The observer's own scales of the chain's components, `eps^(k-1)` for the k-th:
+/// there its error map has entries of order one and every component's noise is of the
+/// order of the position noise.
+pub fn observer_scales(eps: f64) -> [f64; 4] {
+    [1.0, eps, eps * eps, eps * eps * eps]
 }
 
 /// The interval the observer computes its matrices for under `policy`.

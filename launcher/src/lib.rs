@@ -367,7 +367,6 @@ fn kick_response(
         .and_then(|r| r.stage.kicks.first())
         .map(|k| AppliedKickAt {
             cycle: k.cycle,
-            metres: k.error[0],
             error: k.error,
             period_s: scenario.period_s,
         });

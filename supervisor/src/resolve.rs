@@ -121,11 +121,7 @@ pub(crate) fn run_options(args: &RunArgs, scenario: &Scenario) -> Result<RunOpti
         .map(|spec| bus::fault::Fault::parse(spec))
         .collect::<Result<_, _>>()
         .map_err(Failure::config)?;
-    let kicks = options
-        .faults
-        .iter()
-        .filter(|f| f.kick(1).is_some())
-        .count();
+    let kicks = options.faults.iter().filter(|f| f.is_kick()).count();
     if kicks > 1 {
         return Err(Failure::config(format!(
             "{kicks} kicks (`kick:estimator:...`) given: a run measures one kick's decay, give one"

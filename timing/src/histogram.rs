@@ -30,6 +30,12 @@ impl LatencyHistogram {
         self.0.saturating_record(ns.max(1));
     }
 
+    /// Adds every value `other` recorded (both have the same bounds).
+    pub fn add(&mut self, other: &LatencyHistogram) {
+        // Same bounds: an add that cannot fail.
+        let _ = self.0.add(&other.0);
+    }
+
     pub fn inner(&self) -> &hdrhistogram::Histogram<u64> {
         &self.0
     }

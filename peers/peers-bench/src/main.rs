@@ -515,11 +515,7 @@ fn pooled(runs: &[RunFigures], runtime: &str, mode: Mode, rate_hz: f64) -> Laten
         .iter()
         .filter(|r| r.runtime == runtime && r.mode == mode && r.rate_hz == rate_hz)
     {
-        for v in r.histogram.inner().iter_recorded() {
-            for _ in 0..v.count_at_value() {
-                total.record_ns(v.value_iterated_to());
-            }
-        }
+        total.add(&r.histogram);
     }
     total
 }

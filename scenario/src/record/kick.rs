@@ -58,7 +58,7 @@ impl KickWatch {
             planned_cycle,
             metres,
             floor_cycles: cycles_in(FLOOR_WINDOW_S),
-            scale: [1.0, eps, eps * eps, eps * eps * eps],
+            scale: estimator::analysis::observer_scales(eps),
             floor: 0.0,
             after: Vec::with_capacity(cycles_in(FOLLOWED_S) as usize),
         }
@@ -126,7 +126,7 @@ impl KickWatch {
         KickResponse {
             cycle: applied.cycle,
             t_s: samples.first().map(|s| s.0),
-            metres: applied.metres,
+            metres: applied.error[0],
             error_at_kick: samples.first().map(|s| s.1),
             noise_floor: self.floor,
             measured_per_s: measured.as_ref().map(|f| f.rate_per_s),
@@ -152,7 +152,6 @@ impl KickWatch {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AppliedKickAt {
     pub cycle: u64,
-    pub metres: f64,
     /// Added to each axis's `[position, velocity, acceleration, jerk]`.
     pub error: [f64; 4],
     /// The run's nominal period, s.
@@ -169,8 +168,7 @@ fn predicted_errors(
     policy: IntervalPolicy,
     period_s: f64,
 ) -> Vec<(f64, f64)> {
-    let eps = observer.config().eps;
-    let scale = Vector4::new(1.0, eps, eps * eps, eps * eps * eps);
+    let scale = Vector4::from(estimator::analysis::observer_scales(observer.config().eps));
     let mut e = Vector4::from(error);
     let size = |e: &Vector4<f64>| e.component_mul(&scale).norm() * 3f64.sqrt();
     let mut out = Vec::with_capacity(samples.len());
